@@ -1,0 +1,94 @@
+"""Prescribed joint motion: trapezoidal velocity profiles that know their breakpoints.
+
+A profile moves a joint by ``delta`` (rad) in ``duration`` seconds, accelerating uniformly for
+``accel_time`` seconds at the start and decelerating for ``accel_time`` at the end (the paper's 0.5 s
+uniform acceleration and deceleration).  The acceleration jumps at the breakpoints; every evaluation
+can choose the piece explicitly (``piece_time``), so an integrator stage that lands on a breakpoint
+uses the acceleration of the step it belongs to (the left-side limit at the end of a step).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Trapezoid:
+    start: float  # s
+    duration: float  # s
+    accel_time: float  # s
+    delta: float  # rad
+
+    def __post_init__(self):
+        if not self.duration > 0:
+            raise ValueError("duration must be positive")
+        if not 0 < self.accel_time <= self.duration / 2:
+            raise ValueError("acceleration time must be positive and at most half the duration")
+
+    @property
+    def v_max(self) -> float:
+        return self.delta / (self.duration - self.accel_time)
+
+    @property
+    def accel(self) -> float:
+        return self.v_max / self.accel_time
+
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        s, T, ta = self.start, self.duration, self.accel_time
+        return (s, s + ta, s + T - ta, s + T)
+
+    def piece(self, t: float) -> int:
+        """0 before start, 1 accelerate, 2 cruise, 3 decelerate, 4 after the end."""
+        b = self.breakpoints
+        return int(np.searchsorted(np.asarray(b), t, side="right"))
+
+    def evaluate(self, t: float, piece_time: float | None = None) -> tuple[float, float, float]:
+        """(q, qd, qdd) at time t, using the polynomial piece that contains ``piece_time`` (default t)."""
+        k = self.piece(t if piece_time is None else piece_time)
+        s, T, ta = self.start, self.duration, self.accel_time
+        a, vm = self.accel, self.v_max
+        if k == 0:
+            return 0.0, 0.0, 0.0
+        if k >= 4:
+            return self.delta, 0.0, 0.0
+        if k == 1:
+            u = t - s
+            return 0.5 * a * u * u, a * u, a
+        if k == 2:
+            u = t - s - ta
+            return 0.5 * a * ta * ta + vm * u, vm, 0.0
+        u = s + T - t
+        return self.delta - 0.5 * a * u * u, a * u, -a
+
+
+@dataclass(frozen=True)
+class JointMotion:
+    """Prescribed motion of every joint of a tree during one stage (joints not listed stay at q0)."""
+
+    joint_names: tuple[str, ...]
+    q0: np.ndarray  # value at the stage start (tree coordinates)
+    profiles: dict  # joint name -> Trapezoid
+
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        pts = sorted({b for p in self.profiles.values() for b in p.breakpoints})
+        return tuple(pts)
+
+    def evaluate(self, t: float, piece_time: float | None = None):
+        """Arrays (q, qd, qdd) in tree joint order."""
+        n = len(self.joint_names)
+        q = np.array(self.q0, dtype=float, copy=True)
+        qd = np.zeros(n)
+        qdd = np.zeros(n)
+        for i, name in enumerate(self.joint_names):
+            prof = self.profiles.get(name)
+            if prof is not None:
+                dq, qd[i], qdd[i] = prof.evaluate(t, piece_time)
+                q[i] += dq
+        return q, qd, qdd
+
+    def piece_time(self, t0: float, t1: float) -> float:
+        """Time that selects the profile pieces for a step [t0, t1]: its midpoint."""
+        return 0.5 * (t0 + t1)
