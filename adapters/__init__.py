@@ -1,0 +1,1 @@
+"""Engine adapters: one module per engine behind the small interface of :mod:`adapters.base`."""

@@ -1,0 +1,129 @@
+"""The engine interface every adapter implements, and the registry of engines by name.
+
+Semantics (prescribed motion of a free-floating tree):
+
+* ``load(tree, state, t)`` builds the engine's model of the canonical tree (zero gravity unless
+  ``tree.gravity`` says otherwise) and sets the state (harness conventions: world frame, base
+  quaternion (w, x, y, z), base velocity of the base frame origin = base CoM).
+* ``step(t0, t1, motion)`` advances one integration step.  Module joints follow the prescribed
+  ``motion`` (q, q', q'' from :class:`harness.motion.JointMotion`, choosing the profile piece with
+  ``motion.piece_time(t0, t1)``); the base is free and unactuated; the engine computes the base's
+  response and the joint torques that produce the motion.
+* ``state()`` returns a :class:`TreeState`; ``body_states()`` the world-frame state of every body,
+  read from the engine's own link states where it has them.
+* ``joint_torques(t, motion, side)`` the joint torques (N m, tree joint order) that produce the
+  prescribed motion at the current state at time ``t``; ``side`` ("left"/"right") chooses the
+  acceleration at a profile breakpoint.  An engine that can only report the torque it applied during
+  the last step says so in ``torque_semantics``.
+
+A topology event is handled by the harness: it reads ``body_states()``, builds the new tree, transfers
+the state and calls ``load`` again.
+"""
+from __future__ import annotations
+
+import importlib
+from abc import ABC, abstractmethod
+from typing import ClassVar
+
+import numpy as np
+
+from harness.motion import JointMotion
+from harness.tree import BodyStates, MultibodyTree, TreeState
+
+
+class EngineError(RuntimeError):
+    """An engine failed (import error, crash, divergence); the message is one line."""
+
+
+class Engine(ABC):
+    name: ClassVar[str] = "engine"
+    #: nominal order of the integrator (for convergence checks and reports)
+    nominal_order: ClassVar[int] = 1
+    #: "step" engines integrate with the harness's fixed step; "adaptive" ones only need the output grid
+    stepping: ClassVar[str] = "step"
+    torque_semantics: ClassVar[str] = "inverse dynamics at the current state"
+
+    def __init__(self, dt: float = 1e-3, **options):
+        self.dt = float(dt)
+        self.options = options
+        self.tree: MultibodyTree | None = None
+
+    @abstractmethod
+    def load(self, tree: MultibodyTree, state: TreeState, t: float = 0.0) -> None: ...
+
+    @abstractmethod
+    def step(self, t0: float, t1: float, motion: JointMotion) -> None: ...
+
+    @abstractmethod
+    def state(self) -> TreeState: ...
+
+    def body_states(self) -> BodyStates:
+        from harness.kinematics import body_states
+
+        return body_states(self.tree, self.state())
+
+    @abstractmethod
+    def joint_torques(self, t: float, motion: JointMotion, side: str = "left") -> np.ndarray: ...
+
+    def close(self) -> None:
+        pass
+
+    @classmethod
+    def versions(cls) -> dict:
+        return {}
+
+
+# name -> "module:Class"; imported lazily so that a missing engine never hides the others
+ENGINES: dict[str, str] = {
+    "reference": "harness.reference:ReferenceEngine",
+    "rw": "adapters.rw.adapter:RWEngine",
+    "pinocchio": "adapters.pinocchio:PinocchioEngine",
+    "dart": "adapters.dart:DartEngine",
+    "pybullet": "adapters.pybullet:PyBulletEngine",
+    "exudyn": "adapters.exudyn:ExudynEngine",
+    "mujoco": "adapters.mujoco:MujocoEngine",
+    "drake": "adapters.drake:DrakeEngine",
+}
+CORE_ENGINES = ("reference", "rw", "pinocchio", "dart", "pybullet", "exudyn")
+EXTRA_ENGINES = ("mujoco", "drake")
+
+
+def engine_class(name: str) -> type[Engine]:
+    if name not in ENGINES:
+        raise EngineError(f"unknown engine {name!r} (known: {', '.join(ENGINES)})")
+    module, cls = ENGINES[name].split(":")
+    try:
+        return getattr(importlib.import_module(module), cls)
+    except ImportError as exc:
+        raise EngineError(f"engine {name} is not available: {exc}") from None
+
+
+def is_available(name: str) -> bool:
+    try:
+        engine_class(name)
+        return True
+    except EngineError:
+        return False
+
+
+def resolve_engines(spec: str | list | None) -> tuple[list[str], list[str]]:
+    """Engine names from a CLI spec ('all', 'core', or a comma list); returns (names, notes)."""
+    notes = []
+    if spec is None or spec == "core":
+        names = list(CORE_ENGINES)
+    elif spec == "all" or spec == ["all"]:
+        names = list(CORE_ENGINES)
+        for extra in EXTRA_ENGINES:
+            if is_available(extra):
+                names.append(extra)
+            else:
+                notes.append(f"{extra} is not installed (pip install 'msr-harness[extra-engines]')")
+    else:
+        names = [n.strip() for n in (spec.split(",") if isinstance(spec, str) else spec) if n.strip()]
+    for n in names:
+        if n not in ENGINES:
+            raise EngineError(f"unknown engine {n!r} (known: {', '.join(ENGINES)})")
+    if "reference" in names:
+        names.remove("reference")
+        names.insert(0, "reference")
+    return names, notes
