@@ -1,0 +1,128 @@
+"""Export a :class:`MultibodyTree` as URDF text (for the engines that load URDF).
+
+* one link ``B<i>`` per body, with its mass, its centre of mass (``<inertial><origin>``) and its
+  inertia about the centre of mass in the body frame (so ``rpy = 0``); no visual and no collision
+  geometry (the harness simulates a free-floating tree without contacts);
+* one joint ``m<k>`` per module hinge, of type ``revolute`` with very wide limits: ``continuous``
+  would give the joint two coordinates (cos, sin) in Pinocchio.  Its origin is ``joint.origin`` (the
+  child frame origin in the parent frame), ``rpy = 0`` (a child frame has its parent's orientation at
+  the tree's zero) and its axis is ``joint.axis``; no damping, no friction;
+* the root link is B1 (the base).  URDF has no floating joint: every loader adds the free joint itself.
+
+Every float is written with ``repr`` (shortest round-trip form, i.e. full double precision), so the
+model that an engine reads is the canonical tree bit for bit.
+
+PyBullet notes: ``loadURDF`` replaces the inertias of the file by values computed from the collision
+shapes unless it is given the flag ``URDF_USE_INERTIA_FROM_FILE`` (see :mod:`adapters.pybullet`).  With
+the flag, it diagonalises a non-diagonal inertia itself with a Jacobi iteration that stops when the
+largest off-diagonal term is below an *absolute* 1e-6 kg m^2 (``btMatrix3x3::diagonalize(basis,
+1e-6, 30)`` in its URDF importer), and keeps only the diagonal: for the 800 kg platform body that
+changes the inertia by 4e-9 relative (7.7e-7 kg m^2), measured.  ``principal_axes=True`` therefore
+writes every inertia already diagonalised (numpy ``eigh``, full precision) with the principal frame
+as the inertial ``rpy``; the loaders then see zero off-diagonal terms and take the tensor as it is.
+"""
+from __future__ import annotations
+
+import itertools
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from harness.conventions import roll_pitch_yaw
+from harness.tree import MultibodyTree
+
+#: joint limits written for every hinge (rad, N m, rad/s): wide enough never to act
+JOINT_LOWER = -1.0e4
+JOINT_UPPER = 1.0e4
+JOINT_EFFORT = 1.0e10
+JOINT_VELOCITY = 1.0e10
+
+
+def _f(x) -> str:
+    x = float(x)
+    if not np.isfinite(x):
+        raise ValueError(f"non-finite value {x!r} in the tree")
+    return repr(x)
+
+
+def _vec(v) -> str:
+    return " ".join(_f(x) for x in np.asarray(v, dtype=float).reshape(3))
+
+
+def principal_frame(inertia) -> tuple[np.ndarray, np.ndarray]:
+    """(principal moments, rotation R with columns the principal axes, det R = +1) of an inertia.
+
+    ``R @ diag(moments) @ R.T`` reproduces the symmetric tensor to rounding.  An already diagonal
+    tensor gives R = I (so the URDF keeps ``rpy = 0``).
+    """
+    I = np.asarray(inertia, dtype=float)
+    I = 0.5 * (I + I.T)
+    if not np.any(I - np.diag(np.diag(I))):
+        return np.diag(I).copy(), np.eye(3)
+    moments, R = np.linalg.eigh(I)
+    # order and sign the axes so that R is as close to the identity as possible: keeps the rpy
+    # angles small (far from the pitch = +-90 deg singularity of the rpy conversion)
+    best = max(itertools.permutations(range(3)), key=lambda perm: np.prod(np.abs(R[[0, 1, 2], list(perm)])))
+    moments, R = moments[list(best)], R[:, list(best)]
+    R = R * np.where(np.diag(R) < 0, -1.0, 1.0)
+    if np.linalg.det(R) < 0:
+        k = int(np.argmin(np.abs(np.diag(R))))
+        R[:, k] = -R[:, k]
+    return moments, R
+
+
+def tree_to_urdf(tree: MultibodyTree, name: str = "msr", principal_axes: bool = False) -> str:
+    """URDF text of ``tree`` (root link B1, revolute joints m<k>, no geometry).
+
+    ``principal_axes=False`` (default): inertia about the CoM in the body frame, ``rpy = 0``.
+    ``principal_axes=True``: the same tensor written as principal moments in a rotated inertial frame
+    (for loaders that diagonalise inaccurately, PyBullet).
+    """
+    lines = ['<?xml version="1.0"?>', f"<robot name={quoteattr(name)}>"]
+    for body in tree.bodies:
+        I = np.asarray(body.inertia, dtype=float)
+        if not np.allclose(I, I.T, rtol=0.0, atol=1e-12 * max(1.0, np.abs(I).max())):
+            raise ValueError(f"body {body.name}: inertia is not symmetric")
+        if principal_axes:
+            moments, R = principal_frame(I)
+            rpy = roll_pitch_yaw(R) if np.any(R != np.eye(3)) else np.zeros(3)
+            I = np.diag(moments)
+        else:
+            rpy = np.zeros(3)
+        # symmetrise exactly so that the off-diagonal terms written are the ones every loader reads
+        ixy, ixz, iyz = 0.5 * (I[0, 1] + I[1, 0]), 0.5 * (I[0, 2] + I[2, 0]), 0.5 * (I[1, 2] + I[2, 1])
+        rpy_text = "0 0 0" if not np.any(rpy) else _vec(rpy)
+        lines += [
+            f"  <link name={quoteattr(body.name)}>",
+            "    <inertial>",
+            f'      <origin xyz="{_vec(body.com)}" rpy="{rpy_text}"/>',
+            f'      <mass value="{_f(body.mass)}"/>',
+            f'      <inertia ixx="{_f(I[0, 0])}" ixy="{_f(ixy)}" ixz="{_f(ixz)}" '
+            f'iyy="{_f(I[1, 1])}" iyz="{_f(iyz)}" izz="{_f(I[2, 2])}"/>',
+            "    </inertial>",
+            "  </link>",
+        ]
+    for joint in tree.joints:
+        parent = tree.bodies[joint.parent].name
+        child = tree.bodies[joint.child].name
+        lines += [
+            f'  <joint name={quoteattr(joint.name)} type="revolute">',
+            f"    <parent link={quoteattr(parent)}/>",
+            f"    <child link={quoteattr(child)}/>",
+            f'    <origin xyz="{_vec(joint.origin)}" rpy="0 0 0"/>',
+            f'    <axis xyz="{_vec(joint.axis)}"/>',
+            f'    <limit lower="{_f(JOINT_LOWER)}" upper="{_f(JOINT_UPPER)}" '
+            f'effort="{_f(JOINT_EFFORT)}" velocity="{_f(JOINT_VELOCITY)}"/>',
+            '    <dynamics damping="0" friction="0"/>',
+            "  </joint>",
+        ]
+    lines.append("</robot>")
+    return "\n".join(lines) + "\n"
+
+
+def write_urdf(tree: MultibodyTree, path, name: str = "msr", principal_axes: bool = False) -> str:
+    """Write the URDF of ``tree`` to ``path``; returns the path as a string."""
+    text = tree_to_urdf(tree, name, principal_axes)
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(text)
+    return str(path)
