@@ -126,8 +126,8 @@ def check_feasibility(scenario, sweep_samples: int = 24) -> list[StagePlan]:
             fld = f"stages[{k}].events[{i}]"
             try:
                 if ev.action == "dock":
-                    check_dock_fits(poses, ev.a, ev.b, ports)
-                    assembly = assembly.dock(ev.a, ev.b)
+                    twist = check_dock_fits(poses, ev.a, ev.b, ports)
+                    assembly = assembly.dock(ev.a, ev.b, twist)
                 elif ev.action == "undock":
                     assembly = assembly.undock(ev.a, ev.b)
                 elif ev.action == "stow":

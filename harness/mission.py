@@ -54,4 +54,4 @@ def stage_motion_profiles(scenario, k: int, tree: MultibodyTree, t_start: float)
     profiles = {}
     for m, deg in stage.motion_deg.items():
         profiles[f"m{m}"] = Trapezoid(t_start, stage.duration, stage.accel_time, float(np.radians(deg)))
-    return JointMotion(tuple(tree.joint_names), np.zeros(tree.n_joints), profiles)
+    return JointMotion(tuple(tree.joint_names), np.zeros(tree.n_joints), profiles, t_start, t_start + stage.duration)

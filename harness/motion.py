@@ -70,6 +70,8 @@ class JointMotion:
     joint_names: tuple[str, ...]
     q0: np.ndarray  # value at the stage start (tree coordinates)
     profiles: dict  # joint name -> Trapezoid
+    start: float = 0.0  # stage start (s)
+    end: float = float("inf")  # stage end (s)
 
     @property
     def breakpoints(self) -> tuple[float, ...]:
@@ -88,6 +90,15 @@ class JointMotion:
                 dq, qd[i], qdd[i] = prof.evaluate(t, piece_time)
                 q[i] += dq
         return q, qd, qdd
+
+    def piece(self, t: float) -> tuple:
+        """Identifier of the smooth piece containing t (one index per profile)."""
+        return tuple(p.piece(t) for p in self.profiles.values())
+
+    def segment_end(self, t: float) -> float:
+        """First breakpoint after t (or the stage end): the end of the smooth piece containing t."""
+        later = [b for b in self.breakpoints if b > t]
+        return min(later + [self.end])
 
     def piece_time(self, t0: float, t1: float) -> float:
         """Time that selects the profile pieces for a step [t0, t1]: its midpoint."""

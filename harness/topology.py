@@ -104,14 +104,14 @@ class Assembly:
     docks: tuple[Dock, ...]
     stowed: frozenset = field(default_factory=frozenset)
 
-    def dock(self, a: Port, b: Port) -> "Assembly":
+    def dock(self, a: Port, b: Port, twist: int = 0) -> "Assembly":
         for d in self.docks:
             for port in (a, b):
                 if d.involves(port):
                     raise TopologyError(f"face {port} is already in use ({d})")
         if a.part == b.part:
             raise TopologyError(f"cannot dock {a.part} to itself")
-        return replace(self, docks=self.docks + (Dock(a, b),))
+        return replace(self, docks=self.docks + (Dock(a, b, twist),))
 
     def undock(self, a: Port, b: Port) -> "Assembly":
         keep = tuple(d for d in self.docks if not (d.involves(a) and d.involves(b)))
@@ -292,8 +292,12 @@ def lattice_poses(assembly: Assembly, steps: dict[int, int], platform_ports: dic
     return poses
 
 
-def check_dock_fits(poses: dict[str, LatticePose], a: Port, b: Port, platform_ports: dict) -> None:
-    """A docking event must join faces that are adjacent and opposed in the current lattice state."""
+def check_dock_fits(poses: dict[str, LatticePose], a: Port, b: Port, platform_ports: dict) -> int:
+    """A docking event must join faces that are adjacent and opposed in the current lattice state.
+
+    Returns the twist (quarter turns) the two parts have relative to each other, so that the docked
+    assembly reproduces their current orientations.
+    """
     if a.is_platform or b.is_platform:
         plat, half = (a, b) if a.is_platform else (b, a)
         face, cell = platform_ports[plat.face]
@@ -301,11 +305,22 @@ def check_dock_fits(poses: dict[str, LatticePose], a: Port, b: Port, platform_po
         hp = poses[half.part]
         if tuple(hp.cell) != tuple(cell) or tuple(hp.R @ face_normal(half.face)) != tuple(n_world):
             raise TopologyError(f"{half} is not against platform port {plat.face}")
-        return
+        host_R, host_face, guest = poses[PLATFORM].R, face, half
+        if not a.is_platform:
+            raise TopologyError("list the platform port first (a = platform.<port>) when docking to the platform")
+        return _twist_between(host_R, host_face, hp.R, guest.face)
     pa, pb = poses[a.part], poses[b.part]
     na, nb = pa.R @ face_normal(a.face), pb.R @ face_normal(b.face)
     if tuple(pb.cell - pa.cell) != tuple(na) or tuple(nb) != tuple(-na):
         raise TopologyError(f"faces {a} and {b} are not adjacent and opposed")
+    return _twist_between(pa.R, a.face, pb.R, b.face)
+
+
+def _twist_between(R_host, host_face: str, R_guest, guest_face: str) -> int:
+    for t in range(4):
+        if np.array_equal(docked_orientation(R_host, host_face, guest_face, t), R_guest):
+            return t
+    raise TopologyError(f"no docking twist joins {host_face} and {guest_face}")
 
 
 # ----------------------------------------------------------------------------------------------

@@ -1,0 +1,248 @@
+"""DART (dartpy 6.20) adapter: the canonical tree built programmatically, prescribed joint motion
+through DART's ACCELERATION actuators, base free.
+
+Model
+-----
+* one ``Skeleton`` with a ``FreeJoint`` (named ``base``) whose child body node ``B1`` *is* the canonical
+  base frame (origin at the base CoM); one ``RevoluteJoint`` ``m<k>`` per tree joint, placed at
+  ``joint.origin`` in the parent body node (identity rotation, identity child transform) with axis
+  ``joint.axis``; each body node carries ``Inertia(mass, com, inertia about the CoM)``;
+* no shape nodes, so the collision detector has nothing to collide; every joint keeps DART's defaults
+  of zero damping, zero spring stiffness, zero Coulomb friction and no enforced limits (checked in
+  ``load``); the world's gravity is ``tree.gravity`` and the world's *deactivation* (sleeping of
+  slow skeletons, on by default in 6.20 with 0.01 m/s and 0.05 rad/s thresholds) is switched off.
+
+Coordinates (measured on dartpy 6.20, see tests/test_dart.py)
+----------------------------------------------------------------
+The FreeJoint's generalized positions are (rotation vector, translation) of the base's world
+transform, and its generalized *velocities* are ``[w_world; v_world]`` of the base frame origin (its
+relative Jacobian is ``diag(R^T, R^T)``): world-aligned, not body-frame.  So DART's velocity vector is
+the harness's ``[v, w, qd]`` with the two base triples swapped.
+
+Stepping
+--------
+``World.step`` is semi-implicit (symplectic) Euler: ``computeForwardDynamics`` at (q0, v0), then
+``v1 = v0 + h a0``, ``q1 = q0 (+) h v1`` (FreeJoint: ``R1 = exp(h w1) R0``, ``p1 = p0 + h v1``).  With the
+ACCELERATION actuator the articulated-body recursion treats the joint as kinematic: its acceleration is
+the command and its force is ``S^T F`` of the body wrench (DART's hybrid dynamics), so one forward
+dynamics call gives both the free base's acceleration and the joint torques that produce the commanded
+motion.
+
+The joint command is the profile's acceleration on the step's piece (taken at the step midpoint).  For
+the piecewise-constant accelerations of the trapezoid profiles, with steps that land on the breakpoints,
+this makes the joint *velocities* exact at every step end, and the semi-implicit position update
+``q1 = q0 + h qd1`` leaves the positions ahead of the profile by exactly ``(h/2)(qd_ref(t) - qd_ref(t_load))``
+(first order; zero again once a profile has stopped).  No command can put both q and qd on the profile
+with DART's integrator; the option ``tracking="position"`` instead commands the acceleration that lands
+q exactly on ``q_ref(t1)`` (velocities then lag by ``(h/2) q''``, and the commanded acceleration at a
+breakpoint is the mean of both sides).
+
+``world.step(resetCommand=True)`` (dartpy's default) zeroes the joint forces and commands after the
+step, so the torques could not be read back: this adapter calls ``world.step(False)`` and sets every
+command before every step.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from adapters.base import Engine, EngineError
+from harness.conventions import matrix_to_quat
+from harness.motion import JointMotion
+from harness.tree import BodyStates, MultibodyTree, TreeState
+
+try:  # the adapter module imports without dartpy; the engine then reports it
+    import dartpy as _dart
+except ImportError:  # pragma: no cover - depends on the environment
+    _dart = None
+
+
+def _iso(R: np.ndarray, p: np.ndarray):
+    T = _dart.math.Isometry3()
+    T.set_rotation(np.asarray(R, dtype=float))
+    T.set_translation(np.asarray(p, dtype=float))
+    return T
+
+
+def build_skeleton(tree: MultibodyTree):
+    """DART skeleton of a canonical tree: (skeleton, free joint, body nodes, revolute joints)."""
+    if _dart is None:
+        raise EngineError("dartpy is not installed")
+    skel = _dart.dynamics.Skeleton("msr")
+    free, base = skel.createFreeJointAndBodyNodePair()
+    free.setName("base")
+    base.setName(tree.bodies[0].name)
+    nodes = [base]
+    joints = []
+    for joint in tree.joints:
+        rev, node = skel.createRevoluteJointAndBodyNodePair(nodes[joint.parent])
+        rev.setName(joint.name)
+        node.setName(tree.bodies[joint.child].name)
+        rev.setTransformFromParentBodyNode(_iso(np.eye(3), joint.origin))
+        rev.setTransformFromChildBodyNode(_dart.math.Isometry3.Identity())
+        rev.setAxis(np.asarray(joint.axis, dtype=float))
+        nodes.append(node)
+        joints.append(rev)
+    for body, node in zip(tree.bodies, nodes):
+        node.setInertia(_dart.dynamics.Inertia(float(body.mass), np.asarray(body.com, float), np.asarray(body.inertia, float)))
+    return skel, free, nodes, joints
+
+
+def _check_passive_defaults(free, joints) -> None:
+    """The free joint and the hinges must carry no damping, springs, friction or enforced limits."""
+    for j in [free, *joints]:
+        for i in range(j.getNumDofs()):
+            if j.getDampingCoefficient(i) != 0.0 or j.getSpringStiffness(i) != 0.0 or j.getCoulombFriction(i) != 0.0:
+                raise EngineError(f"dart: joint {j.getName()} has damping, spring or friction")
+        if j.areLimitsEnforced():
+            raise EngineError(f"dart: joint {j.getName()} enforces limits")
+        for lo, hi in ((j.getPositionLowerLimits(), j.getPositionUpperLimits()),
+                       (j.getVelocityLowerLimits(), j.getVelocityUpperLimits()),
+                       (j.getAccelerationLowerLimits(), j.getAccelerationUpperLimits()),
+                       (j.getForceLowerLimits(), j.getForceUpperLimits())):
+            if np.any(np.isfinite(lo)) or np.any(np.isfinite(hi)):
+                raise EngineError(f"dart: joint {j.getName()} has finite limits")
+
+
+class DartEngine(Engine):
+    name = "dart"
+    nominal_order = 1
+    stepping = "step"
+    torque_semantics = (
+        "inverse dynamics at the current state (DART forward dynamics with ACCELERATION actuators: "
+        "free base, joint accelerations prescribed); last_step_torques holds the torques DART applied "
+        "over the last step (the same computation at the step's start state)"
+    )
+
+    #: time offset that selects the left/right profile piece at a breakpoint in joint_torques
+    _SIDE_EPS = 1e-9
+
+    def __init__(self, dt: float = 1e-3, tracking: str = "velocity", **options):
+        super().__init__(dt, **options)
+        if tracking not in ("velocity", "position"):
+            raise EngineError(f"dart: unknown tracking scheme {tracking!r} (velocity, position)")
+        self.tracking = tracking
+        self.world = None
+        self.skel = None
+        self.last_step_torques: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ model and state
+    def load(self, tree: MultibodyTree, state: TreeState, t: float = 0.0) -> None:
+        if _dart is None:
+            raise EngineError("dart: dartpy is not installed")
+        try:
+            skel, free, nodes, joints = build_skeleton(tree)
+            for rev in joints:
+                rev.setActuatorType(_dart.dynamics.ActuatorType.ACCELERATION)
+            _check_passive_defaults(free, joints)
+            world = _dart.simulation.World("msr")
+            world.setTimeStep(self.dt)
+            opts = world.getDeactivationOptions()
+            opts.mEnabled = False
+            world.setDeactivationOptions(opts)
+            world.addSkeleton(skel)
+            world.setGravity(np.asarray(tree.gravity, dtype=float))
+            world.setTime(float(t))
+        except EngineError:
+            raise
+        except Exception as exc:  # dartpy raises RuntimeError/TypeError from its bindings
+            raise EngineError(f"dart: building the skeleton failed: {exc}".splitlines()[0]) from None
+        if np.max(np.abs(skel.getGravity() - np.asarray(tree.gravity, float))) > 0.0:
+            raise EngineError("dart: the skeleton did not take the world's gravity")
+        self.tree = tree
+        self.world, self.skel, self.free, self.nodes, self.joints = world, skel, free, nodes, joints
+        self.last_step_torques = None
+        self.set_state(state)
+
+    def set_state(self, state: TreeState) -> None:
+        R = state.base_rotation
+        pos = np.concatenate([self.free.convertToPositions(_iso(R, state.base_position)), np.asarray(state.q, float)])
+        vel = np.concatenate([state.base_angular_velocity, state.base_linear_velocity, np.asarray(state.qd, float)])
+        self.skel.setPositions(pos)
+        self.skel.setVelocities(vel)
+
+    def state(self) -> TreeState:
+        base = self.nodes[0]
+        T = base.getWorldTransform()
+        vel = np.asarray(self.skel.getVelocities())
+        return TreeState(
+            np.array(T.translation()),
+            matrix_to_quat(T.rotation()),
+            np.array(base.getLinearVelocity()),
+            np.array(base.getAngularVelocity()),
+            np.array(self.skel.getPositions()[6:]),
+            np.array(vel[6:]),
+        )
+
+    def body_states(self) -> BodyStates:
+        """World-frame states read from DART's own body nodes."""
+        N = len(self.nodes)
+        R = np.empty((N, 3, 3))
+        origin = np.empty((N, 3))
+        com = np.empty((N, 3))
+        v = np.empty((N, 3))
+        w = np.empty((N, 3))
+        for i, node in enumerate(self.nodes):
+            T = node.getWorldTransform()
+            R[i] = T.rotation()
+            origin[i] = T.translation()
+            com[i] = node.getCOM()
+            v[i] = node.getCOMLinearVelocity()
+            w[i] = node.getAngularVelocity()
+        return BodyStates(R=R, origin=origin, com=com, v=v, w=w)
+
+    # ------------------------------------------------------------------ dynamics
+    def _command(self, t0: float, t1: float, motion: JointMotion) -> np.ndarray:
+        pt = motion.piece_time(t0, t1)
+        if self.tracking == "velocity":
+            return motion.evaluate(pt, piece_time=pt)[2]
+        h = t1 - t0
+        q1 = motion.evaluate(t1, piece_time=pt)[0]
+        q0 = np.asarray(self.skel.getPositions()[6:])
+        qd0 = np.asarray(self.skel.getVelocities()[6:])
+        return ((q1 - q0) / h - qd0) / h
+
+    def step(self, t0: float, t1: float, motion: JointMotion) -> None:
+        h = float(t1) - float(t0)
+        if not h > 0:
+            raise EngineError(f"dart: non-positive step [{t0}, {t1}]")
+        cmd = self._command(t0, t1, motion)
+        try:
+            if self.world.getTimeStep() != h:
+                self.world.setTimeStep(h)
+            self.skel.setCommands(np.concatenate([np.zeros(6), cmd]))
+            # resetCommand=False: keep the joint forces DART computed for this step readable
+            self.world.step(False)
+            self.world.setTime(float(t1))
+        except Exception as exc:
+            raise EngineError(f"dart: step at t={t0:g} failed: {exc}".splitlines()[0]) from None
+        forces = np.asarray(self.skel.getForces())
+        pos, vel = np.asarray(self.skel.getPositions()), np.asarray(self.skel.getVelocities())
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel)) and np.all(np.isfinite(forces))):
+            raise EngineError(f"dart: non-finite state after the step at t={t0:g}")
+        self.last_step_torques = forces[6:].copy()
+
+    def joint_torques(self, t: float, motion: JointMotion, side: str = "left") -> np.ndarray:
+        if side not in ("left", "right"):
+            raise EngineError(f"dart: side must be 'left' or 'right', not {side!r}")
+        pt = t - self._SIDE_EPS if side == "left" else t + self._SIDE_EPS
+        qdd = motion.evaluate(t, piece_time=pt)[2]
+        try:
+            self.skel.setCommands(np.concatenate([np.zeros(6), qdd]))
+            self.skel.computeForwardDynamics()
+            tau = np.array(self.skel.getForces()[6:])
+        except Exception as exc:
+            raise EngineError(f"dart: inverse dynamics at t={t:g} failed: {exc}".splitlines()[0]) from None
+        if not np.all(np.isfinite(tau)):
+            raise EngineError(f"dart: non-finite joint torques at t={t:g}")
+        return tau
+
+    def base_acceleration(self) -> np.ndarray:
+        """[a_origin, alpha] (world) of the base from DART's last forward dynamics."""
+        acc = np.asarray(self.skel.getAccelerations())
+        return np.concatenate([acc[3:6], acc[0:3]])
+
+    @classmethod
+    def versions(cls) -> dict:
+        if _dart is None:
+            return {}
+        return {"dartpy": getattr(_dart, "__version__", "unknown")}

@@ -1,0 +1,318 @@
+"""MuJoCo (4.0.1) adapter: the canonical tree built with ``mujoco.MjSpec``, prescribed joint motion by
+mixed dynamics inside MuJoCo's control callback, base free.
+
+Model
+-----
+* one body per tree body, nested as in the tree: the base ``B1`` under the world body at the state's
+  base pose with a free joint (``base``), every child at ``joint.origin`` in its parent with identity
+  orientation and a hinge ``m<k>`` at its origin about ``joint.axis``; so every MuJoCo body frame *is*
+  the canonical body frame (checked against :func:`harness.kinematics.body_states` in the tests);
+* explicit inertials (``mass``, ``ipos = body.com``, ``fullinertia`` = the inertia about the CoM in the
+  body frame; ``inertiafromgeom`` off), no geoms at all (nothing can collide), contacts disabled, zero
+  damping, armature, friction loss and stiffness (checked on the compiled model);
+* ``opt.gravity = tree.gravity`` (MuJoCo's default is Earth gravity), ``opt.integrator`` RK4 (default,
+  ``nominal_order = 4``) or Euler (option ``integrator="euler"``, MuJoCo's semi-implicit Euler, first
+  order; MuJoCo's own default is Euler with a 2 ms step); ``opt.timestep`` is set to ``t1 - t0`` at every
+  step; MuJoCo's auto-reset on a bad state is disabled so a divergence surfaces as an
+  :class:`EngineError` instead of a silent reset.
+
+Coordinates (measured on mujoco 4.0.1, see tests/test_mujoco.py)
+-------------------------------------------------------------
+Free joint: ``qpos = [x y z, qw qx qy qz]`` (world position of the body frame origin, quaternion
+body -> world, the harness's order), ``qvel = [v (world, of the body frame origin), w (body frame)]``.
+So the harness's ``[v, w_world, qd]`` maps to MuJoCo's velocity by ``w_body = R^T w_world``.  Hinge
+coordinates are addressed through ``jnt_qposadr`` / ``jnt_dofadr`` by joint name (MuJoCo orders dofs
+depth-first over the body tree, which need not be the tree's joint order).
+
+Prescribed motion
+-----------------
+MuJoCo has no "kinematic joint" for a free-floating tree, and position servos track badly (the issue's
+probe: 0.07 deg at gain 1e5, wrong torques).  Instead ``mujoco.set_mjcb_control`` installs a callback
+that MuJoCo calls inside ``mj_forward`` at *every* integrator stage (4 per RK4 step, at the stage's
+time and state, after the position and velocity stages: the mass matrix ``M`` and the bias forces
+``qfrc_bias`` are those of the stage).  With ``qdd`` the profile's acceleration (on the step's piece),
+the mixed dynamics of ``M qacc + qfrc_bias - qfrc_passive = [0; tau]`` give
+
+    a_base = -M_bb^-1 (M_bj qdd + h_b),     tau = M_jb a_base + M_jj qdd + h_j,
+
+and ``qfrc_applied = [0; tau]`` makes MuJoCo's own forward dynamics return exactly ``qdd`` on the joints
+and the free-floating response on the base.  The callback is global to the process: it is installed
+at the start of each ``step`` and removed (``set_mjcb_control(None)``) when the step ends, also on an
+error, and again in ``close``.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg.lapack import dposv as _dposv
+
+from adapters.base import Engine, EngineError
+from harness.conventions import quat_to_matrix
+from harness.motion import JointMotion
+from harness.tree import BodyStates, MultibodyTree, TreeState
+
+try:  # the adapter module imports without mujoco; the engine then reports it
+    import mujoco as _mj
+except ImportError:  # pragma: no cover - depends on the environment
+    _mj = None
+
+_INTEGRATORS = {"rk4": ("mjINT_RK4", 4), "euler": ("mjINT_EULER", 1)}
+
+
+def build_spec(tree: MultibodyTree, state: TreeState | None = None, dt: float = 1e-3, integrator: str = "rk4"):
+    """The MjSpec of a canonical tree (base placed at ``state``'s pose, or at the origin)."""
+    if _mj is None:
+        raise EngineError("mujoco is not installed")
+    spec = _mj.MjSpec()
+    spec.modelname = "msr"
+    spec.compiler.inertiafromgeom = _mj.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    spec.compiler.autolimits = False
+    spec.option.gravity = np.asarray(tree.gravity, dtype=float)
+    spec.option.timestep = float(dt)
+    spec.option.integrator = getattr(_mj.mjtIntegrator, _INTEGRATORS[integrator][0])
+    spec.option.disableflags = int(_mj.mjtDisableBit.mjDSBL_CONTACT) | int(_mj.mjtDisableBit.mjDSBL_AUTORESET)
+    spec.option.enableflags = 0  # in particular no sleeping
+    bodies = []
+    for i, body in enumerate(tree.bodies):
+        if i == 0:
+            parent = spec.worldbody
+            pos = np.zeros(3) if state is None else np.asarray(state.base_position, float)
+            quat = np.array([1.0, 0, 0, 0]) if state is None else np.asarray(state.base_quat, float)
+        else:
+            joint = tree.joints[i - 1]
+            parent = bodies[joint.parent]
+            pos, quat = np.asarray(joint.origin, float), np.array([1.0, 0, 0, 0])
+        b = parent.add_body(name=body.name, pos=pos, quat=quat)
+        b.explicitinertial = True
+        b.mass = float(body.mass)
+        b.ipos = np.asarray(body.com, float)
+        I = np.asarray(body.inertia, float)
+        b.fullinertia = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
+        if i == 0:
+            b.add_freejoint(name="base")
+        else:
+            b.add_joint(name=joint.name, type=_mj.mjtJoint.mjJNT_HINGE, axis=np.asarray(joint.axis, float),
+                        pos=[0.0, 0.0, 0.0], damping=0.0, armature=0.0, frictionloss=0.0, stiffness=0.0)
+        bodies.append(b)
+    return spec
+
+
+class MujocoEngine(Engine):
+    name = "mujoco"
+    nominal_order = 4
+    stepping = "step"
+    torque_semantics = (
+        "inverse dynamics at the current state (mixed dynamics from MuJoCo's mass matrix and bias forces: "
+        "free base, joint accelerations prescribed); last_step_torques holds the torques applied at the "
+        "first stage of the last step"
+    )
+
+    #: time offset that selects the left/right profile piece at a breakpoint in joint_torques
+    _SIDE_EPS = 1e-9
+
+    def __init__(self, dt: float = 1e-3, integrator: str = "rk4", **options):
+        super().__init__(dt, **options)
+        integrator = str(integrator).lower()
+        if integrator not in _INTEGRATORS:
+            raise EngineError(f"mujoco: unknown integrator {integrator!r} (rk4, euler)")
+        self.integrator = integrator
+        self.nominal_order = _INTEGRATORS[integrator][1]
+        self.model = None
+        self.data = None
+        self.last_step_torques: np.ndarray | None = None
+        self._motion: JointMotion | None = None
+        self._piece_time = 0.0
+        self._stage_torques: list | None = None
+
+    # ------------------------------------------------------------------ model and state
+    def load(self, tree: MultibodyTree, state: TreeState, t: float = 0.0) -> None:
+        if _mj is None:
+            raise EngineError("mujoco: mujoco is not installed")
+        try:
+            spec = build_spec(tree, state, self.dt, self.integrator)
+            model = spec.compile()
+            data = _mj.MjData(model)
+        except EngineError:
+            raise
+        except Exception as exc:
+            raise EngineError(f"mujoco: building the model failed: {exc}".splitlines()[0]) from None
+        self._check_model(model, tree)
+        self.tree, self.model, self.data = tree, model, data
+        free = model.joint("base").id
+        self._base_q = int(model.jnt_qposadr[free])
+        self._base_v = int(model.jnt_dofadr[free])
+        self._qadr = np.array([model.jnt_qposadr[model.joint(n).id] for n in tree.joint_names], dtype=int)
+        self._dof = np.array([model.jnt_dofadr[model.joint(n).id] for n in tree.joint_names], dtype=int)
+        perm = np.concatenate([np.arange(self._base_v, self._base_v + 6), self._dof])
+        self._perm = None if np.array_equal(perm, np.arange(model.nv)) else perm
+        self._body_ids = np.array([model.body(b.name).id for b in tree.bodies], dtype=int)
+        self._M = np.zeros((model.nv, model.nv))
+        self.last_step_torques = None
+        self.set_state(state, t)
+
+    @staticmethod
+    def _check_model(model, tree: MultibodyTree) -> None:
+        if model.nv != tree.nv or model.nq != tree.nv + 1:
+            raise EngineError(f"mujoco: compiled model has nq={model.nq}, nv={model.nv} for a tree with nv={tree.nv}")
+        if model.ngeom != 0 or model.nu != 0 or model.neq != 0:
+            raise EngineError("mujoco: the model must have no geoms, actuators or equality constraints")
+        for name, arr in (("damping", model.dof_damping), ("armature", model.dof_armature),
+                          ("frictionloss", model.dof_frictionloss), ("stiffness", model.jnt_stiffness)):
+            if np.any(np.asarray(arr) != 0.0):
+                raise EngineError(f"mujoco: compiled model has non-zero joint {name}")
+        if np.any(np.asarray(model.opt.gravity) != np.asarray(tree.gravity, float)):
+            raise EngineError("mujoco: the model did not take the tree's gravity")
+        if model.opt.enableflags & int(_mj.mjtEnableBit.mjENBL_SLEEP):
+            raise EngineError("mujoco: sleeping is enabled")
+
+    def set_state(self, state: TreeState, t: float | None = None) -> None:
+        m, d = self.model, self.data
+        R = state.base_rotation
+        b, v = self._base_q, self._base_v
+        d.qpos[b:b + 3] = state.base_position
+        qt = np.asarray(state.base_quat, float)
+        d.qpos[b + 3:b + 7] = qt / np.linalg.norm(qt)
+        d.qpos[self._qadr] = state.q
+        d.qvel[v:v + 3] = state.base_linear_velocity
+        d.qvel[v + 3:v + 6] = R.T @ np.asarray(state.base_angular_velocity, float)
+        d.qvel[self._dof] = state.qd
+        d.qfrc_applied[:] = 0.0
+        if t is not None:
+            d.time = float(t)
+        _mj.mj_kinematics(m, d)
+
+    def state(self) -> TreeState:
+        d = self.data
+        b, v = self._base_q, self._base_v
+        qt = np.array(d.qpos[b + 3:b + 7])
+        qt /= np.linalg.norm(qt)
+        R = quat_to_matrix(qt)
+        return TreeState(
+            np.array(d.qpos[b:b + 3]),
+            qt if qt[0] >= 0 else -qt,
+            np.array(d.qvel[v:v + 3]),
+            R @ d.qvel[v + 3:v + 6],
+            np.array(d.qpos[self._qadr]),
+            np.array(d.qvel[self._dof]),
+        )
+
+    def body_states(self) -> BodyStates:
+        """World-frame states read from MuJoCo's own bodies (xmat, xpos, xipos, object velocities)."""
+        m, d = self.model, self.data
+        _mj.mj_kinematics(m, d)
+        _mj.mj_comPos(m, d)
+        _mj.mj_comVel(m, d)
+        ids = self._body_ids
+        N = len(ids)
+        v = np.empty((N, 3))
+        w = np.empty((N, 3))
+        res = np.zeros(6)
+        for k, i in enumerate(ids):
+            # [angular; linear] velocity of the body's inertial frame (its CoM), world frame
+            _mj.mj_objectVelocity(m, d, _mj.mjtObj.mjOBJ_BODY, int(i), res, 0)
+            w[k], v[k] = res[:3], res[3:]
+        return BodyStates(R=np.array(d.xmat[ids]).reshape(N, 3, 3), origin=np.array(d.xpos[ids]),
+                          com=np.array(d.xipos[ids]), v=v, w=w)
+
+    # ------------------------------------------------------------------ dynamics
+    def _mixed(self, qdd: np.ndarray) -> np.ndarray:
+        """Joint torques of the mixed dynamics at the data's current M, bias and passive forces."""
+        m, d = self.model, self.data
+        M = self._M
+        _mj.mj_fullM(m, d, M)
+        h = d.qfrc_bias - d.qfrc_passive
+        if self._perm is not None:  # dofs not in [base, tree joints] order: permute once
+            M = M[np.ix_(self._perm, self._perm)]
+            h = h[self._perm]
+        # M_bb is symmetric positive definite: LAPACK's Cholesky solve (numpy's solve costs 6x more here)
+        _, x, info = _dposv(M[:6, :6], M[:6, 6:] @ qdd + h[:6])
+        if info != 0:
+            raise EngineError(f"mujoco: base block of the mass matrix is not positive definite (dposv info {info})")
+        a_base = -x
+        return M[6:, :6] @ a_base + M[6:, 6:] @ qdd + h[6:]
+
+    def _control(self, m, d) -> None:
+        t = d.time
+        if t != self._qdd_time:  # RK4's two midpoint stages share their time
+            self._qdd_time = t
+            self._qdd = self._motion.evaluate(t, piece_time=self._piece_time)[2]
+        tau = self._mixed(self._qdd)
+        d.qfrc_applied[self._dof] = tau
+        if self._stage_torques is not None:
+            self._stage_torques.append(tau)
+
+    def step(self, t0: float, t1: float, motion: JointMotion) -> None:
+        h = float(t1) - float(t0)
+        if not h > 0:
+            raise EngineError(f"mujoco: non-positive step [{t0}, {t1}]")
+        m, d = self.model, self.data
+        m.opt.timestep = h
+        d.time = float(t0)  # time from the arguments, never MuJoCo's accumulated d.time
+        self._motion, self._piece_time = motion, motion.piece_time(t0, t1)
+        self._stage_torques = []
+        self._qdd_time = None
+        d.qfrc_applied[:] = 0.0
+        _mj.set_mjcb_control(self._control)
+        try:
+            _mj.mj_step(m, d)
+        except Exception as exc:
+            raise EngineError(f"mujoco: step at t={t0:g} failed: {exc}".splitlines()[0]) from None
+        finally:
+            _mj.set_mjcb_control(None)
+            self._motion = None
+        d.time = float(t1)
+        stages = self._stage_torques
+        self._stage_torques = None
+        expected = 4 if self.integrator == "rk4" else 1
+        if len(stages) != expected:
+            raise EngineError(f"mujoco: control callback ran {len(stages)} times in a step (expected {expected})")
+        self.last_step_torques = stages[0]
+        bad = [w for w in ("mjWARN_BADQACC", "mjWARN_BADQVEL", "mjWARN_BADQPOS")
+               if d.warning[int(getattr(_mj.mjtWarning, w))].number > 0]
+        if bad or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            raise EngineError(f"mujoco: unstable state after the step at t={t0:g} ({', '.join(bad) or 'non-finite'})")
+
+    def joint_torques(self, t: float, motion: JointMotion, side: str = "left") -> np.ndarray:
+        if side not in ("left", "right"):
+            raise EngineError(f"mujoco: side must be 'left' or 'right', not {side!r}")
+        pt = t - self._SIDE_EPS if side == "left" else t + self._SIDE_EPS
+        qdd = motion.evaluate(t, piece_time=pt)[2]
+        m, d = self.model, self.data
+        try:
+            _mj.mj_fwdPosition(m, d)
+            _mj.mj_fwdVelocity(m, d)
+            tau = self._mixed(qdd)
+        except Exception as exc:
+            raise EngineError(f"mujoco: inverse dynamics at t={t:g} failed: {exc}".splitlines()[0]) from None
+        if not np.all(np.isfinite(tau)):
+            raise EngineError(f"mujoco: non-finite joint torques at t={t:g}")
+        return tau
+
+    def mass_matrix(self) -> np.ndarray:
+        """MuJoCo's dense mass matrix at the current state, in MuJoCo's own velocity coordinates."""
+        _mj.mj_fwdPosition(self.model, self.data)
+        M = np.zeros((self.model.nv, self.model.nv))
+        _mj.mj_fullM(self.model, self.data, M)
+        return M
+
+    def velocity_map(self) -> np.ndarray:
+        """T with MuJoCo's qvel = T @ [v, w_world, qd] (harness order) at the current state."""
+        nv = self.model.nv
+        T = np.zeros((nv, nv))
+        v = self._base_v
+        T[v:v + 3, 0:3] = np.eye(3)
+        T[v + 3:v + 6, 3:6] = self.state().base_rotation.T
+        T[self._dof, 6 + np.arange(len(self._dof))] = 1.0
+        return T
+
+    def close(self) -> None:
+        if _mj is not None:
+            _mj.set_mjcb_control(None)
+        self._motion = None
+        self.model = None
+        self.data = None
+
+    @classmethod
+    def versions(cls) -> dict:
+        if _mj is None:
+            return {}
+        return {"mujoco": _mj.__version__}

@@ -1,0 +1,421 @@
+"""PyBullet adapter (Bullet's Featherstone ``btMultiBody``, first-order semi-implicit Euler).
+
+Model: the canonical tree exported by :func:`harness.urdf.tree_to_urdf` with ``principal_axes=True``,
+written to a private temporary directory and loaded with ``URDF_USE_INERTIA_FROM_FILE`` in a private
+``p.DIRECT`` physics client (one per engine instance; every call passes ``physicsClientId``).
+
+Frames.  Bullet keeps every link's pose as its *inertial* frame (origin at the CoM, axes the principal
+axes of its inertia); ``getBasePositionAndOrientation`` / ``resetBasePositionAndOrientation`` and
+``getBaseVelocity`` / ``resetBaseVelocity`` use the base's inertial frame and its CoM velocity, while
+``loadURDF``'s position places the link frame.  The canonical base frame has its origin at the base
+CoM but not principal axes, so the adapter converts with the local inertial frame
+(``getDynamicsInfo``[3:5]) at every boundary.  ``getLinkStates`` gives the URDF link frames
+(``worldLinkFramePosition/Orientation``, which are the canonical body frames) and the CoM velocities.
+PyBullet quaternions are (x, y, z, w).
+
+Defaults of Bullet/PyBullet that break a free-floating momentum-conserving simulation, all switched
+off at load time (each one is tested in tests/test_pybullet.py):
+
+* inertias replaced by collision-shape values without ``URDF_USE_INERTIA_FROM_FILE``;
+* a non-diagonal URDF inertia diagonalised to an absolute 1e-6 kg m^2 only (see harness.urdf): the
+  URDF is written in principal axes;
+* linear and angular damping 0.04 on every multibody (not reported by ``getDynamicsInfo``): it damps
+  absolute velocities, so it breaks momentum conservation -> ``changeDynamics(linearDamping=0,
+  angularDamping=0, jointDamping=0)`` for the base and every link;
+* a velocity motor on every joint that brakes it (and keeps braking after a switch to torque
+  control) -> ``VELOCITY_CONTROL`` with zero force, unless the motor drives the prescribed motion;
+* a 100 rad/s joint speed clamp -> ``changeDynamics(maxJointVelocity=...)``;
+* the 1/240 s default step -> ``setPhysicsEngineParameter(fixedTimeStep=t1 - t0, numSubSteps=0)``;
+* Earth gravity is *not* PyBullet's default (it starts at 0), but ``tree.gravity`` is set explicitly.
+
+Prescribed motion (never ``resetJointState`` during a run: a kinematic reset changes the joint
+velocities without the reaction on the base and breaks momentum):
+
+* ``control="velocity"`` (default): the joint velocity motors, with a force limit far above any
+  needed torque, drive each joint to the velocity ``(q_ref(t1) - q) / h`` that lands on the
+  prescribed position at the step end.  The motor is an internal constraint impulse between parent
+  and child, so momentum is conserved; the constraint solver's residual threshold is set to 0 and its
+  iteration count raised so that the motor rows are solved to rounding.
+* ``control="torque"``: joint torques from PyBullet's own floating-base inverse dynamics
+  (``calculateMassMatrix`` + ``calculateInverseDynamics``) for the joint acceleration that lands on
+  ``q_ref(t1)``; the base acceleration comes from the six unactuated rows.
+
+Floating-base ``calculateMassMatrix`` / ``calculateInverseDynamics`` conventions (undocumented; both
+silently return wrong numbers for wrongly sized inputs, so the sizes are checked here and the
+orderings are pinned by tests against harness.kinematics.mass_matrix and Pinocchio):
+
+* ``calculateMassMatrix(body, q_joints)``: joint positions only (n values, PyBullet joint order);
+  the matrix is in the velocity [w, v, qd] with w, v the base's angular velocity and CoM velocity in
+  base *inertial-frame* coordinates;
+* ``calculateInverseDynamics(body, [p, quat_xyzw, q], [w, v, qd], [dw, dv, qdd])``: positions 7 + n,
+  velocities and accelerations 6 + n in the same [w, v, qd] order; the result is
+  [force (3), moment (3), tau (n)], i.e. the base rows in the *other* order.
+
+Torques: ``joint_torques`` is PyBullet's own inverse dynamics at the current state (as above).
+``applied_torques`` returns what acted during the last step: the motors' ``appliedJointMotorTorque``
+(``getJointState``[3]) under velocity control; under torque control Bullet reports 0 there, so the
+commanded torques are returned.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from typing import ClassVar
+
+import numpy as np
+
+from adapters.base import Engine, EngineError
+from harness.conventions import quat_multiply, quat_to_matrix, quat_wxyz, quat_xyzw, skew
+from harness.motion import JointMotion
+from harness.tree import BodyStates, MultibodyTree, TreeState
+from harness.urdf import tree_to_urdf
+
+try:
+    import pybullet as p
+except ImportError as exc:  # pragma: no cover - reported through the registry
+    raise ImportError(f"pybullet is not installed ({exc})") from None
+
+CONTROLS = ("velocity", "torque")
+
+
+def _conj(q_wxyz) -> np.ndarray:
+    return np.array([q_wxyz[0], -q_wxyz[1], -q_wxyz[2], -q_wxyz[3]])
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
+
+
+class PyBulletEngine(Engine):
+    name: ClassVar[str] = "pybullet"
+    nominal_order: ClassVar[int] = 1
+    torque_semantics: ClassVar[str] = (
+        "PyBullet floating-base inverse dynamics (calculateMassMatrix + calculateInverseDynamics) at the current state"
+    )
+
+    def __init__(
+        self,
+        dt: float = 1e-3,
+        control: str = "velocity",
+        motor_force: float = 1.0e9,
+        solver_iterations: int = 100,
+        max_joint_velocity: float = 1.0e6,
+        **options,
+    ):
+        super().__init__(dt, **options)
+        if control not in CONTROLS:
+            raise EngineError(f"pybullet: control must be one of {', '.join(CONTROLS)}, not {control!r}")
+        self.control = control
+        self.motor_force = float(motor_force)
+        self.solver_iterations = int(solver_iterations)
+        self.max_joint_velocity = float(max_joint_velocity)
+        self._cid: int | None = None
+        self._body = None
+        self._h = None
+        self._last_tau = None
+
+    # -- model ----------------------------------------------------------------------------------
+    def load(self, tree: MultibodyTree, state: TreeState, t: float = 0.0) -> None:
+        self.close()
+        try:
+            cid = p.connect(p.DIRECT)
+        except Exception as exc:
+            raise EngineError(f"pybullet: cannot start a DIRECT physics client: {_one_line(exc)}") from None
+        if cid < 0:
+            raise EngineError("pybullet: cannot start a DIRECT physics client")
+        self._cid = cid
+        try:
+            self._build(tree)
+            self._set_state(state)
+        except EngineError:
+            self.close()
+            raise
+        except Exception as exc:  # pybullet.error from the C API
+            self.close()
+            raise EngineError(f"pybullet: cannot load {tree.label or 'the tree'}: {_one_line(exc)}") from None
+        self._t = float(t)
+        self._last_tau = np.zeros(tree.n_joints)
+
+    def _build(self, tree: MultibodyTree) -> None:
+        cid = self._cid
+        with tempfile.TemporaryDirectory(prefix="msr_pybullet_") as d:
+            path = os.path.join(d, "tree.urdf")
+            with open(path, "w", encoding="utf-8") as fh:
+                fh.write(tree_to_urdf(tree, name=tree.label or "msr", principal_axes=True))
+            body = p.loadURDF(
+                path, flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_MAINTAIN_LINK_ORDER, physicsClientId=cid
+            )
+        if body < 0:
+            raise EngineError("pybullet: loadURDF failed")
+        n = p.getNumJoints(body, physicsClientId=cid)
+        if n != tree.n_joints:
+            raise EngineError(f"pybullet: loaded {n} joints, the tree has {tree.n_joints}")
+        link_of = {}
+        for i in range(n):
+            info = p.getJointInfo(body, i, physicsClientId=cid)
+            link_of[info[1].decode()] = i
+            if info[2] != p.JOINT_REVOLUTE:
+                raise EngineError(f"pybullet: joint {info[1].decode()} is not revolute")
+        idx = []
+        for joint in tree.joints:
+            if joint.name not in link_of:
+                raise EngineError(f"pybullet: joint {joint.name} missing from the loaded model")
+            i = link_of[joint.name]
+            info = p.getJointInfo(body, i, physicsClientId=cid)
+            if info[16] != (-1 if joint.parent == 0 else link_of[tree.joints[joint.parent - 1].name]):
+                raise EngineError(f"pybullet: joint {joint.name} has the wrong parent link")
+            idx.append(i)
+        self._body, self._n = body, n
+        self._idx = idx  # PyBullet joint index of tree joint j
+        self._perm = np.empty(n, dtype=int)  # tree joint of PyBullet joint i
+        self._perm[idx] = np.arange(n)
+        self.tree = tree
+        # local inertial frames (CoM position, principal axes) of every body, in the body frame
+        links = [-1] + idx
+        self._links = links
+        self._loc_p = np.empty((tree.n_bodies, 3))
+        self._loc_q = np.empty((tree.n_bodies, 4))  # (w, x, y, z)
+        for k, link in enumerate(links):
+            info = p.getDynamicsInfo(body, link, physicsClientId=cid)
+            body_k = tree.bodies[k]
+            if abs(info[0] - body_k.mass) > 1e-12 * body_k.mass:
+                raise EngineError(f"pybullet: body {body_k.name} mass {info[0]} differs from {body_k.mass}")
+            self._loc_p[k] = info[3]
+            self._loc_q[k] = quat_wxyz(info[4])
+            R = quat_to_matrix(self._loc_q[k])
+            I = R @ np.diag(info[2]) @ R.T
+            if np.abs(I - body_k.inertia).max() > 1e-12 * np.abs(body_k.inertia).max():
+                raise EngineError(f"pybullet: body {body_k.name} inertia was not taken from the URDF")
+            if k > 0:
+                # getJointInfo's axis is in the child's *inertial* frame
+                axis = R @ np.array(p.getJointInfo(body, link, physicsClientId=cid)[13])
+                if np.abs(axis - tree.joints[k - 1].axis).max() > 1e-14:
+                    raise EngineError(f"pybullet: joint {tree.joints[k - 1].name} axis {axis} differs from the tree's")
+        self._R_loc0 = quat_to_matrix(self._loc_q[0])
+        # switch off damping, joint damping and the speed clamp; disable the default motors
+        for link in links:
+            p.changeDynamics(
+                body, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
+                maxJointVelocity=self.max_joint_velocity, physicsClientId=cid,
+            )
+        p.setJointMotorControlArray(
+            body, list(range(n)), p.VELOCITY_CONTROL, targetVelocities=[0.0] * n, forces=[0.0] * n, physicsClientId=cid
+        )
+        g = np.asarray(tree.gravity, dtype=float)
+        p.setGravity(float(g[0]), float(g[1]), float(g[2]), physicsClientId=cid)
+        self._set_step(self.dt)
+        p.setPhysicsEngineParameter(
+            numSolverIterations=self.solver_iterations, solverResidualThreshold=0.0, physicsClientId=cid
+        )
+
+    def _set_step(self, h: float) -> None:
+        p.setPhysicsEngineParameter(fixedTimeStep=float(h), numSubSteps=0, physicsClientId=self._cid)
+        self._h = float(h)
+
+    # -- state ----------------------------------------------------------------------------------
+    def _set_state(self, state: TreeState) -> None:
+        tree, cid, body = self.tree, self._cid, self._body
+        q = np.asarray(state.q, dtype=float)
+        qd = np.asarray(state.qd, dtype=float)
+        if q.shape != (tree.n_joints,) or qd.shape != (tree.n_joints,):
+            raise EngineError(f"pybullet: state has {q.size} joints, the tree {tree.n_joints}")
+        qt = np.asarray(state.base_quat, dtype=float)
+        nq = np.linalg.norm(qt)
+        if not np.isfinite(nq) or abs(nq - 1.0) > 1e-6:
+            raise EngineError(f"pybullet: base quaternion {qt} is not a unit quaternion")
+        qt = qt / nq
+        R = quat_to_matrix(qt)
+        r = R @ self._loc_p[0]
+        pos = np.asarray(state.base_position, dtype=float) + r
+        orn = quat_multiply(qt, self._loc_q[0])
+        w = np.asarray(state.base_angular_velocity, dtype=float)
+        v = np.asarray(state.base_linear_velocity, dtype=float) + np.cross(w, r)
+        p.resetBasePositionAndOrientation(body, pos.tolist(), quat_xyzw(orn).tolist(), physicsClientId=cid)
+        p.resetBaseVelocity(body, v.tolist(), w.tolist(), physicsClientId=cid)
+        for j, i in enumerate(self._idx):
+            p.resetJointState(body, i, float(q[j]), float(qd[j]), physicsClientId=cid)
+
+    def _raw(self):
+        """PyBullet state: base inertial pose and velocity, joint q, qd (tree order)."""
+        cid, body = self._cid, self._body
+        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+        v, w = p.getBaseVelocity(body, physicsClientId=cid)
+        js = p.getJointStates(body, list(range(self._n)), physicsClientId=cid)
+        q = np.array([s[0] for s in js])[self._idx]
+        qd = np.array([s[1] for s in js])[self._idx]
+        return np.array(pos), np.array(orn), np.array(v), np.array(w), q, qd, js
+
+    def state(self) -> TreeState:
+        self._require()
+        pos, orn, v, w, q, qd, _ = self._raw()
+        qt = quat_multiply(quat_wxyz(orn), _conj(self._loc_q[0]))
+        qt /= np.linalg.norm(qt)
+        if qt[0] < 0:
+            qt = -qt
+        R = quat_to_matrix(qt)
+        r = R @ self._loc_p[0]
+        return TreeState(pos - r, qt, v - np.cross(w, r), w, q, qd)
+
+    def body_states(self) -> BodyStates:
+        """World body states from PyBullet's own link states (URDF link frames = canonical body frames)."""
+        self._require()
+        cid, body, tree = self._cid, self._body, self.tree
+        st = self.state()
+        N = tree.n_bodies
+        R = np.empty((N, 3, 3))
+        origin = np.empty((N, 3))
+        com = np.empty((N, 3))
+        v = np.empty((N, 3))
+        w = np.empty((N, 3))
+        pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+        vb, wb = p.getBaseVelocity(body, physicsClientId=cid)
+        R[0] = st.base_rotation
+        origin[0] = st.base_position
+        com[0], v[0], w[0] = pos, vb, wb
+        # computeForwardKinematics=1: otherwise the link states are stale after a reset
+        ls = p.getLinkStates(body, self._idx, computeLinkVelocity=1, computeForwardKinematics=1, physicsClientId=cid)
+        for k, s in enumerate(ls, start=1):
+            com[k] = s[0]
+            origin[k] = s[4]
+            R[k] = quat_to_matrix(quat_wxyz(s[5]))
+            v[k] = s[6]
+            w[k] = s[7]
+        return BodyStates(R=R, origin=origin, com=com, v=v, w=w)
+
+    # -- PyBullet's own dynamics ----------------------------------------------------------------
+    def velocity_map(self, state: TreeState | None = None) -> np.ndarray:
+        """T with u_pybullet = T @ [v_base world, w_base world, qd] (u_pybullet = [w, v_com in the
+        base inertial frame, qd in PyBullet joint order]); M_harness = T^T M_pybullet T."""
+        st = self.state() if state is None else state
+        R = st.base_rotation
+        Rin_T = (R @ self._R_loc0).T
+        r = R @ self._loc_p[0]
+        n = self.tree.n_joints
+        T = np.zeros((6 + n, 6 + n))
+        T[0:3, 3:6] = Rin_T
+        T[3:6, 0:3] = Rin_T
+        T[3:6, 3:6] = -Rin_T @ skew(r)
+        T[6 + np.asarray(self._idx), 6 + np.arange(n)] = 1.0
+        return T
+
+    def mass_matrix(self, q_tree=None) -> np.ndarray:
+        """PyBullet's ``calculateMassMatrix`` at joint angles q (tree order), PyBullet ordering."""
+        self._require()
+        q = self._raw()[4] if q_tree is None else np.asarray(q_tree, dtype=float)
+        if q.shape != (self._n,):
+            raise EngineError(f"pybullet: mass matrix needs {self._n} joint positions, got {q.size}")
+        M = np.array(p.calculateMassMatrix(self._body, q[self._perm].tolist(), physicsClientId=self._cid))
+        if M.shape != (6 + self._n, 6 + self._n):
+            raise EngineError(f"pybullet: calculateMassMatrix returned shape {M.shape}")
+        return M
+
+    def generalized_forces(self, u_pb, a_pb) -> np.ndarray:
+        """``calculateInverseDynamics`` at the current pose, rows reordered to [moment, force, tau]
+        so that they match the [w, v, qd] columns of the mass matrix (PyBullet joint order)."""
+        pos, orn, _, _, q, _, _ = self._raw()
+        n = self._n
+        u_pb = np.asarray(u_pb, dtype=float)
+        a_pb = np.asarray(a_pb, dtype=float)
+        if u_pb.shape != (6 + n,) or a_pb.shape != (6 + n,):
+            raise EngineError("pybullet: inverse dynamics needs 6 + n velocities and accelerations")
+        x = np.concatenate([pos, orn, q[self._perm]])
+        out = np.array(p.calculateInverseDynamics(self._body, x.tolist(), u_pb.tolist(), a_pb.tolist(), physicsClientId=self._cid))
+        if out.shape != (6 + n,):
+            raise EngineError(f"pybullet: calculateInverseDynamics returned {out.size} values, expected {6 + n}")
+        return np.concatenate([out[3:6], out[0:3], out[6:]])
+
+    def _mixed(self, qdd_tree: np.ndarray):
+        """Base acceleration and joint torques (tree order) for joint accelerations qdd at the current
+        state, from PyBullet's own M and inverse dynamics: [M_bb M_bq; M_qb M_qq] [a_b; qdd] + h = [0; tau]."""
+        st = self.state()
+        T = self.velocity_map(st)
+        u_pb = T @ st.velocity_vector()
+        M = self.mass_matrix(st.q)
+        qdd_pb = np.asarray(qdd_tree, dtype=float)[self._perm]
+        h = self.generalized_forces(u_pb, np.zeros(6 + self._n))
+        a_b = -np.linalg.solve(M[:6, :6], M[:6, 6:] @ qdd_pb + h[:6])
+        tau_pb = M[6:, :6] @ a_b + M[6:, 6:] @ qdd_pb + h[6:]
+        return a_b, tau_pb[self._idx]
+
+    # -- stepping -------------------------------------------------------------------------------
+    def step(self, t0: float, t1: float, motion: JointMotion) -> None:
+        self._require()
+        h = float(t1) - float(t0)
+        if not h > 0:
+            raise EngineError(f"pybullet: step [{t0}, {t1}] is empty")
+        cid, body = self._cid, self._body
+        try:
+            if self._h != h:
+                self._set_step(h)
+            q_ref = motion.evaluate(float(t1), piece_time=motion.piece_time(t0, t1))[0]
+            js = p.getJointStates(body, list(range(self._n)), physicsClientId=cid)
+            q = np.array([s[0] for s in js])[self._idx]
+            target = (q_ref - q) / h  # joint velocity that lands on q_ref(t1)
+            if self.control == "velocity":
+                p.setJointMotorControlArray(
+                    body, self._idx, p.VELOCITY_CONTROL, targetVelocities=target.tolist(),
+                    forces=[self.motor_force] * self._n, physicsClientId=cid,
+                )
+            else:
+                qd = np.array([s[1] for s in js])[self._idx]
+                _, tau = self._mixed((target - qd) / h)
+                p.setJointMotorControlArray(body, self._idx, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=cid)
+                self._last_tau = tau
+            p.stepSimulation(physicsClientId=cid)
+            if self.control == "velocity":
+                js = p.getJointStates(body, self._idx, physicsClientId=cid)
+                self._last_tau = np.array([s[3] for s in js])
+        except EngineError:
+            raise
+        except Exception as exc:
+            raise EngineError(f"pybullet: step at t = {t0:.6g} s failed: {_one_line(exc)}") from None
+        pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+        if not np.all(np.isfinite(pos)):
+            raise EngineError(f"pybullet: non-finite state after the step to t = {t1:.6g} s")
+        self._t = float(t1)
+
+    def joint_torques(self, t: float, motion: JointMotion, side: str = "left") -> np.ndarray:
+        self._require()
+        if side == "left":
+            pt = motion.piece_time(t - self.dt, t)
+        elif side == "right":
+            pt = motion.piece_time(t, t + self.dt)
+        else:
+            raise EngineError(f"side must be 'left' or 'right', not {side!r}")
+        qdd = motion.evaluate(t, piece_time=pt)[2]
+        try:
+            return self._mixed(qdd)[1]
+        except EngineError:
+            raise
+        except Exception as exc:
+            raise EngineError(f"pybullet: inverse dynamics at t = {t:.6g} s failed: {_one_line(exc)}") from None
+
+    def applied_torques(self) -> np.ndarray:
+        """Joint torques (tree order) that acted during the last step (motor torques or commanded)."""
+        self._require()
+        return np.array(self._last_tau, dtype=float)
+
+    # -- housekeeping ---------------------------------------------------------------------------
+    def _require(self):
+        if self._cid is None:
+            raise EngineError("pybullet: no model loaded (call load first)")
+
+    def close(self) -> None:
+        if self._cid is not None:
+            try:
+                p.disconnect(physicsClientId=self._cid)
+            except Exception:
+                pass
+            self._cid = None
+            self._body = None
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    @classmethod
+    def versions(cls) -> dict:
+        return {"pybullet": str(p.getAPIVersion())}

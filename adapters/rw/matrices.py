@@ -1,0 +1,153 @@
+"""Topology matrices and body-joint / path vectors of the R-W formulation (paper, Section 3.3).
+
+Paper numbering mapped to 0-based arrays: body ``i`` is the paper's B(i+1), hinge ``j`` is H(j+1).
+Hinge 0 is the virtual 6-DoF hinge of the base (paper's H1), placed at the base frame origin (the
+base CoM in the harness convention); hinge ``j >= 1`` is ``tree.joints[j - 1]`` and its outboard body
+is body ``j`` (regular labelling: every body's inboard hinge has the body's own number).
+
+* ``S`` (incidence): ``S[i, j] = +1`` if body i is hinge j's inboard body, ``-1`` if its outboard body.
+* ``T`` (path): ``T[j, i] = -1`` if hinge j lies on the path from body i to inertial space.  ``S T = I``.
+* ``c[i, j]``: body-joint vector from body i's CoM to hinge j (zero when hinge j is not on body i),
+  ``C[i, j] = S[i, j] c[i, j]`` (eq. 11).
+* ``d = -C T``: ``d[k, i]`` is the path vector in body k from its inboard hinge H_k to the next hinge
+  on the path towards body i (``k != i``) or to its CoM (``k == i``); zero when body k is not on body
+  i's path.  Then ``r_i = r_0 - sum_k T[k, i] d[k, i]`` (eq. 12-14), ``r_0`` being hinge H1's position.
+
+All vectors are stored in the body-fixed coordinates of the body they are fixed to (constant), and
+rotated to world coordinates with the bodies' direction cosine matrices when needed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from harness.conventions import skew
+from harness.topology import incidence_matrix, path_matrix
+from harness.tree import MultibodyTree
+
+
+@dataclass(frozen=True)
+class RWModel:
+    """Constant data of one tree in the R-W formulation (built once per topology)."""
+
+    tree: MultibodyTree
+    L: np.ndarray  # (N,) paper's inboard list, 1-based, 0 = inertial space
+    parent: np.ndarray  # (N,) 0-based inboard body, -1 for the base
+    S: np.ndarray  # (N, N) int incidence matrix
+    T: np.ndarray  # (N, N) int path matrix
+    path: np.ndarray  # (N, N) float, = -T: path[k, i] = 1 if hinge k is on body i's path
+    c: np.ndarray  # (N, N, 3) body-joint vectors c[i, j] in body i's frame
+    C: np.ndarray  # (N, N, 3) weighted body-joint vectors S[i, j] c[i, j]
+    d: np.ndarray  # (N, N, 3) path vectors d[k, i] in body k's frame
+    d_flat: np.ndarray  # (3N, N): d_flat[3k + b, i] = d[k, i, b] (for one BLAS call per rotation)
+    axes: np.ndarray  # (N, 3) hinge axis in its inboard body's frame (row 0 unused: zeros)
+    axes_skew: np.ndarray  # (N, 3, 3) skew(axes) (for the joint direction cosine matrices)
+    axes_outer: np.ndarray  # (N, 3, 3) axes axes^T
+    parents: tuple  # python ints of ``parent`` (the orientation recursion loops over them)
+    rodrigues_basis: np.ndarray  # (n, 2, 9): [K_j; K_j^2] flattened (A_j = I + sin q K + (1 - cos q) K^2)
+    c_own: np.ndarray  # (N, 3): c[i, i], from each CoM to its inboard hinge, body frame
+    parent_idx: np.ndarray  # (N,) parent with the base mapped to itself (for gathers; row 0 is masked)
+    total_mass: float
+    mass: np.ndarray  # (N,)
+    inertia: np.ndarray  # (N, 3, 3) about the CoM, body frame
+    com: np.ndarray  # (N, 3) CoM in the body frame
+
+    @property
+    def n_bodies(self) -> int:
+        return len(self.L)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.L) - 1
+
+    @property
+    def nv(self) -> int:
+        return 6 + self.n_joints
+
+    def pad(self, x: np.ndarray) -> np.ndarray:
+        """Per-joint values -> per-hinge values (hinge 0, the virtual H1, gets 0)."""
+        out = np.zeros(self.n_bodies)
+        out[1:] = x
+        return out
+
+
+def body_joint_vectors(tree: MultibodyTree) -> np.ndarray:
+    """c[i, j]: from body i's CoM to hinge j, in body i's frame (zero if hinge j is not on body i)."""
+    N = tree.n_bodies
+    c = np.zeros((N, N, 3))
+    # each body's inboard hinge sits at its frame origin (H1: the base frame origin)
+    for i, body in enumerate(tree.bodies):
+        c[i, i] = -np.asarray(body.com, dtype=float)
+    # an outboard hinge j of body i = L(j) sits at joint.origin in body i's frame
+    for j, joint in enumerate(tree.joints, start=1):
+        P = joint.parent
+        c[P, j] = np.asarray(joint.origin, dtype=float) - np.asarray(tree.bodies[P].com, dtype=float)
+    return c
+
+
+def weighted_body_joint_vectors(S: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Eq. (11): C_ij = S_ij c_ij."""
+    return S[:, :, None] * c
+
+
+def path_vectors(C: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """d = -C T (vector matrix times integer matrix): d[k, i] = -sum_j C[k, j] T[j, i]."""
+    return -np.einsum("kja,ji->kia", C, T)
+
+
+def build_model(tree: MultibodyTree) -> RWModel:
+    L = np.asarray(tree.parents, dtype=int)
+    N = len(L)
+    S = incidence_matrix(L)
+    T = path_matrix(L)
+    c = body_joint_vectors(tree)
+    C = weighted_body_joint_vectors(S, c)
+    d = path_vectors(C, T)
+    axes = np.zeros((N, 3))
+    for j, joint in enumerate(tree.joints, start=1):
+        axes[j] = joint.axis
+    return RWModel(
+        tree=tree,
+        L=L,
+        parent=L - 1,
+        S=S,
+        T=T,
+        path=(-T).astype(float),
+        c=c,
+        C=C,
+        d=d,
+        d_flat=np.ascontiguousarray(d.transpose(0, 2, 1).reshape(3 * N, N)),
+        axes=axes,
+        axes_skew=skew(axes),
+        axes_outer=axes[:, :, None] * axes[:, None, :],
+        parents=tuple(int(p) for p in L - 1),
+        rodrigues_basis=np.stack([skew(axes[1:]), skew(axes[1:]) @ skew(axes[1:])], axis=1).reshape(N - 1, 2, 9),
+        c_own=c[np.arange(N), np.arange(N)].copy(),
+        parent_idx=np.maximum(L - 1, 0),
+        total_mass=float(sum(b.mass for b in tree.bodies)),
+        mass=np.array([b.mass for b in tree.bodies], dtype=float),
+        inertia=np.array([b.inertia for b in tree.bodies], dtype=float),
+        com=np.array([b.com for b in tree.bodies], dtype=float),
+    )
+
+
+def rotate_blocks(model: RWModel, X: np.ndarray) -> np.ndarray:
+    """sum_k X[k] d[k, i] for per-body 3x3 matrices X (N,3,3) -> (N, 3), as one matrix product.
+
+    With X = A (the direction cosine matrices) this is sum_k path[k, i] d_world[k, i] (the mask is in
+    d itself: d[k, i] = 0 off body i's path); with X = W A it applies a per-body linear map to the world
+    path vectors.
+    """
+    N = model.n_bodies
+    return (X.transpose(1, 0, 2).reshape(3, 3 * N) @ model.d_flat).T
+
+
+def world_path_vectors(model: RWModel, R: np.ndarray) -> np.ndarray:
+    """d[k, i] in world coordinates (N, N, 3): A^k d'_ki (eq. 13)."""
+    return np.einsum("kab,kib->kia", R, model.d)
+
+
+def com_positions(model: RWModel, r0: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Eq. (14): r_i = r_0 - sum_k T[k, i] d[k, i] (world), r_0 = position of hinge H1."""
+    return np.asarray(r0, dtype=float)[None, :] + rotate_blocks(model, R)

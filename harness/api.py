@@ -1,0 +1,78 @@
+"""Public Python API: run a scenario on engines and get a :class:`RunResult`."""
+from __future__ import annotations
+
+import datetime as _dt
+import tempfile
+from pathlib import Path
+
+import pandas as pd
+
+from adapters.base import resolve_engines
+from harness.provenance import git_revision, machine, package_versions
+from harness.results import RunResult, write_result
+from harness.runner import run_engine
+from harness.scenario import load_scenario
+from harness.summary import summarize
+
+
+def timeseries_frame(runs) -> pd.DataFrame:
+    rows = [r for run in runs for r in run.rows]
+    if not rows:
+        return pd.DataFrame(columns=["engine", "stage", "t", "side"])
+    df = pd.DataFrame(rows)
+    first = ["engine", "stage", "t", "side"]
+    q = sorted([c for c in df.columns if c.startswith("q_m")], key=lambda c: int(c[3:].split("_")[0]))
+    tau = sorted([c for c in df.columns if c.startswith("tau_m")], key=lambda c: int(c[5:]))
+    rest = [c for c in df.columns if c not in first + q + tau]
+    return df[first + rest + q + tau]
+
+
+def run_scenario(path, engines=None, dt=None, out_dir=None, output_rate_hz=None, progress=None,
+                 write=True, report=True, engine_options=None) -> RunResult:
+    scenario = load_scenario(path)
+    names, notes = resolve_engines(engines)
+    dt = float(dt or scenario.dt)
+    runs = []
+    for name in names:
+        runs.append(run_engine(scenario, name, dt=dt, output_rate_hz=output_rate_hz, progress=progress,
+                               engine_options=(engine_options or {}).get(name)))
+    ts = timeseries_frame(runs)
+    summary = summarize(ts, runs)
+    info = {
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "scenario": {"path": str(scenario.path), "name": scenario.name, "hash": scenario.raw_hash,
+                     "assumptions": scenario.assumptions,
+                     "module_mass_kg": {m: s.mass for m, s in scenario.modules.items()},
+                     "module_edge_m": scenario.edge,
+                     "platform_mass_kg": scenario.platform.mass,
+                     "platform_size_m": list(scenario.platform.size),
+                     "platform_inertia_kg_m2": scenario.platform.props.inertia.tolist(),
+                     "stages": [s.name for s in scenario.stages],
+                     "stage_starts_s": [scenario.stage_start(k) for k in range(len(scenario.stages))],
+                     "duration_s": scenario.duration},
+        "settings": {"engines": names, "dt": dt, "output_rate_hz": output_rate_hz or scenario.output_rate_hz},
+        "notes": notes,
+        "git_revision": git_revision(),
+        "packages": package_versions(),
+        "machine": machine(),
+        "engines": {
+            r.engine: {"status": r.status, "message": r.message, "versions": r.versions, "wall_time_s": r.wall_time_s,
+                       "steps": r.steps, "nominal_order": r.nominal_order, "torque_semantics": r.torque_semantics,
+                       "events": r.events}
+            for r in runs
+        },
+    }
+    if out_dir is None and write:
+        out_dir = Path(tempfile.mkdtemp(prefix="msr-run-"))
+    result = RunResult(summary, ts, Path(out_dir) if out_dir else None, info)
+    if write:
+        extra = {}
+        if report:
+            try:
+                from reports.html import render_report
+
+                extra["index.html"] = render_report(result).encode()
+            except ImportError:
+                pass
+        write_result(result, extra)
+    return result

@@ -1,0 +1,86 @@
+"""Recursive Newton-Euler inverse dynamics of a free-floating tree (world frame, plain loops).
+
+This is the harness's own implementation, independent of the R-W solver (which is under test) and of
+every engine.  ``mixed_dynamics`` solves the base acceleration that makes the base's residual wrench
+vanish (the base is free and unactuated) for prescribed joint accelerations, then returns the joint
+torques that produce the motion.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from harness.conventions import skew
+from harness.kinematics import body_poses
+from harness.tree import MultibodyTree, TreeState
+
+
+def _newton_euler(tree, R, p, w0, v0, alpha0, a0, qd, qdd, g):
+    """Residual base wrench (about the base origin) and joint torques for given base accelerations.
+
+    v0, a0: velocity and acceleration of the base frame origin; w0, alpha0 its angular ones.
+    """
+    N = tree.n_bodies
+    w = np.empty((N, 3))
+    alpha = np.empty((N, 3))
+    vo = np.empty((N, 3))
+    ao = np.empty((N, 3))
+    w[0], alpha[0], vo[0], ao[0] = w0, alpha0, v0, a0
+    axes = np.empty((tree.n_joints, 3))
+    for j, jt in enumerate(tree.joints):
+        P, C = jt.parent, jt.child
+        u = R[P] @ jt.axis
+        axes[j] = u
+        r = p[C] - p[P]
+        w[C] = w[P] + u * qd[j]
+        alpha[C] = alpha[P] + u * qdd[j] + np.cross(w[P], u) * qd[j]
+        vo[C] = vo[P] + np.cross(w[P], r)
+        ao[C] = ao[P] + np.cross(alpha[P], r) + np.cross(w[P], np.cross(w[P], r))
+    F = np.empty((N, 3))
+    Nm = np.empty((N, 3))  # moment about the body frame origin
+    for i, b in enumerate(tree.bodies):
+        rc = R[i] @ b.com
+        ac = ao[i] + np.cross(alpha[i], rc) + np.cross(w[i], np.cross(w[i], rc))
+        I = R[i] @ b.inertia @ R[i].T
+        f = b.mass * (ac - g)
+        n = I @ alpha[i] + np.cross(w[i], I @ w[i])
+        F[i] = f
+        Nm[i] = n + np.cross(rc, f)
+    tau = np.empty(tree.n_joints)
+    for j in range(tree.n_joints - 1, -1, -1):
+        jt = tree.joints[j]
+        C, P = jt.child, jt.parent
+        tau[j] = axes[j] @ Nm[C]
+        F[P] += F[C]
+        Nm[P] += Nm[C] + np.cross(p[C] - p[P], F[C])
+    return F[0], Nm[0], tau
+
+
+def base_locked_inertia(tree: MultibodyTree, R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """6x6 inertia of the whole (locked) system for base accelerations [a_origin; alpha] about p[0]."""
+    M = np.zeros((6, 6))
+    for i, b in enumerate(tree.bodies):
+        c = p[i] + R[i] @ b.com - p[0]
+        I = R[i] @ b.inertia @ R[i].T
+        S = skew(c)
+        M[:3, :3] += b.mass * np.eye(3)
+        M[:3, 3:] += -b.mass * S
+        M[3:, :3] += b.mass * S
+        M[3:, 3:] += I - b.mass * S @ S
+    return M
+
+
+def mixed_dynamics(tree: MultibodyTree, state: TreeState, qdd: np.ndarray):
+    """Base accelerations (origin linear, angular; world) and joint torques for prescribed qdd."""
+    R, p = body_poses(tree, state.base_rotation, state.base_position, state.q)
+    g = np.asarray(tree.gravity, dtype=float)
+    w0, v0 = state.base_angular_velocity, state.base_linear_velocity
+    F, Nm, _ = _newton_euler(tree, R, p, w0, v0, np.zeros(3), np.zeros(3), state.qd, qdd, g)
+    M = base_locked_inertia(tree, R, p)
+    acc = -np.linalg.solve(M, np.concatenate([F, Nm]))
+    a0, alpha0 = acc[:3], acc[3:]
+    F1, N1, tau = _newton_euler(tree, R, p, w0, v0, alpha0, a0, state.qd, qdd, g)
+    return a0, alpha0, tau, float(np.linalg.norm(np.concatenate([F1, N1])))
+
+
+def joint_torques(tree: MultibodyTree, state: TreeState, qdd: np.ndarray) -> np.ndarray:
+    return mixed_dynamics(tree, state, qdd)[2]

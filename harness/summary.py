@@ -1,0 +1,107 @@
+"""Per-engine, per-stage summary of a run (the rows of summary.csv), computed from the time series."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from harness.metrics import orientation_difference_deg
+
+SUMMARY_COLUMNS = [
+    "engine", "stage", "status", "message", "dt", "steps", "wall_time_s",
+    "max_base_attitude_deg", "final_base_attitude_deg", "final_base_rate_deg_s", "max_base_rate_deg_s",
+    "max_com_drift_m", "max_linear_momentum_drift", "max_angular_momentum_drift",
+    "max_linear_momentum_drift_rel", "max_angular_momentum_drift_rel", "peak_abs_torque_Nm",
+    "attitude_error_deg", "final_attitude_error_deg", "torque_error_Nm", "torque_error_rel",
+]
+
+
+def tau_columns(df: pd.DataFrame) -> list[str]:
+    return sorted([c for c in df.columns if c.startswith("tau_m")], key=lambda c: int(c[5:]))
+
+
+def _errors_vs_reference(ts: pd.DataFrame, ref: pd.DataFrame | None):
+    if ref is None or ref.empty or ts.empty:
+        return np.nan, np.nan, np.nan, np.nan
+    key = ["stage", "t", "side"]
+    a = ts.assign(t=ts["t"].round(9))
+    b = ref.assign(t=ref["t"].round(9))
+    merged = a.merge(b, on=key, suffixes=("", "_ref"))
+    if merged.empty:
+        return np.nan, np.nan, np.nan, np.nan
+    qa = merged[["base_qw", "base_qx", "base_qy", "base_qz"]].to_numpy()
+    qb = merged[["base_qw_ref", "base_qx_ref", "base_qy_ref", "base_qz_ref"]].to_numpy()
+    att = orientation_difference_deg(qa, qb)
+    last = merged["t"].idxmax()
+    taus = tau_columns(ts)
+    d = np.abs(merged[taus].to_numpy() - merged[[c + "_ref" for c in taus]].to_numpy())
+    ref_peak = np.nanmax(np.abs(merged[[c + "_ref" for c in taus]].to_numpy())) if taus else np.nan
+    tau_err = float(np.nanmax(d)) if d.size and np.any(np.isfinite(d)) else np.nan
+    return float(att.max()), float(att[merged.index.get_loc(last)]), tau_err, (tau_err / ref_peak if ref_peak else np.nan)
+
+
+def _stats(ts: pd.DataFrame) -> dict:
+    taus = tau_columns(ts)
+    out = {
+        "max_base_attitude_deg": ts["base_attitude_deg"].max(),
+        "final_base_attitude_deg": ts["base_attitude_deg"].iloc[-1],
+        "final_base_rate_deg_s": ts["base_rate_deg_s"].iloc[-1],
+        "max_base_rate_deg_s": ts["base_rate_deg_s"].max(),
+        "max_com_drift_m": ts["com_drift_m"].max(),
+        "max_linear_momentum_drift": ts["linear_momentum_drift"].max(),
+        "max_angular_momentum_drift": ts["angular_momentum_drift"].max(),
+        "max_linear_momentum_drift_rel": ts["linear_momentum_drift_rel"].max(),
+        "max_angular_momentum_drift_rel": ts["angular_momentum_drift_rel"].max(),
+        "peak_abs_torque_Nm": np.nanmax(np.abs(ts[taus].to_numpy())) if taus else np.nan,
+    }
+    for c in taus:
+        v = ts[c].abs()
+        out[f"peak_abs_{c}_Nm"] = v.max() if v.notna().any() else np.nan
+    return out
+
+
+def summarize(timeseries: pd.DataFrame, runs: list) -> pd.DataFrame:
+    """One row per engine and stage plus one per engine for the whole mission (stage 'all')."""
+    ref = timeseries[timeseries["engine"] == "reference"] if not timeseries.empty else None
+    rows = []
+    for run in runs:
+        ts_e = timeseries[timeseries["engine"] == run.engine] if not timeseries.empty else timeseries
+        n_stages = max(len(run.stage_steps), int(ts_e["stage"].max()) if len(ts_e) else 0)
+        stages = sorted(ts_e["stage"].unique()) if len(ts_e) else []
+        for s in stages:
+            part = ts_e[ts_e["stage"] == s]
+            ref_s = ref[ref["stage"] == s] if ref is not None and len(ref) else None
+            ok = s - 1 < len(run.stage_steps)
+            row = {
+                "engine": run.engine,
+                "stage": str(s),
+                "status": "ok" if ok else run.status,
+                "message": "" if ok else run.message,
+                "dt": run.dt,
+                "steps": run.stage_steps[s - 1] if ok else np.nan,
+                "wall_time_s": run.stage_wall_s[s - 1] if ok else np.nan,
+            }
+            row.update(_stats(part))
+            e = _errors_vs_reference(part, ref_s)
+            row.update(attitude_error_deg=e[0], final_attitude_error_deg=e[1], torque_error_Nm=e[2], torque_error_rel=e[3])
+            rows.append(row)
+        row = {
+            "engine": run.engine,
+            "stage": "all",
+            "status": run.status,
+            "message": run.message,
+            "dt": run.dt,
+            "steps": run.steps,
+            "wall_time_s": run.wall_time_s,
+        }
+        if len(ts_e):
+            row.update(_stats(ts_e))
+            e = _errors_vs_reference(ts_e, ref)
+            row.update(attitude_error_deg=e[0], final_attitude_error_deg=e[1], torque_error_Nm=e[2], torque_error_rel=e[3])
+        rows.append(row)
+        del n_stages
+    df = pd.DataFrame(rows)
+    cols = SUMMARY_COLUMNS + sorted([c for c in df.columns if c not in SUMMARY_COLUMNS], key=lambda c: (len(c), c))
+    for c in cols:
+        if c not in df.columns:
+            df[c] = np.nan
+    return df[cols]
