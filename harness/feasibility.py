@@ -65,10 +65,8 @@ def _check_cells(scenario, cells: dict, where: str, field: str):
             _fail(scenario, field, f"module {m} in cell {tuple(int(v) for v in c)} overlaps the platform {where}")
 
 
-def _float_centres(scenario, assembly, steps_start, fractions_deg: dict) -> np.ndarray:
-    """Module centres (cells) with joints at steps_start*120 + fraction; floating-point propagation."""
-    ports = scenario.platform.ports
-    poses = lattice_poses(assembly, steps_start, ports)
+def _float_centres(scenario, assembly, poses, fractions_deg: dict) -> np.ndarray:
+    """Module centres (cells) with joints at the lattice ``poses`` turned further by ``fractions_deg``."""
     R = {p: pose.R.astype(float) for p, pose in poses.items() if p != PLATFORM}
     c = {p: pose.cell.astype(float) for p, pose in poses.items() if p != PLATFORM}
     st = structure(assembly)
@@ -159,8 +157,9 @@ def check_feasibility(scenario, sweep_samples: int = 24) -> list[StagePlan]:
         dmin = np.inf
         if stage.motion_deg:
             ids = scenario.module_ids
+            start_poses = lattice_poses(assembly, start, ports)
             for s in np.linspace(0.0, 1.0, sweep_samples + 1)[1:-1]:
-                centres = _float_centres(scenario, assembly, start, {m: s * d for m, d in stage.motion_deg.items()})
+                centres = _float_centres(scenario, assembly, start_poses, {m: s * d for m, d in stage.motion_deg.items()})
                 _check_deck(scenario, centres, k)
                 diff = centres[:, None, :] - centres[None, :, :]
                 dist = np.linalg.norm(diff, axis=-1) + np.eye(len(ids)) * 1e9

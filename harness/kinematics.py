@@ -11,6 +11,30 @@ from harness.conventions import axis_angle_matrix, quat_to_matrix, skew
 from harness.tree import BodyStates, MultibodyTree, TreeState
 
 
+def _cached(tree: MultibodyTree, key: str, build):
+    """Per-tree cache of derived constant data (the tree is immutable)."""
+    cache = tree.__dict__.setdefault("_derived", {})
+    if key not in cache:
+        cache[key] = build()
+    return cache[key]
+
+
+def _joint_constants(tree: MultibodyTree):
+    def build():
+        axes = np.array([j.axis for j in tree.joints]).reshape(-1, 3)
+        K = skew(axes)
+        return K, K @ K, np.array([j.origin for j in tree.joints]).reshape(-1, 3), [j.parent for j in tree.joints]
+
+    return _cached(tree, "joint_constants", build)
+
+
+def joint_rotations(tree: MultibodyTree, q: np.ndarray) -> np.ndarray:
+    """Rotation of every child relative to its parent (n,3,3), Rodrigues vectorised."""
+    K, K2, _, _ = _joint_constants(tree)
+    q = np.asarray(q, dtype=float)
+    return np.eye(3) + np.sin(q)[:, None, None] * K + (1.0 - np.cos(q))[:, None, None] * K2
+
+
 def body_poses(tree: MultibodyTree, base_R: np.ndarray, base_p: np.ndarray, q: np.ndarray):
     """World orientation (N,3,3) and frame origin (N,3) of every body."""
     N = tree.n_bodies
@@ -18,22 +42,33 @@ def body_poses(tree: MultibodyTree, base_R: np.ndarray, base_p: np.ndarray, q: n
     p = np.empty((N, 3))
     R[0] = base_R
     p[0] = base_p
-    for j, joint in enumerate(tree.joints):
-        P = joint.parent
-        R[j + 1] = R[P] @ axis_angle_matrix(joint.axis, q[j])
-        p[j + 1] = p[P] + R[P] @ joint.origin
+    _, _, origins, parents = _joint_constants(tree)
+    Rj = joint_rotations(tree, q)
+    for j, P in enumerate(parents):
+        R[j + 1] = R[P] @ Rj[j]
+        p[j + 1] = p[P] + R[P] @ origins[j]
     return R, p
+
+
+def _body_coms(tree):
+    return _cached(tree, "coms", lambda: np.array([b.com for b in tree.bodies]))
 
 
 def world_axes(tree: MultibodyTree, R: np.ndarray, p: np.ndarray):
     """World joint axes (n,3) and anchors (n,3) for given body poses."""
-    axes = np.array([R[j.parent] @ j.axis for j in tree.joints]).reshape(-1, 3)
-    anchors = np.array([p[j.child] for j in tree.joints]).reshape(-1, 3)
+    K = _cached(tree, "axes", lambda: (np.array([j.axis for j in tree.joints]).reshape(-1, 3),
+                                        np.array([j.parent for j in tree.joints], dtype=int)))
+    axes = np.einsum("jab,jb->ja", R[K[1]], K[0])
+    anchors = p[1:].copy()
     return axes, anchors
 
 
 def support(tree: MultibodyTree) -> np.ndarray:
     """Boolean (n_joints, n_bodies): joint j lies on the path from body i to the base."""
+    return _cached(tree, "support", lambda: _support(tree))
+
+
+def _support(tree: MultibodyTree) -> np.ndarray:
     n, N = tree.n_joints, tree.n_bodies
     mask = np.zeros((n, N), dtype=bool)
     for i in range(1, N):
@@ -67,7 +102,7 @@ def com_jacobians(tree: MultibodyTree, R: np.ndarray, p: np.ndarray):
     Returns Jv (N,3,nv), Jw (N,3,nv) and the world CoM positions (N,3).
     """
     N, nv = tree.n_bodies, tree.nv
-    com = np.array([p[i] + R[i] @ b.com for i, b in enumerate(tree.bodies)])
+    com = p + np.einsum("iab,ib->ia", R, _body_coms(tree))
     axes, anchors = world_axes(tree, R, p)
     mask = support(tree)
     Jv = np.zeros((N, 3, nv))
@@ -75,15 +110,16 @@ def com_jacobians(tree: MultibodyTree, R: np.ndarray, p: np.ndarray):
     Jv[:, :, 0:3] = np.eye(3)
     Jv[:, :, 3:6] = -skew(com - p[0])
     Jw[:, :, 3:6] = np.eye(3)
-    for j in range(tree.n_joints):
-        for i in np.nonzero(mask[j])[0]:
-            Jw[i, :, 6 + j] = axes[j]
-            Jv[i, :, 6 + j] = np.cross(axes[j], com[i] - anchors[j])
+    mT = mask.T[:, None, :]  # (N,1,n)
+    Jw[:, :, 6:] = axes.T[None, :, :] * mT
+    lever = com[:, None, :] - anchors[None, :, :]  # (N,n,3)
+    Jv[:, :, 6:] = np.transpose(np.cross(axes[None, :, :], lever), (0, 2, 1)) * mT
     return Jv, Jw, com
 
 
 def world_inertias(tree: MultibodyTree, R: np.ndarray) -> np.ndarray:
-    return np.array([R[i] @ b.inertia @ R[i].T for i, b in enumerate(tree.bodies)])
+    I = _cached(tree, "inertias", lambda: np.array([b.inertia for b in tree.bodies]))
+    return np.einsum("iab,ibc,idc->iad", R, I, R)
 
 
 def mass_matrix(tree: MultibodyTree, state: TreeState) -> np.ndarray:
@@ -99,7 +135,7 @@ def momentum_matrix(tree: MultibodyTree, R: np.ndarray, p: np.ndarray):
     """Map from [v_base, w_base, qd] to [linear momentum; angular momentum about the world origin]."""
     Jv, Jw, com = com_jacobians(tree, R, p)
     I = world_inertias(tree, R)
-    m = np.array([b.mass for b in tree.bodies])
+    m = _cached(tree, "masses", lambda: np.array([b.mass for b in tree.bodies]))
     A_lin = np.einsum("i,iak->ak", m, Jv)
     A_ang = np.einsum("iab,ibk->ak", skew(com), m[:, None, None] * Jv) + np.einsum("iab,ibk->ak", I, Jw)
     return np.vstack([A_lin, A_ang])

@@ -21,6 +21,7 @@ from harness.lattice import (
     docked_orientation,
     face_normal,
     joint_rotation,
+    rotations,
 )
 from harness.module import MassProperties, combine
 from harness.tree import Body, Joint, MultibodyTree, Part, TreeState
@@ -251,41 +252,54 @@ def lattice_poses(assembly: Assembly, steps: dict[int, int], platform_ports: dic
     Raises TopologyError when two dockings disagree (a loop of docks that does not close).
     """
     poses: dict[str, LatticePose] = {PLATFORM: LatticePose(np.eye(3, dtype=int), None)}
-    pending = True
-    while pending:
-        pending = False
-        for d in assembly.docks:
-            for host, guest in ((d.a, d.b), (d.b, d.a)):
-                if host.part in poses:
-                    hp = poses[host.part]
-                    if host.is_platform:
-                        face, cell = platform_ports[host.face]
-                        R = docked_orientation(hp.R, face, guest.face, d.twist if host == d.a else 0)
-                        cell = np.asarray(cell, dtype=int)
-                    else:
-                        if guest.is_platform:
-                            continue
-                        R = docked_orientation(hp.R, host.face, guest.face, d.twist if host == d.a else 0)
-                        cell = hp.cell + hp.R @ face_normal(host.face)
-                    if guest.is_platform:
-                        continue
-                    new = LatticePose(R, cell)
-                    if guest.part in poses:
-                        old = poses[guest.part]
-                        if old.key() != new.key() and host == d.a:
-                            raise TopologyError(f"docking {d} does not fit: the faces are not adjacent on the lattice")
-                    else:
-                        poses[guest.part] = new
-                        pending = True
-        for m in assembly.modules:
-            a, p = half_name(m, "active"), half_name(m, "passive")
-            J = joint_rotation(steps.get(m, 0))
-            if a in poses and p not in poses:
-                poses[p] = LatticePose(poses[a].R @ J, poses[a].cell)
-                pending = True
-            elif p in poses and a not in poses:
-                poses[a] = LatticePose(poses[p].R @ J.T, poses[p].cell)
-                pending = True
+    edges: dict[str, list] = {p: [] for p in assembly.parts()}
+    for d in assembly.docks:
+        edges[d.a.part].append(("dock", d, d.a, d.b))
+        edges[d.b.part].append(("dock", d, d.b, d.a))
+    for m in assembly.modules:
+        a, p = half_name(m, "active"), half_name(m, "passive")
+        edges[a].append(("joint", m, a, p))
+        edges[p].append(("joint", m, p, a))
+
+    def place(kind, item, host, guest) -> LatticePose | None:
+        if kind == "joint":
+            J = joint_rotation(steps.get(item, 0))
+            hp = poses[host]
+            return LatticePose(hp.R @ (J if host.endswith("active") else J.T), hp.cell)
+        d = item
+        hp = poses[host.part]
+        if guest.is_platform:
+            return None
+        twist = d.twist if host == d.a else None
+        if host.is_platform:
+            face, cell = platform_ports[host.face]
+            R = docked_orientation(hp.R, face, guest.face, twist or 0)
+            return LatticePose(R, np.asarray(cell, dtype=int))
+        if twist is None:
+            # reverse direction: the guest's pose is the one whose docking onto it reproduces the host
+            for R in rotations():
+                if np.array_equal(docked_orientation(R, guest.face, host.face, d.twist), hp.R):
+                    return LatticePose(R, hp.cell + hp.R @ face_normal(host.face))
+            raise TopologyError(f"docking {d} cannot be reversed")
+        R = docked_orientation(hp.R, host.face, guest.face, twist)
+        return LatticePose(R, hp.cell + hp.R @ face_normal(host.face))
+
+    queue = [PLATFORM]
+    while queue:
+        cur = queue.pop(0)
+        for kind, item, host, guest in edges[cur]:
+            gname = guest if kind == "joint" else guest.part
+            if gname == PLATFORM:
+                continue
+            new = place(kind, item, host, guest)
+            if new is None:
+                continue
+            if gname in poses:
+                if kind == "dock" and poses[gname].key() != new.key():
+                    raise TopologyError(f"docking {item} does not fit: the faces are not adjacent on the lattice")
+                continue
+            poses[gname] = new
+            queue.append(gname)
     missing = [p for p in assembly.parts() if p not in poses]
     if missing:
         raise TopologyError(f"{missing[0]} is not connected to the platform")

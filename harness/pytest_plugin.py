@@ -1,0 +1,36 @@
+"""pytest plugin (registered through the ``pytest11`` entry point): the ``msr_run`` fixture.
+
+``msr_run(scenario_path, engines=None, dt=None)`` runs a scenario once per distinct arguments in the
+session (cached) and returns a :class:`harness.results.RunResult` (``summary`` and ``timeseries`` as
+pandas DataFrames, ``out_dir``).  Options ``--msr-engines`` and ``--msr-dt`` choose the default
+engines and time step.
+"""
+from __future__ import annotations
+
+import pytest
+
+
+def pytest_addoption(parser):
+    group = parser.getgroup("msr-harness")
+    group.addoption("--msr-engines", default=None, help="engines for msr_run (comma list, 'core' or 'all')")
+    group.addoption("--msr-dt", type=float, default=None, help="time step for msr_run (s)")
+
+
+@pytest.fixture(scope="session")
+def msr_run(request, tmp_path_factory):
+    from harness.api import run_scenario
+
+    cache = {}
+    default_engines = request.config.getoption("--msr-engines")
+    default_dt = request.config.getoption("--msr-dt")
+
+    def run(scenario_path, engines=None, dt=None):
+        engines = engines if engines is not None else default_engines
+        dt = dt if dt is not None else default_dt
+        key = (str(scenario_path), engines if isinstance(engines, (str, type(None))) else tuple(engines), dt)
+        if key not in cache:
+            out = tmp_path_factory.mktemp("msr_run")
+            cache[key] = run_scenario(scenario_path, engines=engines, dt=dt, out_dir=out)
+        return cache[key]
+
+    return run
