@@ -154,6 +154,9 @@ class DartEngine(Engine):
         self.set_state(state)
 
     def set_state(self, state: TreeState) -> None:
+        if not all(np.all(np.isfinite(a)) for a in (state.base_position, state.base_quat, state.base_linear_velocity,
+                                                     state.base_angular_velocity, state.q, state.qd)):
+            raise EngineError("dart: non-finite state given to load/set_state")
         R = state.base_rotation
         pos = np.concatenate([self.free.convertToPositions(_iso(R, state.base_position)), np.asarray(state.q, float)])
         vel = np.concatenate([state.base_angular_velocity, state.base_linear_velocity, np.asarray(state.qd, float)])
@@ -216,8 +219,10 @@ class DartEngine(Engine):
         except Exception as exc:
             raise EngineError(f"dart: step at t={t0:g} failed: {exc}".splitlines()[0]) from None
         forces = np.asarray(self.skel.getForces())
-        pos, vel = np.asarray(self.skel.getPositions()), np.asarray(self.skel.getVelocities())
-        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel)) and np.all(np.isfinite(forces))):
+        # DART 6.20 replaces non-finite accelerations and transmitted forces by zero (with a console
+        # warning) instead of failing, so a blow-up shows only in the state: check it (the sum of finite
+        # numbers of this size is finite)
+        if not np.isfinite(self.skel.getPositions().sum() + self.skel.getVelocities().sum() + forces.sum()):
             raise EngineError(f"dart: non-finite state after the step at t={t0:g}")
         self.last_step_torques = forces[6:].copy()
 

@@ -396,7 +396,7 @@ def test_base_attitude_converges_first_order(stage1, reference, dart_runs):
           f"order {order:.3f}, base rotation {total:.4f} rad")
     assert 0.7 < order < 1.5
     # first-order bound: the error of a first-order step is h times the variation it misses; the base's
-    # angular velocity varies by sum|dw| over the motion (from the reference); measured ~0.75 of it
+    # angular velocity varies by sum|dw| over the motion (from the reference); measured: 0.39 of it
     w_var = 0.0
     w_prev = np.zeros(3)
     for k in range(1, len(ref)):
@@ -426,6 +426,8 @@ def test_momentum_drift_is_first_order(stage1, reference, dart_runs):
         s = states[len(states)]
         R, P = K.body_poses(tree, s.base_rotation, s.base_position, s.q)
         drift[h] = np.linalg.norm(momentum_map(tree, R, P) @ s.velocity_vector() - H0)
+    print(f"\nmomentum drift at t=1 s: h=1ms {drift[1e-3]:.3e}, 0.5ms {drift[5e-4]:.3e}; "
+          f"final base rate {np.linalg.norm(dart_runs[1e-3][1000].base_angular_velocity):.3e} rad/s at 1 ms")
     assert 1.7 < drift[1e-3] / drift[5e-4] < 2.3
 
 
