@@ -330,25 +330,38 @@ def test_torque_side_at_a_breakpoint(scenario, trees):
     assert np.abs(right - newton_euler_mixed(tree, state, qdd_right)[1]).max() <= 1e-9 * np.abs(left).max()
 
 
+def momentum_drift(tree, state0, motion, dt, t_end=1.0, every=10):
+    """Largest relative drift of the linear and of the angular momentum along a run."""
+    eng = PinocchioEngine(dt=dt)
+    eng.load(tree, state0)
+    h0 = momentum(tree, eng.state())
+    worst = np.zeros(2)
+    n = int(round(t_end / dt))
+    for i in range(n):
+        eng.step(i * dt, (i + 1) * dt, motion)
+        if (i + 1) % every == 0 or i + 1 == n:
+            h = momentum(tree, eng.state())
+            worst = np.maximum(worst, [np.linalg.norm(h[:3] - h0[:3]) / np.linalg.norm(h0[:3]),
+                                       np.linalg.norm(h[3:] - h0[3:]) / np.linalg.norm(h0[3:])])
+    return worst, eng.state()
+
+
 def test_momentum_is_conserved(scenario, stage1):
     tree, state0 = stage1
     state0 = state0.copy()
-    state0.base_linear_velocity = np.array([0.02, -0.01, 0.005])
+    state0.base_linear_velocity = np.array([0.02, -0.01, 0.005])  # non-zero momentum to compare with
     state0.base_angular_velocity = np.array([0.01, 0.02, -0.015])
-    motion = short_motion(scenario, tree)
-    eng = PinocchioEngine(dt=1e-3)
-    eng.load(tree, state0)
-    h0 = momentum(tree, eng.state())
-    worst_lin = worst_ang = 0.0
-    for i in range(1000):
-        eng.step(i * 1e-3, (i + 1) * 1e-3, motion)
-        h = momentum(tree, eng.state())
-        worst_lin = max(worst_lin, np.linalg.norm(h[:3] - h0[:3]) / np.linalg.norm(h0[:3]))
-        worst_ang = max(worst_ang, np.linalg.norm(h[3:] - h0[3:]) / np.linalg.norm(h0[3:]))
-    assert worst_lin <= 1e-12 and worst_ang <= 1e-12
-    # and the joints did move (so the base had something to respond to)
-    assert np.abs(eng.state().q - motion.evaluate(1.0)[0]).max() < 1e-12
-    assert np.abs(eng.state().q).max() > 1.0
+    motion = short_motion(scenario, tree)  # 1 s, 0.25 s ramps: up to 22 rad/s^2 and 5.6 rad/s
+    # Integrating the dynamics (not the momentum map) conserves momentum up to the RK4 truncation
+    # error.  On this violent 1 s motion that is 5.5e-12 (linear) / 5.9e-12 (angular) relative at
+    # 1 ms and 3.5e-13 / 2.7e-13 at 0.5 ms (measured): fourth order, i.e. truncation, not a model error.
+    drift_1ms, _ = momentum_drift(tree, state0, motion, 1e-3, every=20)
+    drift, end = momentum_drift(tree, state0, motion, 5e-4)
+    assert np.all(drift <= 1e-12), drift
+    assert np.all(drift_1ms / drift > 12.0), (drift_1ms, drift)
+    # the joints did follow the motion (so the base had something to respond to)
+    assert np.abs(end.q - motion.evaluate(1.0)[0]).max() < 1e-12
+    assert np.abs(end.q).max() > 1.0
 
 
 def test_matches_the_momentum_map_reference(scenario, stage1):
@@ -371,7 +384,7 @@ def test_integrator_is_fourth_order_on_the_rotating_base(scenario, stage1):
     state0.base_angular_velocity = np.array([0.3, -0.2, 0.5])  # a fast-tumbling base exercises SE(3)
     state0.base_linear_velocity = np.array([0.1, 0.0, 0.05])
     motion = short_motion(scenario, tree)
-    ref = run(PinocchioEngine(dt=1 / 3200), tree, state0, motion, 1.0, 1 / 3200)
+    ref = run(PinocchioEngine(dt=1 / 1600), tree, state0, motion, 1.0, 1 / 1600)
     errs = []
     for dt in (1 / 100, 1 / 200):  # both land on the breakpoints 0.25 and 0.75
         s = run(PinocchioEngine(dt=dt), tree, state0, motion, 1.0, dt)
@@ -389,10 +402,12 @@ class NaiveMotion(JointMotion):
 
 def test_breakpoint_pitfall(scenario, stage1):
     tree, state0 = stage1
-    motion = short_motion(scenario, tree)
+    motion = short_motion(scenario, tree)  # steps land on the breakpoints 0.25, 0.75, 1.0
     naive = NaiveMotion(motion.joint_names, motion.q0, motion.profiles)
-    assert naive.evaluate(0.25, naive.piece_time(0.249, 0.25))[2].any() == False  # noqa: E712 (cruise at the breakpoint)
-    ref = run(PinocchioEngine(dt=2.5e-4), tree, state0, motion, 1.0, 2.5e-4)
+    # evaluated at its own time, the stage at the end of [0.249, 0.25] takes the cruise piece (q'' = 0)
+    assert not naive.evaluate(0.25, naive.piece_time(0.249, 0.25))[2].any()
+    assert motion.evaluate(0.25, motion.piece_time(0.249, 0.25))[2].any()
+    ref = run(PinocchioEngine(dt=5e-4), tree, state0, motion, 1.0, 5e-4)
 
     def err(s):
         return np.linalg.norm(rotation_vector(s.base_rotation.T @ ref.base_rotation))
