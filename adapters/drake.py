@@ -43,10 +43,11 @@ number are numeric parameters of that system, so Drake's caches see every change
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg.lapack import dposv as _dposv
 
 from adapters.base import Engine, EngineError
 from harness.conventions import quat_to_matrix
-from harness.motion import JointMotion
+from harness.motion import JointMotion, Trapezoid
 from harness.tree import BodyStates, MultibodyTree, TreeState
 
 try:  # the adapter module imports without drake; the engine then reports it
@@ -81,8 +82,17 @@ def build_plant(tree: MultibodyTree, time_step: float = 0.0):
         joints.append(plant.AddJoint(RevoluteJoint(joint.name, F, bodies[joint.child].body_frame(),
                                                    np.asarray(joint.axis, float), 0.0)))
     plant.mutable_gravity_field().set_gravity_vector(np.asarray(tree.gravity, float))
+    if time_step > 0:
+        # without sampled output ports the discrete plant's step is one plain periodic discrete update
+        # (EvalUniquePeriodicDiscreteUpdate); with them (Drake's default) it is an unrestricted update
+        plant.SetUseSampledOutputPorts(False)
     plant.Finalize()
     return plant, bodies, joints
+
+
+def _piecewise_constant(motion: JointMotion) -> bool:
+    """True if every profile's acceleration is constant on each piece (trapezoids)."""
+    return all(isinstance(p, Trapezoid) for p in motion.profiles.values())
 
 
 class _Layout:
@@ -126,7 +136,9 @@ class _MixedDynamics(LeafSystem):
         LeafSystem.__init__(self)
         self.plant, self.layout = plant, layout
         self.ctx = plant.CreateDefaultContext()  # a scratch context of the simulated plant
+        self.gravity = bool(np.any(plant.gravity_field().gravity_vector() != 0.0))
         self.motion: JointMotion | None = None
+        self._qdd_motion, self._qdd_piece, self._qdd = None, None, None
         self.calls = 0
         # [piece time, motion serial]: changing them invalidates the output's cache entry
         self.params_index = self.DeclareNumericParameter(BasicVector([0.0, 0.0]))
@@ -137,11 +149,22 @@ class _MixedDynamics(LeafSystem):
         L, plant, ctx = self.layout, self.plant, self.ctx
         plant.SetPositionsAndVelocities(ctx, x)
         M = plant.CalcMassMatrix(ctx)
-        h = plant.CalcBiasTerm(ctx) - plant.CalcGravityGeneralizedForces(ctx)
+        h = plant.CalcBiasTerm(ctx)
+        if self.gravity:  # tau_g is identically zero in zero gravity
+            h = h - plant.CalcGravityGeneralizedForces(ctx)
         if L.perm is not None:
             M, h = M[np.ix_(L.perm, L.perm)], h[L.perm]
-        qdd = self.motion.evaluate(t, piece_time=piece_time)[2]
-        a_base = -np.linalg.solve(M[:6, :6], M[:6, 6:] @ qdd + h[:6])
+        if self._qdd_motion is self.motion and self._qdd_piece == piece_time:
+            qdd = self._qdd  # constant on this piece (trapezoid profiles)
+        else:
+            qdd = self.motion.evaluate(t, piece_time=piece_time)[2]
+            if _piecewise_constant(self.motion):
+                self._qdd_motion, self._qdd_piece, self._qdd = self.motion, piece_time, qdd
+        # M_bb is symmetric positive definite: LAPACK's Cholesky solve
+        _, x, info = _dposv(M[:6, :6], M[:6, 6:] @ qdd + h[:6])
+        if info != 0:
+            raise RuntimeError(f"base block of the mass matrix is not positive definite (dposv info {info})")
+        a_base = -x
         return M[6:, :6] @ a_base + M[6:, 6:] @ qdd + h[6:]
 
     def _calc(self, context, output) -> None:
@@ -201,7 +224,6 @@ class DrakeEngine(Engine):
             builder.Connect(ctrl.get_output_port(0), plant.get_applied_generalized_force_input_port())
             diagram = builder.Build()
             simulator = Simulator(diagram)
-            simulator.set_publish_every_time_step(False)
             if self.mode == "continuous":
                 integ = ResetIntegratorFromFlags(simulator, "runge_kutta3", self.max_step)
                 integ.set_fixed_step_mode(False)

@@ -47,7 +47,7 @@ from scipy.linalg.lapack import dposv as _dposv
 
 from adapters.base import Engine, EngineError
 from harness.conventions import quat_to_matrix
-from harness.motion import JointMotion
+from harness.motion import JointMotion, Trapezoid
 from harness.tree import BodyStates, MultibodyTree, TreeState
 
 try:  # the adapter module imports without mujoco; the engine then reports it
@@ -96,6 +96,11 @@ def build_spec(tree: MultibodyTree, state: TreeState | None = None, dt: float = 
     return spec
 
 
+def _piecewise_constant(motion: JointMotion) -> bool:
+    """True if every profile's acceleration is constant on each piece (trapezoids)."""
+    return all(isinstance(p, Trapezoid) for p in motion.profiles.values())
+
+
 class MujocoEngine(Engine):
     name = "mujoco"
     nominal_order = 4
@@ -122,6 +127,7 @@ class MujocoEngine(Engine):
         self._motion: JointMotion | None = None
         self._piece_time = 0.0
         self._stage_torques: list | None = None
+        self._qdd: np.ndarray | None = None
 
     # ------------------------------------------------------------------ model and state
     def load(self, tree: MultibodyTree, state: TreeState, t: float = 0.0) -> None:
@@ -231,11 +237,10 @@ class MujocoEngine(Engine):
         return M[6:, :6] @ a_base + M[6:, 6:] @ qdd + h[6:]
 
     def _control(self, m, d) -> None:
-        t = d.time
-        if t != self._qdd_time:  # RK4's two midpoint stages share their time
-            self._qdd_time = t
-            self._qdd = self._motion.evaluate(t, piece_time=self._piece_time)[2]
-        tau = self._mixed(self._qdd)
+        qdd = self._qdd
+        if qdd is None:  # a profile whose acceleration varies on a piece: evaluate at the stage time
+            qdd = self._motion.evaluate(d.time, piece_time=self._piece_time)[2]
+        tau = self._mixed(qdd)
         d.qfrc_applied[self._dof] = tau
         if self._stage_torques is not None:
             self._stage_torques.append(tau)
@@ -249,10 +254,12 @@ class MujocoEngine(Engine):
         d.time = float(t0)  # time from the arguments, never MuJoCo's accumulated d.time
         self._motion, self._piece_time = motion, motion.piece_time(t0, t1)
         self._stage_torques = []
-        self._qdd_time = None
         d.qfrc_applied[:] = 0.0
-        _mj.set_mjcb_control(self._control)
         try:
+            # trapezoid pieces have constant accelerations: evaluate them once per step, not per stage
+            self._qdd = motion.evaluate(self._piece_time, piece_time=self._piece_time)[2] \
+                if _piecewise_constant(motion) else None
+            _mj.set_mjcb_control(self._control)
             _mj.mj_step(m, d)
         except Exception as exc:
             raise EngineError(f"mujoco: step at t={t0:g} failed: {exc}".splitlines()[0]) from None

@@ -278,3 +278,37 @@ def test_discrete_plant_rebuilds_for_another_step_length(stage1):
     q, qd, _ = motion.evaluate(1.5e-3, piece_time=1.25e-3)
     assert np.max(np.abs(eng.state().qd - qd)) < 1e-12  # semi-implicit Euler: joint velocities exact
     eng.close()
+
+
+class SineProfile:
+    """q = a (1 - cos(w t)): a smooth profile whose acceleration varies within its single piece."""
+
+    breakpoints = ()
+
+    def __init__(self, a, w):
+        self.a, self.w = a, w
+
+    def piece(self, t):
+        return 0
+
+    def evaluate(self, t, piece_time=None):
+        a, w = self.a, self.w
+        return a * (1 - np.cos(w * t)), a * w * np.sin(w * t), a * w * w * np.cos(w * t)
+
+
+def test_rk3_stage_times_for_a_smooth_profile(stage1):
+    """A non-trapezoid profile is evaluated at every integrator stage's own time."""
+    tree, state, _ = stage1
+    motion = JointMotion(tuple(tree.joint_names), np.zeros(tree.n_joints),
+                         {"m3": SineProfile(1.0, 10.0), "m7": SineProfile(-0.5, 7.0)}, 0.0, 0.2)
+    ref = ReferenceEngine(rtol=1e-12, atol=1e-14)
+    ref.load(tree, state, 0.0)
+    ref.step(0.0, 0.2, motion)
+    eng, states, _, torques = run(tree, state, motion, (0.1, 0.2))
+    s = states[0.2]
+    assert np.max(np.abs(s.q - motion.evaluate(0.2)[0])) < 1e-9
+    assert np.max(np.abs(s.qd - motion.evaluate(0.2)[1])) < 1e-9
+    assert np.degrees(rotation_angle(s.base_rotation.T @ ref.state().base_rotation)) < 1e-8
+    ne = ne_joint_torques(tree, s, motion.evaluate(0.2)[2])
+    assert np.max(np.abs(torques[0.2] - ne)) <= 1e-8 * np.max(np.abs(ne))
+    eng.close()
