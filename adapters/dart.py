@@ -246,6 +246,11 @@ class DartEngine(Engine):
         acc = np.asarray(self.skel.getAccelerations())
         return np.concatenate([acc[3:6], acc[0:3]])
 
+    def close(self) -> None:
+        if self.world is not None:
+            self.world.removeAllSkeletons()
+        self.world = self.skel = None
+
     @classmethod
     def versions(cls) -> dict:
         if _dart is None:

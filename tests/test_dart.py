@@ -13,7 +13,7 @@ import pytest
 dart = pytest.importorskip("dartpy")
 
 from adapters.base import EngineError, engine_class  # noqa: E402
-from adapters.dart import DartEngine, build_skeleton  # noqa: E402
+from adapters.dart import DartEngine  # noqa: E402
 from harness import kinematics as K  # noqa: E402
 from harness.conventions import axis_angle_matrix, matrix_to_quat, quat_multiply, quat_to_matrix, rotation_angle, rotation_vector, skew  # noqa: E402
 from harness.mission import initial_tree, stage_motion_profiles, stage_trees  # noqa: E402
@@ -464,8 +464,8 @@ def test_breakpoint_sides(stage1):
 @pytest.mark.parametrize("t_fix", [0.1, 0.6])
 def test_torques_match_reference_to_first_order(stage1, reference, t_fix):
     """Against Newton-Euler at the reference state (profile q, qd; RK4 base): the difference comes from
-    DART's O(h) state error, so it must halve with h and stay below the effect of the known joint lead
-    (h/2) qd_ref plus the base attitude error."""
+    DART's O(h) state error, so it must halve with h; it is essentially the effect of the known joint lead
+    (h/2) qd_ref (measured 1.00x at t = 0.1 s, 1.03x at 0.6 s), asserted within 2x of it."""
     tree, state, motion = stage1
     ref, H0 = reference
     k_ref = int(round(t_fix / 1e-3))
