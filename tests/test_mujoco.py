@@ -306,3 +306,13 @@ def test_rk4_stage_times_for_a_smooth_profile(stage1):
     ne = ne_joint_torques(tree, s, motion.evaluate(0.2)[2])
     assert np.max(np.abs(torques[0.2] - ne)) <= 1e-8 * np.max(np.abs(ne))
     eng.close()
+
+
+def test_engine_errors_are_one_line():
+    """A body whose inertia violates the triangle inequality: MuJoCo's compiler refuses it."""
+    from harness.tree import Body, MultibodyTree
+
+    tree = MultibodyTree((Body("B1", 1.0, np.zeros(3), np.diag([1.0, 1.0, 5.0])),), ())
+    with pytest.raises(EngineError) as info:
+        MujocoEngine().load(tree, TreeState.at_rest(0), 0.0)
+    assert str(info.value).startswith("mujoco:") and "\n" not in str(info.value)
