@@ -8,6 +8,7 @@ uses the acceleration of the step it belongs to (the left-side limit at the end 
 """
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,8 +42,7 @@ class Trapezoid:
 
     def piece(self, t: float) -> int:
         """0 before start, 1 accelerate, 2 cruise, 3 decelerate, 4 after the end."""
-        b = self.breakpoints
-        return int(np.searchsorted(np.asarray(b), t, side="right"))
+        return bisect.bisect_right(self.breakpoints, t)
 
     def evaluate(self, t: float, piece_time: float | None = None) -> tuple[float, float, float]:
         """(q, qd, qdd) at time t, using the polynomial piece that contains ``piece_time`` (default t)."""

@@ -1,0 +1,93 @@
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import shortened_mission_text
+from harness.motion import JointMotion, Trapezoid
+from harness.runner import run_engine, sample_times, time_grid
+from harness.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    p = tmp_path_factory.mktemp("tiny") / "tiny.toml"
+    p.write_text(shortened_mission_text(1.0, 0.25))
+    return load_scenario(p)
+
+
+@pytest.fixture(scope="module")
+def reference_run(tiny):
+    run = run_engine(tiny, "reference")
+    assert run.status == "ok", run.message
+    return run
+
+
+def test_trapezoid_profile_reaches_target_with_breakpoints():
+    p = Trapezoid(2.0, 10.0, 0.5, np.radians(120))
+    assert p.breakpoints == (2.0, 2.5, 11.5, 12.0)
+    assert p.evaluate(12.0)[0] == pytest.approx(np.radians(120), rel=1e-15)
+    assert p.evaluate(2.0)[:2] == (0.0, 0.0)
+    # left and right accelerations at the end of the ramp
+    assert p.evaluate(2.5, piece_time=2.4999)[2] == pytest.approx(p.accel)
+    assert p.evaluate(2.5, piece_time=2.5001)[2] == 0.0
+    # continuity of q and qd across breakpoints
+    for b in p.breakpoints[1:3]:
+        l, r = p.evaluate(b, piece_time=b - 1e-6), p.evaluate(b, piece_time=b + 1e-6)
+        assert l[0] == pytest.approx(r[0], abs=1e-15) and l[1] == pytest.approx(r[1], abs=1e-15)
+
+
+def test_time_grid_hits_breakpoints_and_output_times_from_indices():
+    bps = (0.0, 0.5, 9.5, 10.0)
+    g = time_grid(0.0, 10.0, 1e-3, 0.01, bps, adaptive=False)
+    assert len(g) == 10000
+    assert g[-1] == 10.0 and 0.5 in g and 9.5 in g
+    assert np.all(np.diff(g) > 0) and np.max(np.diff(g)) <= 1e-3 + 1e-12  # float spacing of i * dt
+    g8 = time_grid(0.0, 10.0, 8e-3, 0.01, bps, adaptive=False)
+    assert 0.5 in g8 and np.max(np.diff(g8)) <= 8e-3 + 1e-12
+    s = sample_times(0.0, 10.0, 0.01, bps)
+    assert s[0.0] == ["right"] and s[10.0] == ["left"] and s[0.5] == ["left", "right"]
+    assert len(s) == 1001
+
+
+def test_reference_run_samples_and_conserves_momentum(tiny, reference_run):
+    df = pd.DataFrame(reference_run.rows)
+    assert set(df["stage"]) == {1, 2, 3}
+    # 100 Hz grid plus left/right rows at interior breakpoints (2 per stage)
+    for s in (1, 2, 3):
+        part = df[df["stage"] == s]
+        assert len(part) == 101 + 2
+        assert sorted(part[part["side"] == "left"]["t"].round(9).tolist())[:1] == [round(tiny.stage_start(s - 1) + 0.25, 9)]
+    assert df["linear_momentum_drift_rel"].max() < 1e-12
+    assert df["angular_momentum_drift_rel"].max() < 1e-12
+    assert df["com_drift_m"].max() < 1e-12
+    # joints follow the prescribed profile: module angles at stage ends are the stage targets
+    end1 = df[(df["stage"] == 1)].iloc[-1]
+    assert end1["q_m3_deg"] == pytest.approx(240.0, abs=1e-9) and end1["q_m6_deg"] == pytest.approx(-120.0, abs=1e-9)
+    end3 = df[(df["stage"] == 3)].iloc[-1]
+    assert end3["q_m3_deg"] == pytest.approx(0.0, abs=1e-9) and end3["q_m10_deg"] == pytest.approx(120.0, abs=1e-9)
+    # module 10 has no torque while stowed, and one once it is the arm's end
+    assert df[df["stage"] < 3]["tau_m10"].isna().all() and df[df["stage"] == 3]["tau_m10"].notna().all()
+    # the torque jumps at the end of an acceleration phase: left and right rows differ there
+    bp = df[(df["stage"] == 1) & (df["t"].round(9) == 0.25)]
+    assert len(bp) == 2 and abs(bp["tau_m3"].iloc[0] - bp["tau_m3"].iloc[1]) > 1e-3
+    # events: momentum through the transfer, recorded per event
+    assert [e["stage"] for e in reference_run.events] == [2, 3]
+    for e in reference_run.events:
+        assert np.allclose(e["linear_momentum_after"], e["linear_momentum_before"], atol=1e-12)
+
+
+def test_reference_is_converged_in_its_tolerance(tiny, reference_run):
+    loose = run_engine(tiny, "reference", engine_options={"rtol": 1e-10, "atol": 1e-12})
+    a = pd.DataFrame(reference_run.rows)
+    b = pd.DataFrame(loose.rows)
+    from harness.metrics import orientation_difference_deg
+
+    d = orientation_difference_deg(a[["base_qw", "base_qx", "base_qy", "base_qz"]].to_numpy(),
+                                   b[["base_qw", "base_qx", "base_qy", "base_qz"]].to_numpy())
+    assert d.max() < 1e-8
+    assert a["base_attitude_deg"].max() > 0.1  # the motion really turns the base
+
+
+def test_engine_failure_is_a_status_row(tiny):
+    run = run_engine(tiny, "no-such-engine")
+    assert run.status == "failed" and "unknown engine" in run.message
