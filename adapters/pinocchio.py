@@ -35,6 +35,7 @@ Pitfalls handled here (each one tested):
 """
 from __future__ import annotations
 
+import math
 from typing import ClassVar
 
 import numpy as np
@@ -244,7 +245,7 @@ class PinocchioEngine(Engine):
         qb[3:7] /= np.linalg.norm(qb[3:7])
         q = np.concatenate([qb, J1[0]])
         v = np.concatenate([nu1, J1[1]])
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+        if not math.isfinite(float(q @ q + v @ v)):
             raise EngineError(f"pinocchio: non-finite state after the step to t = {t1:.6g} s")
         self._q, self._v, self._t = q, v, t1
 

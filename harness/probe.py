@@ -9,8 +9,21 @@ THE ISSUE DOES NOT GIVE THE LINK GEOMETRY, nor the acceleration time.  The geome
 a guess (the most natural one tried, see ``PROBE_GEOMETRIES``): each link a 1 m x 0.1 m x 0.1 m
 uniform rod along its x axis, joint 1 at the centre of the base's +x face, each link's CoM 0.5 m from
 its joint along x, joint 2 at the far end of link 1, 0.5 s uniform acceleration and deceleration.
-None of the guesses tried reproduces the issue's numbers (see tests/test_pinocchio.py and the
-Pinocchio report), so the probe is only used for checks that do not depend on its geometry.
+None of the guesses tried reproduces the issue's numbers, so the probe is only used for checks that
+do not depend on its geometry (tests/test_pinocchio.py).  Measured with the Pinocchio adapter (dt = 1
+ms, 0.5 s ramps; the momentum-map reference agrees to 1e-13 rad and 1e-9 N m):
+
+    geometry      attitude at 10 s (deg)   torques at 0.25 s (N m)
+    rod-face      12.0664303               4.1513377 / 0.3987737
+    rod-corner    12.6389469               3.9970350 / 0.3594754
+    cube-face      4.3133497               1.4134646 / 0.0928279
+    cube-corner    5.0292541               1.3707931 / 0.0812389
+
+(issue: 5.2921064 deg, 1.6990045 / 0.2233597 N m).  Also tried without a match: 1 m slender rods,
+1 m cubes, 0.5 m rods, 0.1 m cubes, point masses, the link CoM at the joint or at the link end,
+joint 1 at the base centre or on an edge, joint 2 at link 1's CoM, and both links on the base.
+With zero momentum the final attitude depends only on the joint path, not on the acceleration time,
+so the attitude alone already rules these geometries out.
 """
 from __future__ import annotations
 

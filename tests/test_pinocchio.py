@@ -424,7 +424,9 @@ def test_breakpoint_pitfall(scenario, stage1):
 # the 3-body probe (its link geometry is not given: only geometry-free checks here)
 
 
-def test_probe_attitude_depends_only_on_the_path():
+def test_probe_attitude_depends_only_on_the_path_and_matches_the_reference():
+    from harness.reference import ReferenceEngine
+
     # zero momentum: the base attitude is a function of the joint path, not of the timing, so the
     # two acceleration times must give the same final attitude
     tree = probe_tree()
@@ -437,18 +439,33 @@ def test_probe_attitude_depends_only_on_the_path():
     angle = np.degrees(np.linalg.norm(rotation_vector(finals[0])))
     assert angle > 1.0
     assert np.linalg.norm(rotation_vector(finals[0].T @ finals[1])) < 1e-10
+    ref = run(ReferenceEngine(), tree, TreeState.at_rest(2), probe_motion(tree), 10.0, 0.5)
+    assert np.linalg.norm(rotation_vector(finals[0].T @ ref.base_rotation)) < 1e-10
+
+
+def test_probe_torques_match_the_reference():
+    from harness.reference import ReferenceEngine
+
+    tree = probe_tree()
+    motion = probe_motion(tree)
+    taus = []
+    for eng, dt in ((PinocchioEngine(dt=1e-3), 1e-3), (ReferenceEngine(dt=1e-3), 0.05)):
+        run(eng, tree, TreeState.at_rest(2), motion, 0.25, dt)
+        taus.append(eng.joint_torques(0.25, motion))
+    assert np.abs(taus[0]).min() > 0.1
+    assert np.abs(taus[0] - taus[1]).max() <= 1e-9 * np.abs(taus[1]).max()
 
 
 # ------------------------------------------------------------------------------------------------
 # URDF cross-check
 
 
-@pytest.mark.parametrize("stage", [0, 1])
+@pytest.mark.parametrize("stage", [0, 1, 2])
 def test_urdf_model_has_the_same_mass_matrix(trees, stage):
     urdf = pytest.importorskip("harness.urdf")
     tree = trees[stage]
-    # revolute with wide limits (a "continuous" joint would take (cos, sin): nq = 7 + 2n)
-    model_u = pin.buildModelFromXML(urdf.tree_to_urdf(tree), pin.JointModelFreeFlyer())
+    text = urdf.tree_to_urdf(tree)
+    model_u = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())
     model = build_model(tree)
     assert model_u.nq == model.nq and model_u.nv == model.nv
     assert list(model_u.names)[2:] == tree.joint_names
@@ -457,9 +474,11 @@ def test_urdf_model_has_the_same_mass_matrix(trees, stage):
     du, d = model_u.createData(), model.createData()
     for _ in range(3):
         q, _ = to_pinocchio(tree, random_state(tree, rng))
-        Mu = pin.crba(model_u, du, q)
-        M = pin.crba(model, d, q)
-        assert np.abs(np.triu(Mu) - np.triu(M)).max() <= 1e-12 * np.abs(M).max()
+        # full-precision URDF floats: the loaded model is the same model, bit for bit
+        assert np.array_equal(np.triu(pin.crba(model_u, du, q)), np.triu(pin.crba(model, d, q)))
+    # the pitfall the exporter avoids: a "continuous" joint takes two coordinates (cos, sin)
+    continuous = pin.buildModelFromXML(text.replace('type="revolute"', 'type="continuous"'), pin.JointModelFreeFlyer())
+    assert continuous.nq == 7 + 2 * tree.n_joints and continuous.nv == model.nv
 
 
 def test_serial_chain_builder():
