@@ -24,6 +24,7 @@ hinges (``(Z nu' - z)_j = p_j . sum_i path[j, i] ((r_i - a_j) x f_i + n_i)``), w
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +39,34 @@ _LEVI[0, 2, 1] = _LEVI[2, 1, 0] = _LEVI[1, 0, 2] = -1.0
 _CROSS = np.ascontiguousarray(_LEVI.reshape(3, 9).T)  # (a b^T).ravel() @ _CROSS = a x b
 _SKEW = np.ascontiguousarray(np.einsum("abc->bac", _LEVI).reshape(3, 9))  # v @ _SKEW = skew(v).ravel()
 _I9 = np.eye(3).reshape(9)
+_I3 = np.eye(3)
+
+
+def cross3(a, b) -> np.ndarray:
+    """Cross product of two 3-vectors (np.cross costs tens of microseconds on single vectors)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def solve_spd3(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve A x = b for a symmetric positive definite 3x3 A by its Cholesky factor, in Python floats
+    (np.linalg.solve costs ~20 us on a 3x3; this is backward stable for SPD matrices)."""
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = A.tolist()
+    b0, b1, b2 = b.tolist()
+    l00 = math.sqrt(a00)
+    l10 = a01 / l00
+    l20 = a02 / l00
+    l11 = math.sqrt(a11 - l10 * l10)
+    l21 = (a12 - l20 * l10) / l11
+    l22 = math.sqrt(a22 - l20 * l20 - l21 * l21)
+    y0 = b0 / l00
+    y1 = (b1 - l10 * y0) / l11
+    y2 = (b2 - l20 * y0 - l21 * y1) / l22
+    x2 = y2 / l22
+    x1 = (y1 - l21 * x2) / l11
+    x0 = (y0 - l10 * x1 - l20 * x2) / l00
+    return np.array([x0, x1, x2])
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -54,18 +83,22 @@ def skew_rows(v: np.ndarray) -> np.ndarray:
 
 def joint_rotations(model: RWModel, q: np.ndarray) -> np.ndarray:
     """A^{L(i) i} (n, 3, 3): Rodrigues' formula for every hinge at once (the paper's A_i^h)."""
-    coef = np.stack([np.sin(q), 1.0 - np.cos(q)], axis=1)[:, None, :]
-    return (np.matmul(coef, model.rodrigues_basis)[:, 0, :] + _I9).reshape(-1, 3, 3)
+    coef = np.empty((2, len(q)))
+    np.sin(q, out=coef[0])
+    np.cos(q, out=coef[1])
+    np.subtract(1.0, coef[1], out=coef[1])
+    return (np.matmul(coef.T[:, None, :], model.rodrigues_basis)[:, 0, :] + _I9).reshape(-1, 3, 3)
 
 
 def orientations(model: RWModel, R0: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Eq. (1): A^i = A^{L(i)} A^{L(i) i}; one 3x3 product per body along the (regular) labelling."""
-    A = list(joint_rotations(model, q))
-    R = [np.asarray(R0, dtype=float)]
+    A = joint_rotations(model, q)
+    R = np.empty((model.n_bodies, 3, 3))
+    R[0] = R0
     par = model.parents
     for i in range(1, model.n_bodies):
-        R.append(R[par[i]] @ A[i - 1])
-    return np.array(R)
+        np.dot(R[par[i]], A[i - 1], out=R[i])
+    return R
 
 
 @dataclass
@@ -76,7 +109,10 @@ class RWKinematics:
     r0: np.ndarray  # (3,) hinge H1 position (base frame origin)
     r: np.ndarray  # (N,3) CoM positions
     a: np.ndarray  # (N,3) hinge positions (a[0] = r0)
+    rho: np.ndarray  # (N,3) r - r0
+    arm: np.ndarray  # (N,3) a - r0
     p: np.ndarray  # (N,3) hinge axes (p[0] = 0: H1 is the 6-DoF virtual hinge)
+    screw: np.ndarray  # (N,6) [p_k, (a_k - r0) x p_k]: hinge k's unit twist about H1
     omega: np.ndarray  # (N,3) angular velocities
     omega_r: np.ndarray  # (N,3) relative angular velocities (omega_r[0] = w0)
     sigma: np.ndarray  # (N,3) velocity-product angular accelerations (eq. 10)
@@ -86,23 +122,29 @@ class RWKinematics:
     v0: np.ndarray
     w0: np.ndarray
     qd: np.ndarray
+    omega_skew: np.ndarray  # (N,3,3) [omega_i x]
 
 
 def kinematics(model: RWModel, r0, R0, v0, w0, q, qd) -> RWKinematics:
     r0 = np.asarray(r0, dtype=float)
     v0 = np.asarray(v0, dtype=float)
     w0 = np.asarray(w0, dtype=float)
-    q = np.asarray(q, dtype=float)
     qd = np.asarray(qd, dtype=float)
     N = model.n_bodies
     path = model.path
-    R = orientations(model, R0, q)
-    # eq. (14) and the hinge points a_i = r_i + A^i c_ii
-    r = r0 + rotate_blocks(model, R)
-    a = r + np.matmul(R, model.c_own[:, :, None])[:, :, 0]
-    # hinge axes in world coordinates, p_j = A^{L(j)} p'_j (p_0 = 0)
-    p = np.matmul(R[model.parent_idx], model.axes[:, :, None])[:, :, 0]
-    p[0] = 0.0
+    R = orientations(model, R0, np.asarray(q, dtype=float))
+    # eq. (14): r_i - r_0 = sum_k path[k, i] A^k d'_ki
+    rho = rotate_blocks(model, R)
+    r = r0 + rho
+    # hinge points a_i = r_i + A^i c_ii and world hinge axes p_i = A^i p'_i (a revolute axis has the
+    # same coordinates in its inboard and outboard bodies; p_0 = 0) in one batched product
+    own = R @ model.own_vectors  # (N, 3, 2)
+    arm = rho + own[:, :, 0]
+    a = r0 + arm
+    p = own[:, :, 1]
+    screw = np.empty((N, 6))
+    screw[:, :3] = p
+    screw[:, 3:] = cross(arm, p)
     # eq. (4): omega = -T^T omega_r
     omega_r = p * model.pad(qd)[:, None]
     omega_r[0] = w0
@@ -112,16 +154,16 @@ def kinematics(model: RWModel, r0, R0, v0, w0, q, qd) -> RWKinematics:
     zeta[0] = 0.0
     sigma = path.T @ zeta
     # eq. (24): w_i = sum_k [omega_k x (omega_k x d_ki) + sigma_k x d_ki] = sum_k W_k A^k d'_ki
-    W = skew_rows(sigma) + omega[:, :, None] * omega[:, None, :] - (omega * omega).sum(axis=1)[:, None, None] * np.eye(3)
-    w = rotate_blocks(model, W @ R)
+    So = skew_rows(omega)
+    w = rotate_blocks(model, (skew_rows(sigma) + So @ So) @ R)
     J = R @ model.inertia @ R.transpose(0, 2, 1)
-    eps = cross(omega, np.matmul(J, omega[:, :, None])[:, :, 0])
-    return RWKinematics(R, r0, r, a, p, omega, omega_r, sigma, w, J, eps, v0, w0, qd)
+    eps = cross(omega, (J @ omega[:, :, None])[:, :, 0])
+    return RWKinematics(R, r0, r, a, rho, arm, p, screw, omega, omega_r, sigma, w, J, eps, v0, w0, qd, So)
 
 
 def com_velocities(model: RWModel, kin: RWKinematics) -> np.ndarray:
     """Eq. (16): r'_i = r'_0 + sum_k path[k, i] omega_k x d_ki."""
-    return kin.v0 + rotate_blocks(model, skew_rows(kin.omega) @ kin.R)
+    return kin.v0 + rotate_blocks(model, kin.omega_skew @ kin.R)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -201,43 +243,41 @@ def mixed_dynamics(model: RWModel, kin: RWKinematics, qdd, gravity=None, torques
     eq. (28) for given accelerations nu' is ``sum_i alpha_ij . f_i + beta_ij . n_i`` with
     ``f_i = m_i r''_i - F_i`` and ``n_i = J_i omega'_i + eps_i - M_i``.
     """
-    qdd = np.asarray(qdd, dtype=float)
     path = model.path
     m = model.mass[:, None]
-    rho = kin.r - kin.r0  # from H1 to the CoMs
-    arm = kin.a - kin.r0  # from H1 to the hinges
-    u = kin.p * model.pad(qdd)[:, None]  # p_k qdd_k (u_0 = 0)
-    # zero base acceleration: omega'_i = sum_k path[k,i] u_k + sigma_i,
-    # r''_i = sum_k path[k,i] u_k x (r_i - a_k) + w_i
-    U = path.T @ u
-    V = path.T @ cross(u, arm)
+    rho = kin.rho  # from H1 to the CoMs
+    # zero base acceleration: omega'_i = sum_k path[k,i] p_k qdd_k + sigma_i,
+    # r''_i = sum_k path[k,i] p_k qdd_k x (r_i - a_k) + w_i;  path^T (screw qdd) = [U, -V] with
+    # U_i = sum_k path[k,i] p_k qdd_k, V_i = sum_k path[k,i] p_k qdd_k x (a_k - r0)
+    UV = path.T @ (kin.screw * model.pad(np.asarray(qdd, dtype=float))[:, None])
+    U = UV[:, :3]
     dw = U + kin.sigma
-    dv = cross(U, rho) - V + kin.w
-    f = m * dv
+    dv = cross(U, rho) + UV[:, 3:] + kin.w
+    # residual wrench of every body about H1: [moment; force], n_i = J_i omega'_i + eps_i
+    W = np.empty((model.n_bodies, 6))
+    f = W[:, 3:]
+    np.multiply(m, dv, out=f)
     if gravity is not None:
-        f = f - m * np.asarray(gravity, dtype=float)
-    n = np.matmul(kin.J, dw[:, :, None])[:, :, 0] + kin.eps
-    mu = cross(rho, f) + n  # moments about H1
+        f -= m * np.asarray(gravity, dtype=float)
+    W[:, :3] = cross(rho, f) + (kin.J @ dw[:, :, None])[:, :, 0] + kin.eps
     # the 6 unactuated rows (virtual hinge H1): total force and moment about H1 vanish.
     # Z_bb = [[M I, -M [c x]], [M [c x], J_H1]] (c: system CoM from H1) is solved by blocks:
     # v0' = -F/M + c x w0',  (J_H1 + M [c x]^2) w0' = -N + c x F, J_H1 + M [c x]^2 = J about the CoM.
-    Fb = f.sum(axis=0)
-    Nb = mu.sum(axis=0)
+    Wb = W.sum(axis=0)
+    Nb, Fb = Wb[:3], Wb[3:]
     Mtot = model.total_mass
     cm = model.mass @ rho / Mtot
-    P = (m * rho).T @ rho
-    Jh = kin.J.sum(axis=0) + np.trace(P) * np.eye(3) - P
-    Jc = Jh - Mtot * (np.dot(cm, cm) * np.eye(3) - np.outer(cm, cm))
-    aw = np.linalg.solve(Jc, np.cross(cm, Fb) - Nb)
-    av = np.cross(cm, aw) - Fb / Mtot
+    Pc = (m * rho).T @ rho - Mtot * np.outer(cm, cm)  # sum m (rho - c)(rho - c)^T
+    Jc = kin.J.sum(axis=0) + (Pc[0, 0] + Pc[1, 1] + Pc[2, 2]) * _I3 - Pc  # inertia about the system CoM
+    aw = solve_spd3(Jc, cross3(cm, Fb) - Nb)
+    av = cross3(cm, aw) - Fb / Mtot
     acc_base = np.concatenate([av, aw])
     if not torques:
         return acc_base, None
-    # add the base acceleration's share and project the residuals on the module hinges
-    dv_b = av + cross(np.broadcast_to(aw, rho.shape), rho)
-    f = f + m * dv_b
-    mu = mu + cross(rho, m * dv_b) + kin.J @ aw
-    Fj = path[1:] @ f  # sum over the bodies outboard of hinge j
-    Mj = path[1:] @ mu
-    tau = np.einsum("ja,ja->j", kin.p[1:], Mj - cross(arm[1:], Fj))
+    # add the base acceleration's share and project the residual wrenches on the module hinges:
+    # tau_j = p_j . sum_i path[j,i] ((r_i - a_j) x f_i + n_i) = screw_j . sum_i path[j,i] W_i
+    fb = m * (av - cross(rho, aw[None, :]))
+    W[:, 3:] += fb
+    W[:, :3] += cross(rho, fb) + kin.J @ aw
+    tau = (kin.screw[1:] * (path[1:] @ W)).sum(axis=1)
     return acc_base, tau

@@ -47,6 +47,7 @@ class RWModel:
     parents: tuple  # python ints of ``parent`` (the orientation recursion loops over them)
     rodrigues_basis: np.ndarray  # (n, 2, 9): [K_j; K_j^2] flattened (A_j = I + sin q K + (1 - cos q) K^2)
     c_own: np.ndarray  # (N, 3): c[i, i], from each CoM to its inboard hinge, body frame
+    own_vectors: np.ndarray  # (N, 3, 2): columns c_own[i] and axes[i] (both constant in body i's frame)
     parent_idx: np.ndarray  # (N,) parent with the base mapped to itself (for gathers; row 0 is masked)
     total_mass: float
     mass: np.ndarray  # (N,)
@@ -124,6 +125,7 @@ def build_model(tree: MultibodyTree) -> RWModel:
         parents=tuple(int(p) for p in L - 1),
         rodrigues_basis=np.stack([skew(axes[1:]), skew(axes[1:]) @ skew(axes[1:])], axis=1).reshape(N - 1, 2, 9),
         c_own=c[np.arange(N), np.arange(N)].copy(),
+        own_vectors=np.ascontiguousarray(np.stack([c[np.arange(N), np.arange(N)], axes], axis=2)),
         parent_idx=np.maximum(L - 1, 0),
         total_mass=float(sum(b.mass for b in tree.bodies)),
         mass=np.array([b.mass for b in tree.bodies], dtype=float),

@@ -1,0 +1,87 @@
+"""Fixed-step classical RK4 for the free base under prescribed joint motion.
+
+The integrated state is the base's: position r0 of hinge H1 (base frame origin), orientation as a
+unit quaternion (w, x, y, z) (renormalised at the end of every step), world linear velocity v0 and
+world angular velocity w0.  The joints are not integrated: at every RK4 stage time the prescribed
+profile gives (q, q', q''), with the profile piece chosen by the step's ``piece_time`` (its midpoint),
+so a stage at a step end that lands on a breakpoint uses the step's own (left-side) acceleration and
+the integrand is smooth within each step.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from adapters.rw.dynamics import kinematics, mixed_dynamics
+from adapters.rw.matrices import RWModel
+
+
+@dataclass
+class BaseState:
+    r0: np.ndarray  # (3,)
+    quat: np.ndarray  # (4,) w, x, y, z
+    v0: np.ndarray  # (3,)
+    w0: np.ndarray  # (3,)
+
+    def pack(self) -> np.ndarray:
+        return np.concatenate([self.r0, self.quat, self.v0, self.w0])
+
+    @classmethod
+    def unpack(cls, y: np.ndarray) -> "BaseState":
+        return cls(y[0:3].copy(), y[3:7].copy(), y[7:10].copy(), y[10:13].copy())
+
+
+def quat_to_rotation(qt: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a (not necessarily unit) quaternion, normalised first (Python floats)."""
+    w, x, y, z = qt.tolist()
+    s = 1.0 / (w * w + x * x + y * y + z * z)
+    return np.array(
+        [
+            [1 - 2 * s * (y * y + z * z), 2 * s * (x * y - w * z), 2 * s * (x * z + w * y)],
+            [2 * s * (x * y + w * z), 1 - 2 * s * (x * x + z * z), 2 * s * (y * z - w * x)],
+            [2 * s * (x * z - w * y), 2 * s * (y * z + w * x), 1 - 2 * s * (x * x + y * y)],
+        ]
+    )
+
+
+def quat_rate(qt: np.ndarray, w_world: np.ndarray) -> np.ndarray:
+    """q' = 1/2 (0, w) (x) q for a world-frame angular velocity (q rotates body into world)."""
+    qw, qx, qy, qz = qt.tolist()
+    wx, wy, wz = w_world.tolist()
+    return 0.5 * np.array(
+        [
+            -wx * qx - wy * qy - wz * qz,
+            wx * qw + wy * qz - wz * qy,
+            wy * qw + wz * qx - wx * qz,
+            wz * qw + wx * qy - wy * qx,
+        ]
+    )
+
+
+def base_rates(model: RWModel, y: np.ndarray, q, qd, qdd, gravity=None) -> np.ndarray:
+    """dy/dt of the packed base state for the joint state (q, q', q'')."""
+    quat = y[3:7]
+    v0 = y[7:10]
+    w0 = y[10:13]
+    kin = kinematics(model, y[0:3], quat_to_rotation(quat), v0, w0, q, qd)
+    acc, _ = mixed_dynamics(model, kin, qdd, gravity, torques=False)
+    return np.concatenate([v0, quat_rate(quat, w0), acc])
+
+
+def rk4_step(model: RWModel, y: np.ndarray, t0: float, t1: float, motion, gravity=None) -> np.ndarray:
+    """One classical RK4 step of the packed base state from t0 to t1 under the prescribed motion."""
+    h = t1 - t0
+    pt = motion.piece_time(t0, t1)
+    tm = t0 + 0.5 * h
+
+    j0 = motion.evaluate(t0, piece_time=pt)
+    jm = motion.evaluate(tm, piece_time=pt)
+    j1 = motion.evaluate(t1, piece_time=pt)
+    k1 = base_rates(model, y, *j0, gravity)
+    k2 = base_rates(model, y + (0.5 * h) * k1, *jm, gravity)
+    k3 = base_rates(model, y + (0.5 * h) * k2, *jm, gravity)
+    k4 = base_rates(model, y + h * k3, *j1, gravity)
+    out = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    out[3:7] /= np.linalg.norm(out[3:7])
+    return out
