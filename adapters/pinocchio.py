@@ -18,7 +18,8 @@ Integration: classical RK4 written as a Runge-Kutta-Munthe-Kaas method on SE(3) 
 (``q_k = q_0 exp(Theta_k)``, stage slopes ``K = dexp^-1_Theta(nu)`` via ``Jlog6``), with the base
 twist (Pinocchio's local-frame free-flyer velocity) a plain vector.  Dropping the ``dexp^-1``
 correction (adding local twists of different stages directly, the naive "RK4 with pin.integrate")
-makes the scheme only second order on the rotating base; tests/test_pinocchio.py measures both.
+makes the scheme only second order on a rotating base: halving the step divides the attitude error by
+4.0 instead of 16.0 (tests/test_pinocchio.py measures both).
 The module joints are not integrated: every stage takes q, q', q'' from the prescribed motion at the
 stage time, using the piece selected by ``motion.piece_time(t0, t1)``.
 

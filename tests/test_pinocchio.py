@@ -378,6 +378,32 @@ def test_matches_the_momentum_map_reference(scenario, stage1):
     assert np.abs(got.base_angular_velocity - ref.base_angular_velocity).max() < 1e-10
 
 
+class NaiveLieRK4(PinocchioEngine):
+    """RK4 that adds the stage twists (each in its own stage's local frame) and calls pin.integrate."""
+
+    def step(self, t0, t1, motion):
+        h, pt, m = t1 - t0, motion.piece_time(t0, t1), self.model
+
+        def f(q, v, t):
+            qj, qdj, qddj = motion.evaluate(t, piece_time=pt)
+            q, v = q.copy(), v.copy()
+            q[7:], v[6:] = qj, qdj
+            return np.concatenate([self._base_acceleration(q, v, qddj), qddj])
+
+        q0, v0 = self._q.copy(), self._v.copy()
+        a1 = f(q0, v0, t0)
+        v2 = v0 + h / 2 * a1
+        a2 = f(pin.integrate(m, q0, h / 2 * v0), v2, t0 + h / 2)
+        v3 = v0 + h / 2 * a2
+        a3 = f(pin.integrate(m, q0, h / 2 * v2), v3, t0 + h / 2)
+        v4 = v0 + h * a3
+        a4 = f(pin.integrate(m, q0, h * v3), v4, t1)
+        q = pin.integrate(m, q0, h / 6 * (v0 + 2 * v2 + 2 * v3 + v4))
+        v = v0 + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+        q[7:], v[6:] = motion.evaluate(t1, piece_time=pt)[:2]
+        self._q, self._v = q, v
+
+
 def test_integrator_is_fourth_order_on_the_rotating_base(scenario, stage1):
     tree, state0 = stage1
     state0 = state0.copy()
@@ -385,12 +411,20 @@ def test_integrator_is_fourth_order_on_the_rotating_base(scenario, stage1):
     state0.base_linear_velocity = np.array([0.1, 0.0, 0.05])
     motion = short_motion(scenario, tree)
     ref = run(PinocchioEngine(dt=1 / 1600), tree, state0, motion, 1.0, 1 / 1600)
-    errs = []
-    for dt in (1 / 100, 1 / 200):  # both land on the breakpoints 0.25 and 0.75
-        s = run(PinocchioEngine(dt=dt), tree, state0, motion, 1.0, dt)
-        errs.append(np.linalg.norm(rotation_vector(s.base_rotation.T @ ref.base_rotation)))
-    # the naive "add the stage twists and pin.integrate" RK4 gives a ratio of 4 here (second order)
-    assert errs[0] / errs[1] > 12.0, errs
+
+    def errors(cls):
+        out = []
+        for dt in (1 / 100, 1 / 200):  # both land on the breakpoints 0.25 and 0.75
+            s = run(cls(dt=dt), tree, state0, motion, 1.0, dt)
+            out.append(np.linalg.norm(rotation_vector(s.base_rotation.T @ ref.base_rotation)))
+        return out
+
+    rkmk = errors(PinocchioEngine)
+    naive = errors(NaiveLieRK4)
+    assert rkmk[0] / rkmk[1] > 12.0, rkmk  # measured 16.0: fourth order
+    # the pitfall: without dexp^-1 the same RK4 is second order on SE(3) (measured ratio 4.0)
+    assert 3.5 < naive[0] / naive[1] < 4.5, naive
+    assert naive[1] > 10 * rkmk[1]
 
 
 class NaiveMotion(JointMotion):
