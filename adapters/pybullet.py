@@ -10,8 +10,11 @@ axes of its inertia); ``getBasePositionAndOrientation`` / ``resetBasePositionAnd
 ``loadURDF``'s position places the link frame.  The canonical base frame has its origin at the base
 CoM but not principal axes, so the adapter converts with the local inertial frame
 (``getDynamicsInfo``[3:5]) at every boundary.  ``getLinkStates`` gives the URDF link frames
-(``worldLinkFramePosition/Orientation``, which are the canonical body frames) and the CoM velocities.
-PyBullet quaternions are (x, y, z, w).
+(``worldLinkFramePosition/Orientation``, which are the canonical body frames) but only to about 2e-7
+(measured; single-precision somewhere on the way), so the adapter rebuilds the link frames from the
+exact CoM frames (``linkWorldPosition/Orientation``) and the local inertial frames.  Link states are
+requested with ``computeForwardKinematics=1`` and ``computeLinkVelocity=1`` (stale after a reset
+otherwise).  PyBullet quaternions are (x, y, z, w).
 
 Defaults of Bullet/PyBullet that break a free-floating momentum-conserving simulation, all switched
 off at load time (each one is tested in tests/test_pybullet.py):
@@ -31,14 +34,22 @@ off at load time (each one is tested in tests/test_pybullet.py):
 Prescribed motion (never ``resetJointState`` during a run: a kinematic reset changes the joint
 velocities without the reaction on the base and breaks momentum):
 
-* ``control="velocity"`` (default): the joint velocity motors, with a force limit far above any
-  needed torque, drive each joint to the velocity ``(q_ref(t1) - q) / h`` that lands on the
+* ``control="velocity"`` (default): the joint velocity motors, with a force limit (1e9 N m) far above
+  any needed torque, drive each joint to the velocity ``(q_ref(t1) - q) / h`` that lands on the
   prescribed position at the step end.  The motor is an internal constraint impulse between parent
-  and child, so momentum is conserved; the constraint solver's residual threshold is set to 0 and its
-  iteration count raised so that the motor rows are solved to rounding.
+  and child, so momentum is conserved.  The motor rows of a chain are strongly coupled (an 800 kg
+  base, 1.5 kg links): Bullet's default sequential-impulse solver leaves them unconverged (joint
+  velocity 12 % off after 100 iterations, q 3.4e-5 rad off at 1 ms on the stage-1 tree, measured),
+  so the MLCP Dantzig solver (``constraintSolverType=CONSTRAINT_SOLVER_LCP_DANTZIG``) solves them
+  directly: q lands on q_ref(t1) to 1e-18 rad.  ``step`` checks it (``tracking_tolerance``).
 * ``control="torque"``: joint torques from PyBullet's own floating-base inverse dynamics
   (``calculateMassMatrix`` + ``calculateInverseDynamics``) for the joint acceleration that lands on
-  ``q_ref(t1)``; the base acceleration comes from the six unactuated rows.
+  ``q_ref(t1)``; the base acceleration comes from the six unactuated rows.  Same discrete dynamics
+  (its torques equal the velocity motors' to 1e-13), but about 3 times the cost per step on the
+  stage-1 tree (a mass matrix and an inverse dynamics call from Python every step).
+
+Either way the joints land exactly on q_ref at the step ends and ``state().qd`` is the engine's joint
+velocity, the secant (q_ref(t1) - q_ref(t0)) / h: first-order accurate like the base motion.
 
 Floating-base ``calculateMassMatrix`` / ``calculateInverseDynamics`` conventions (undocumented; both
 silently return wrong numbers for wrongly sized inputs, so the sizes are checked here and the
@@ -47,9 +58,12 @@ orderings are pinned by tests against harness.kinematics.mass_matrix and Pinocch
 * ``calculateMassMatrix(body, q_joints)``: joint positions only (n values, PyBullet joint order);
   the matrix is in the velocity [w, v, qd] with w, v the base's angular velocity and CoM velocity in
   base *inertial-frame* coordinates;
-* ``calculateInverseDynamics(body, [p, quat_xyzw, q], [w, v, qd], [dw, dv, qdd])``: positions 7 + n,
-  velocities and accelerations 6 + n in the same [w, v, qd] order; the result is
-  [force (3), moment (3), tau (n)], i.e. the base rows in the *other* order.
+* ``calculateInverseDynamics(body, [p, quat, q], [w, v, qd], [dw, a, qdd])``: positions 7 + n,
+  velocities and accelerations 6 + n in the same [w, v, qd] order (n alone raises); the base linear
+  acceleration is the *classical* one, a = R_in^T (d/dt) v_com_world (not the spatial acceleration);
+  the result is [force (3), moment (3), tau (n)], i.e. the base rows in the *other* order.  The base
+  quaternion is decoded inconsistently (ZYX Euler angles recomposed as XYZ), which only matters for
+  gravity: see :func:`_id_orientation`.
 
 Torques: ``joint_torques`` is PyBullet's own inverse dynamics at the current state (as above).
 ``applied_torques`` returns what acted during the last step: the motors' ``appliedJointMotorTorque``
@@ -58,7 +72,10 @@ commanded torques are returned.
 """
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import os
+import sys
 import tempfile
 from typing import ClassVar
 
@@ -82,6 +99,44 @@ def _conj(q_wxyz) -> np.ndarray:
     return np.array([q_wxyz[0], -q_wxyz[1], -q_wxyz[2], -q_wxyz[3]])
 
 
+def _id_orientation(R_in: np.ndarray) -> np.ndarray:
+    """Base orientation input (x, y, z, w) for ``calculateInverseDynamics`` that makes its tree see R_in.
+
+    PyBullet converts the quaternion it is given to Z-Y-X Euler angles (``getEulerZYX``: roll, pitch,
+    yaw) and hands them to Bullet's inverse-dynamics tree, whose floating base composes them the
+    other way round, R = Rx(roll) Ry(pitch) Rz(yaw).  So R_in is decomposed as Rx(a) Ry(b) Rz(c) and
+    the quaternion of Rz(c) Ry(b) Rx(a) is passed (measured: gravity forces then agree with
+    Pinocchio to 2e-16 relative, and are 76 % off with the plain quaternion).  Loses accuracy near
+    b = +-90 deg (Euler singularity); only matters with gravity.
+    """
+    from scipy.spatial.transform import Rotation
+
+    a, b, c = Rotation.from_matrix(R_in).as_euler("XYZ")
+    return Rotation.from_euler("ZYX", [c, b, a]).as_quat()  # scipy quaternions are (x, y, z, w)
+
+
+@contextlib.contextmanager
+def _quiet_c_stdout():
+    """Silence file descriptor 1 (Bullet's printf) for the duration of the block."""
+    try:
+        libc = ctypes.CDLL(None)
+    except OSError:  # pragma: no cover - no C runtime to flush: leave stdout alone
+        yield
+        return
+    sys.stdout.flush()
+    libc.fflush(None)
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        libc.fflush(None)
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return text or type(exc).__name__
@@ -101,6 +156,7 @@ class PyBulletEngine(Engine):
         motor_force: float = 1.0e9,
         solver_iterations: int = 100,
         max_joint_velocity: float = 1.0e6,
+        tracking_tolerance: float = 1e-9,
         **options,
     ):
         super().__init__(dt, **options)
@@ -110,6 +166,10 @@ class PyBulletEngine(Engine):
         self.motor_force = float(motor_force)
         self.solver_iterations = int(solver_iterations)
         self.max_joint_velocity = float(max_joint_velocity)
+        #: largest |q - q_ref| (rad) at a step end that is accepted; larger raises EngineError
+        self.tracking_tolerance = float(tracking_tolerance)
+        #: largest |q - q_ref| (rad) seen at a step end since load
+        self.tracking_error = 0.0
         self._cid: int | None = None
         self._body = None
         self._h = None
@@ -136,6 +196,7 @@ class PyBulletEngine(Engine):
             raise EngineError(f"pybullet: cannot load {tree.label or 'the tree'}: {_one_line(exc)}") from None
         self._t = float(t)
         self._last_tau = np.zeros(tree.n_joints)
+        self.tracking_error = 0.0
 
     def _build(self, tree: MultibodyTree) -> None:
         cid = self._cid
@@ -208,6 +269,12 @@ class PyBulletEngine(Engine):
         p.setPhysicsEngineParameter(
             numSolverIterations=self.solver_iterations, solverResidualThreshold=0.0, physicsClientId=cid
         )
+        if self.control == "velocity":
+            # the default sequential-impulse solver leaves the coupled motor rows far from converged
+            # (joint velocity 10 % off after 100 iterations on the stage-1 tree, measured); the MLCP
+            # Dantzig solver solves them directly.  It prints two lines on the C stdout: silenced.
+            with _quiet_c_stdout():
+                p.setPhysicsEngineParameter(constraintSolverType=p.CONSTRAINT_SOLVER_LCP_DANTZIG, physicsClientId=cid)
 
     def _set_step(self, h: float) -> None:
         p.setPhysicsEngineParameter(fixedTimeStep=float(h), numSubSteps=0, physicsClientId=self._cid)
@@ -276,9 +343,11 @@ class PyBulletEngine(Engine):
         # computeForwardKinematics=1: otherwise the link states are stale after a reset
         ls = p.getLinkStates(body, self._idx, computeLinkVelocity=1, computeForwardKinematics=1, physicsClientId=cid)
         for k, s in enumerate(ls, start=1):
+            # the link frame from the CoM frame [0], [1] and the local inertial frame: PyBullet's own
+            # worldLinkFramePosition/Orientation [4], [5] are only accurate to about 2e-7 (measured)
+            R[k] = quat_to_matrix(quat_multiply(quat_wxyz(s[1]), _conj(self._loc_q[k])))
             com[k] = s[0]
-            origin[k] = s[4]
-            R[k] = quat_to_matrix(quat_wxyz(s[5]))
+            origin[k] = com[k] - R[k] @ self._loc_p[k]
             v[k] = s[6]
             w[k] = s[7]
         return BodyStates(R=R, origin=origin, com=com, v=v, w=w)
@@ -311,14 +380,18 @@ class PyBulletEngine(Engine):
         return M
 
     def generalized_forces(self, u_pb, a_pb) -> np.ndarray:
-        """``calculateInverseDynamics`` at the current pose, rows reordered to [moment, force, tau]
-        so that they match the [w, v, qd] columns of the mass matrix (PyBullet joint order)."""
+        """``calculateInverseDynamics`` at the current pose (PyBullet ordering, see the module notes),
+        rows reordered to [moment, force, tau] so that they match the [w, v, qd] columns of the mass
+        matrix: M a_pb + h = generalized_forces(u_pb, a_pb), with a_pb = [dw, R_in^T a_com, qdd]."""
         pos, orn, _, _, q, _, _ = self._raw()
         n = self._n
         u_pb = np.asarray(u_pb, dtype=float)
         a_pb = np.asarray(a_pb, dtype=float)
         if u_pb.shape != (6 + n,) or a_pb.shape != (6 + n,):
             raise EngineError("pybullet: inverse dynamics needs 6 + n velocities and accelerations")
+        if np.any(np.asarray(self.tree.gravity, dtype=float)):
+            # only gravity depends on the base attitude; see _id_orientation for the encoding
+            orn = _id_orientation(quat_to_matrix(quat_wxyz(orn)))
         x = np.concatenate([pos, orn, q[self._perm]])
         out = np.array(p.calculateInverseDynamics(self._body, x.tolist(), u_pb.tolist(), a_pb.tolist(), physicsClientId=self._cid))
         if out.shape != (6 + n,):
@@ -346,7 +419,7 @@ class PyBulletEngine(Engine):
             raise EngineError(f"pybullet: step [{t0}, {t1}] is empty")
         cid, body = self._cid, self._body
         try:
-            if self._h != h:
+            if abs(h - self._h) > 1e-12 * h:  # grid steps differ from dt by rounding only
                 self._set_step(h)
             q_ref = motion.evaluate(float(t1), piece_time=motion.piece_time(t0, t1))[0]
             js = p.getJointStates(body, list(range(self._n)), physicsClientId=cid)
@@ -363,16 +436,23 @@ class PyBulletEngine(Engine):
                 p.setJointMotorControlArray(body, self._idx, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=cid)
                 self._last_tau = tau
             p.stepSimulation(physicsClientId=cid)
+            js = p.getJointStates(body, self._idx, physicsClientId=cid)
             if self.control == "velocity":
-                js = p.getJointStates(body, self._idx, physicsClientId=cid)
                 self._last_tau = np.array([s[3] for s in js])
+            pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)
         except EngineError:
             raise
         except Exception as exc:
             raise EngineError(f"pybullet: step at t = {t0:.6g} s failed: {_one_line(exc)}") from None
-        pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)
         if not np.all(np.isfinite(pos)):
             raise EngineError(f"pybullet: non-finite state after the step to t = {t1:.6g} s")
+        err = float(np.abs(np.array([s[0] for s in js]) - q_ref).max()) if self._n else 0.0
+        self.tracking_error = max(self.tracking_error, err)
+        if not err <= self.tracking_tolerance:
+            raise EngineError(
+                f"pybullet: joints missed the prescribed motion by {err:.3g} rad at t = {t1:.6g} s "
+                f"(constraint solver not converged?)"
+            )
         self._t = float(t1)
 
     def joint_torques(self, t: float, motion: JointMotion, side: str = "left") -> np.ndarray:
@@ -418,4 +498,10 @@ class PyBulletEngine(Engine):
 
     @classmethod
     def versions(cls) -> dict:
-        return {"pybullet": str(p.getAPIVersion())}
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            v = version("pybullet")
+        except PackageNotFoundError:  # pragma: no cover
+            v = "unknown"
+        return {"pybullet": v, "pybullet_api": str(p.getAPIVersion())}

@@ -4,6 +4,7 @@ matrix, to 1e-9 relative."""
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ from harness.scenario import load_scenario
 from harness.tree import TreeState
 from harness.urdf import principal_frame, tree_to_urdf
 
-SCENARIO = "/work/main/scenarios/paper_mission.toml"
+SCENARIO = str(Path(__file__).resolve().parents[1] / "scenarios" / "paper_mission.toml")
 RTOL = 1e-9
 
 
