@@ -1,0 +1,319 @@
+"""Exudyn adapter: the tree as one minimal-coordinate ``ObjectKinematicTree``, explicit RK4 stepping.
+
+Model (chosen after probes, numbers in the module notes at the end of this docstring):
+
+* One ``ObjectKinematicTree`` holds the whole system in minimal coordinates
+  ``u = [x, y, z, a, b, c, q_1 .. q_n]``.  The free base is a chain of six virtual joints
+  (prismatic X, Y, Z along the world axes from ``baseOffset`` = base position at load time, then
+  revolute X, Y, Z; five massless virtual links) whose last link is the base body.  The first virtual
+  revolute joint is pre-rotated by the base orientation ``R0`` at load time, so the base orientation is
+  ``R0 Rx(a) Ry(b) Rz(c)`` and starts at a = b = c = 0, far from the Cardan singularity
+  (b = +-90 deg).  If |b| grows past ``reanchor_angle`` (default 1 rad) the model is rebuilt from the
+  current state (``R0`` <- current orientation), so any base attitude can be reached.
+* Each module joint is a ``RevoluteZ`` link.  Exudyn's link frame is the joint frame, whose z axis is
+  the canonical joint axis: link frame = canonical body frame @ ``A_j`` with ``A_j[:, 2] = axis``; the
+  joint transformation from the parent link is ``A_P^T A_j``, the offset ``A_P^T origin``, the CoM and
+  inertia are rotated into the link frame.  At u = 0 (joint part) the tree is in its canonical zero.
+* Prescribed motion: explicit integrators ignore the offsets of constraints (an ``ObjectConnectorCoordinate``
+  with ``offsetUserFunction`` is simply eliminated as "coordinate fixed at 0" by RK44; probe: the joints
+  stayed at 0 while the prescribed stage-1 motion moved them by 240 deg, no warning), so the joints are
+  driven by inverse-dynamics torques computed at every Runge-Kutta stage inside the kinematic tree's
+  ``forceUserFunction`` from Exudyn's *own* mass matrix and force vector at the stage state
+  (``mbs.ComputeItem(tree, MassMatrix)`` and ``ComputeItem(tree, ODE2LHS)``, with ``M u'' + LHS = f_user``):
+
+      a_base = M_bb^-1 (F_b - M_bj q''(t)),   tau = M_jb a_base + M_jj q''(t) - F_j,   F = -LHS.
+
+  So at every stage Exudyn's forward dynamics returns exactly q''(t) for the joints (RK4 then integrates
+  the piecewise-quadratic q(t) exactly; the tracking error is round-off, ~1e-13 rad) and the base
+  acceleration of the free-floating system.  The ``forceUserFunction`` is re-entered by ``ComputeItem(ODE2LHS)``;
+  a guard makes it return zero there, so LHS excludes the torque.
+* ``joint_torques`` evaluates the same inverse dynamics at the current state, with q'' of the requested
+  side of a breakpoint: no constraint multipliers, hence no integrator-induced oscillation.
+* Stepping: one ``exu.MainSolverExplicit`` initialised at ``load``; ``step`` sets the solver's current
+  time, end time and step size from the arguments and calls ``SolveSteps`` (one RK44 step).
+
+Output: no solution file, no sensors, no rendering; nothing is written to the working directory.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+import exudyn as exu
+import exudyn.itemInterface as eii
+
+from adapters.base import Engine, EngineError
+from harness.conventions import axis_angle_matrix
+from harness.motion import JointMotion
+from harness.tree import BodyStates, MultibodyTree, TreeState
+from harness.conventions import matrix_to_quat
+
+_NB = 6  # base coordinates: 3 translations + 3 Cardan angles
+_EX, _EY, _EZ = np.eye(3)
+
+
+def _joint_frame(axis: np.ndarray) -> np.ndarray:
+    """A rotation whose z column is ``axis`` (the Exudyn joint frame in the canonical body frame)."""
+    a = np.asarray(axis, dtype=float)
+    t = _EX if abs(a[0]) < 0.9 else _EY
+    x = t - a * np.dot(t, a)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(a, x), a])
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text[:300] if text else type(exc).__name__
+
+
+class ExudynEngine(Engine):
+    name = "exudyn"
+    nominal_order = 4  # exu.DynamicSolverType.RK44
+    stepping = "step"
+
+    def __init__(self, dt: float = 1e-3, **options):
+        super().__init__(dt, **options)
+        self.reanchor_angle = float(options.get("reanchor_angle", 1.0))
+        solver = options.get("linear_solver", "dense")
+        if solver not in ("dense", "sparse"):
+            raise EngineError(f"exudyn: linear_solver must be 'dense' or 'sparse', not {solver!r}")
+        self.linear_solver = solver
+        self._SC = None
+        self._mbs = None
+        self._solver = None
+
+    # ------------------------------------------------------------------------------------------ build
+    def load(self, tree: MultibodyTree, state: TreeState, t: float = 0.0) -> None:
+        self.close()
+        self.tree = tree
+        n = tree.n_joints
+        if len(state.q) != n or len(state.qd) != n:
+            raise EngineError(f"exudyn: state has {len(state.q)} joint values, the tree {n} joints")
+        if not all(np.all(np.isfinite(a)) for a in (state.base_position, state.base_quat, state.base_linear_velocity,
+                                                     state.base_angular_velocity, state.q, state.qd)):
+            raise EngineError("exudyn: non-finite state given to load")
+        self._R0 = np.array(state.base_rotation, dtype=float)
+        self._p0 = np.array(state.base_position, dtype=float)
+        self._motion = None
+        self._piece_time = None
+        self._qdd_cache = {}
+        self._guard = False
+        self._uf_error = None
+        try:
+            self._build(tree, state, t)
+        except EngineError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - every engine failure becomes one EngineError line
+            raise EngineError(f"exudyn: building the model failed: {_one_line(exc)}") from None
+
+    def _build(self, tree: MultibodyTree, state: TreeState, t: float) -> None:
+        JT = exu.JointType
+        types = [JT.PrismaticX, JT.PrismaticY, JT.PrismaticZ, JT.RevoluteX, JT.RevoluteY, JT.RevoluteZ]
+        parents = [-1, 0, 1, 2, 3, 4]
+        transforms = [np.eye(3)] * 3 + [self._R0, np.eye(3), np.eye(3)]
+        offsets = [np.zeros(3)] * 6
+        b0 = tree.bodies[0]
+        masses = [0.0] * 5 + [float(b0.mass)]
+        coms = [np.zeros(3)] * 5 + [np.asarray(b0.com, dtype=float)]
+        inertias = [np.zeros((3, 3))] * 5 + [np.asarray(b0.inertia, dtype=float)]
+        A = [np.eye(3)]  # Exudyn link frame in the canonical body frame, per body
+        for joint in tree.joints:
+            Aj = _joint_frame(joint.axis)
+            Ap = A[joint.parent]
+            body = tree.bodies[joint.child]
+            A.append(Aj)
+            types.append(JT.RevoluteZ)
+            parents.append(_NB - 1 + joint.parent)
+            transforms.append(Ap.T @ Aj)
+            offsets.append(Ap.T @ np.asarray(joint.origin, dtype=float))
+            masses.append(float(body.mass))
+            coms.append(Aj.T @ np.asarray(body.com, dtype=float))
+            inertias.append(Aj.T @ np.asarray(body.inertia, dtype=float) @ Aj)
+        self._A = A
+        nu = len(types)
+        self._nu = nu
+        self._zeros = np.zeros(nu)
+        u0 = np.zeros(nu)
+        u0[_NB:] = state.q
+        ud0 = np.zeros(nu)
+        ud0[0:3] = state.base_linear_velocity
+        ud0[3:6] = self._R0.T @ np.asarray(state.base_angular_velocity, dtype=float)  # E = R0 at a=b=c=0
+        ud0[_NB:] = state.qd
+
+        SC = exu.SystemContainer()
+        mbs = SC.AddSystem()
+        node = mbs.AddNode(eii.NodeGenericODE2(referenceCoordinates=[0.0] * nu, initialCoordinates=u0.tolist(),
+                                               initialCoordinates_t=ud0.tolist(), numberOfODE2Coordinates=nu))
+        self._oKT = mbs.AddObject(eii.ObjectKinematicTree(
+            nodeNumber=node, jointTypes=types, linkParents=parents,
+            jointTransformations=exu.Matrix3DList(transforms), jointOffsets=exu.Vector3DList(offsets),
+            linkInertiasCOM=exu.Matrix3DList(inertias), linkCOMs=exu.Vector3DList(coms), linkMasses=masses,
+            baseOffset=self._p0.tolist(), gravity=np.asarray(tree.gravity, dtype=float).tolist(),
+            forceUserFunction=self._force_user_function,
+            visualization=eii.VObjectKinematicTree(show=False)))
+        # one rigid marker per body at its canonical frame (rotation A^T turns the link frame back)
+        self._markers = []
+        for i, Ai in enumerate(A):
+            H = np.eye(4)
+            H[:3, :3] = Ai.T
+            self._markers.append(mbs.AddMarker(eii.MarkerKinematicTreeRigid(
+                objectNumber=self._oKT, linkNumber=_NB - 1 + i, localHT=H,
+                visualization=eii.VMarkerKinematicTreeRigid(show=False))))
+        mbs.Assemble()
+
+        ss = exu.SimulationSettings()
+        ss.solution.file.write = False
+        ss.solution.sensors.active = False
+        ss.solution.restart.write = False
+        ss.solution.recordImagesInterval = -1
+        ss.timeIntegration.verboseMode = 0
+        ss.timeIntegration.verboseModeFile = 0
+        ss.show.computationTime = False
+        ss.show.statistics = False
+        ss.timeIntegration.solverType = exu.DynamicSolverType.RK44
+        ss.timeIntegration.automaticStepSize = False
+        ss.timeIntegration.reuseConstantMassMatrix = False  # the tree's mass matrix depends on q
+        ss.timeIntegration.explicit.computeEndOfStepAccelerations = False  # one RHS evaluation less per step
+        ss.timeIntegration.explicit.eliminateConstraints = False  # there are none
+        ss.linearSolver.solverType = (exu.LinearSolverType.EigenSparse if self.linear_solver == "sparse"
+                                      else exu.LinearSolverType.EXUdense)
+        ss.timeIntegration.startTime = float(t)
+        ss.timeIntegration.endTime = float(t) + self.dt
+        ss.timeIntegration.numberOfSteps = 1
+        solver = exu.MainSolverExplicit()
+        if not solver.InitializeSolver(mbs, ss):
+            raise EngineError(f"exudyn: InitializeSolver failed: {_one_line(solver.GetErrorString())}")
+        self._SC, self._mbs, self._ss, self._solver = SC, mbs, ss, solver
+        self._raise_user_function_error()
+
+    # ------------------------------------------------------------------------------- inverse dynamics
+    def _inverse_dynamics(self, qdd: np.ndarray) -> np.ndarray:
+        """Joint torques giving joint accelerations ``qdd`` with a free base, at Exudyn's current state."""
+        mbs = self._mbs
+        CI = exu.ComputeItemType
+        self._guard = True  # ODE2LHS calls the force user function again: it must add nothing there
+        try:
+            M = np.asarray(mbs.ComputeItem(self._oKT, CI.MassMatrix))
+            F = -np.asarray(mbs.ComputeItem(self._oKT, CI.ODE2LHS))
+        finally:
+            self._guard = False
+        a_base = np.linalg.solve(M[:_NB, :_NB], F[:_NB] - M[:_NB, _NB:] @ qdd)
+        return M[_NB:, :_NB] @ a_base + M[_NB:, _NB:] @ qdd - F[_NB:]
+
+    def _force_user_function(self, mbs, t, itemNumber, q, q_t):
+        if self._guard or self._motion is None:
+            return self._zeros
+        try:
+            qdd = self._qdd_cache.get(t)
+            if qdd is None:
+                qdd = self._qdd_cache[t] = self._motion.evaluate(t, self._piece_time)[2]
+            out = np.zeros(self._nu)
+            out[_NB:] = self._inverse_dynamics(qdd)
+            return out
+        except Exception as exc:  # noqa: BLE001 - re-raised as EngineError after the step
+            self._uf_error = exc
+            return self._zeros
+
+    def _raise_user_function_error(self):
+        if self._uf_error is not None:
+            exc, self._uf_error = self._uf_error, None
+            raise EngineError(f"exudyn: joint torque user function failed: {_one_line(exc)}")
+
+    # ----------------------------------------------------------------------------------------- steps
+    def step(self, t0: float, t1: float, motion: JointMotion) -> None:
+        if self._mbs is None:
+            raise EngineError("exudyn: step() before load()")
+        if len(motion.joint_names) != self.tree.n_joints:
+            raise EngineError(f"exudyn: motion has {len(motion.joint_names)} joints, the tree {self.tree.n_joints}")
+        if not t1 > t0:
+            raise EngineError(f"exudyn: step needs t1 > t0 (got {t0}, {t1})")
+        u = self._mbs.systemData.GetODE2Coordinates()
+        if abs(u[4]) > self.reanchor_angle:  # Cardan angle b approaching +-90 deg: re-anchor the base
+            self.load(self.tree, self.state(), t0)
+        self._motion = motion
+        self._piece_time = motion.piece_time(t0, t1)
+        self._qdd_cache = {}
+        it = self._solver.it
+        h = float(t1) - float(t0)
+        it.currentTime = float(t0)
+        it.endTime = float(t1)
+        it.currentStepSize = h
+        it.maxStepSize = h
+        try:
+            ok = self._solver.SolveSteps(self._mbs, self._ss)
+        except Exception as exc:  # noqa: BLE001
+            raise EngineError(f"exudyn: RK44 step [{t0}, {t1}] failed: {_one_line(exc)}") from None
+        self._raise_user_function_error()
+        if not ok:
+            raise EngineError(f"exudyn: RK44 step [{t0}, {t1}] failed: {_one_line(self._solver.GetErrorString())}")
+        if not np.all(np.isfinite(self._mbs.systemData.GetODE2Coordinates_t())):
+            raise EngineError(f"exudyn: non-finite state after the step to t = {t1}")
+
+    # ---------------------------------------------------------------------------------------- output
+    def _base_kinematics(self, u, ud):
+        Rx = axis_angle_matrix(_EX, u[3])
+        Ry = axis_angle_matrix(_EY, u[4])
+        Rz = axis_angle_matrix(_EZ, u[5])
+        R = self._R0 @ Rx @ Ry @ Rz
+        E = self._R0 @ np.column_stack([_EX, Rx @ _EY, Rx @ Ry @ _EZ])  # Cardan rates -> world omega
+        return R, E
+
+    def state(self) -> TreeState:
+        if self._mbs is None:
+            raise EngineError("exudyn: state() before load()")
+        u = np.asarray(self._mbs.systemData.GetODE2Coordinates())
+        ud = np.asarray(self._mbs.systemData.GetODE2Coordinates_t())
+        R, E = self._base_kinematics(u, ud)
+        return TreeState(self._p0 + u[0:3], matrix_to_quat(R), ud[0:3].copy(), E @ ud[3:6],
+                         u[_NB:].copy(), ud[_NB:].copy())
+
+    def body_states(self) -> BodyStates:
+        """World states of every body from Exudyn's own link kinematics (rigid markers on the links)."""
+        if self._mbs is None:
+            raise EngineError("exudyn: body_states() before load()")
+        N = self.tree.n_bodies
+        R = np.empty((N, 3, 3))
+        origin = np.empty((N, 3))
+        v_origin = np.empty((N, 3))
+        w = np.empty((N, 3))
+        for i, marker in enumerate(self._markers):
+            k = self._mbs.ComputeItem(marker, exu.ComputeItemType.Kinematics)
+            R[i] = np.asarray(k["rotationMatrix"], dtype=float).reshape(3, 3)
+            origin[i] = k["position"]
+            v_origin[i] = k["velocity"]
+            w[i] = R[i] @ np.asarray(k["angularVelocityLocal"], dtype=float)
+        c = np.einsum("iab,ib->ia", R, np.array([b.com for b in self.tree.bodies], dtype=float))
+        return BodyStates(R=R, origin=origin, com=origin + c, v=v_origin + np.cross(w, c), w=w)
+
+    def joint_torques(self, t: float, motion: JointMotion, side: str = "left") -> np.ndarray:
+        if self._mbs is None:
+            raise EngineError("exudyn: joint_torques() before load()")
+        if side not in ("left", "right"):
+            raise EngineError(f"exudyn: side must be 'left' or 'right', not {side!r}")
+        # the piece of the step ending (left) or starting (right) at t, robust to float noise in t
+        pt = motion.piece_time(t - self.dt, t) if side == "left" else motion.piece_time(t, t + self.dt)
+        qdd = motion.evaluate(t, pt)[2]
+        try:
+            return self._inverse_dynamics(qdd)
+        except Exception as exc:  # noqa: BLE001
+            raise EngineError(f"exudyn: inverse dynamics failed: {_one_line(exc)}") from None
+
+    def mass_matrix_minimal(self) -> np.ndarray:
+        """Exudyn's mass matrix in its own coordinates [x, y, z, a, b, c, q] at the current state."""
+        return np.asarray(self._mbs.ComputeItem(self._oKT, exu.ComputeItemType.MassMatrix))
+
+    def velocity_map(self) -> np.ndarray:
+        """J with [v_base, w_base, qd] (harness) = J u_t (Exudyn coordinates) at the current state."""
+        u = np.asarray(self._mbs.systemData.GetODE2Coordinates())
+        _, E = self._base_kinematics(u, None)
+        J = np.eye(self._nu)
+        J[3:6, 3:6] = E
+        return J
+
+    def close(self) -> None:
+        if self._SC is not None:
+            self._SC.Reset()
+        self._SC = self._mbs = self._solver = None
+
+    @classmethod
+    def versions(cls) -> dict:
+        return {"exudyn": exu.config.Version()}
