@@ -260,9 +260,11 @@ class PyBulletEngine(Engine):
                 body, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
                 maxJointVelocity=self.max_joint_velocity, physicsClientId=cid,
             )
-        p.setJointMotorControlArray(
-            body, list(range(n)), p.VELOCITY_CONTROL, targetVelocities=[0.0] * n, forces=[0.0] * n, physicsClientId=cid
-        )
+        if n:
+            p.setJointMotorControlArray(
+                body, list(range(n)), p.VELOCITY_CONTROL, targetVelocities=[0.0] * n, forces=[0.0] * n,
+                physicsClientId=cid,
+            )
         g = np.asarray(tree.gravity, dtype=float)
         p.setGravity(float(g[0]), float(g[1]), float(g[2]), physicsClientId=cid)
         self._set_step(self.dt)
@@ -271,7 +273,7 @@ class PyBulletEngine(Engine):
         )
         if self.control == "velocity":
             # the default sequential-impulse solver leaves the coupled motor rows far from converged
-            # (joint velocity 10 % off after 100 iterations on the stage-1 tree, measured); the MLCP
+            # (joint velocity 12 % off after 100 iterations on the stage-1 tree, measured); the MLCP
             # Dantzig solver solves them directly.  It prints two lines on the C stdout: silenced.
             with _quiet_c_stdout():
                 p.setPhysicsEngineParameter(constraintSolverType=p.CONSTRAINT_SOLVER_LCP_DANTZIG, physicsClientId=cid)
@@ -306,9 +308,12 @@ class PyBulletEngine(Engine):
     def _raw(self):
         """PyBullet state: base inertial pose and velocity, joint q, qd (tree order)."""
         cid, body = self._cid, self._body
-        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
-        v, w = p.getBaseVelocity(body, physicsClientId=cid)
-        js = p.getJointStates(body, list(range(self._n)), physicsClientId=cid)
+        try:
+            pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+            v, w = p.getBaseVelocity(body, physicsClientId=cid)
+            js = p.getJointStates(body, list(range(self._n)), physicsClientId=cid) if self._n else []
+        except Exception as exc:
+            raise EngineError(f"pybullet: cannot read the state: {_one_line(exc)}") from None
         q = np.array([s[0] for s in js])[self._idx]
         qd = np.array([s[1] for s in js])[self._idx]
         return np.array(pos), np.array(orn), np.array(v), np.array(w), q, qd, js
@@ -335,13 +340,18 @@ class PyBulletEngine(Engine):
         com = np.empty((N, 3))
         v = np.empty((N, 3))
         w = np.empty((N, 3))
-        pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)
-        vb, wb = p.getBaseVelocity(body, physicsClientId=cid)
+        try:
+            pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+            vb, wb = p.getBaseVelocity(body, physicsClientId=cid)
+            # computeForwardKinematics=1: otherwise the link states are stale after a reset
+            ls = p.getLinkStates(
+                body, self._idx, computeLinkVelocity=1, computeForwardKinematics=1, physicsClientId=cid
+            ) if self._n else []
+        except Exception as exc:
+            raise EngineError(f"pybullet: cannot read the link states: {_one_line(exc)}") from None
         R[0] = st.base_rotation
         origin[0] = st.base_position
         com[0], v[0], w[0] = pos, vb, wb
-        # computeForwardKinematics=1: otherwise the link states are stale after a reset
-        ls = p.getLinkStates(body, self._idx, computeLinkVelocity=1, computeForwardKinematics=1, physicsClientId=cid)
         for k, s in enumerate(ls, start=1):
             # the link frame from the CoM frame [0], [1] and the local inertial frame: PyBullet's own
             # worldLinkFramePosition/Orientation [4], [5] are only accurate to about 2e-7 (measured)
@@ -422,10 +432,12 @@ class PyBulletEngine(Engine):
             if abs(h - self._h) > 1e-12 * h:  # grid steps differ from dt by rounding only
                 self._set_step(h)
             q_ref = motion.evaluate(float(t1), piece_time=motion.piece_time(t0, t1))[0]
-            js = p.getJointStates(body, list(range(self._n)), physicsClientId=cid)
+            js = p.getJointStates(body, list(range(self._n)), physicsClientId=cid) if self._n else []
             q = np.array([s[0] for s in js])[self._idx]
             target = (q_ref - q) / h  # joint velocity that lands on q_ref(t1)
-            if self.control == "velocity":
+            if not self._n:
+                pass
+            elif self.control == "velocity":
                 p.setJointMotorControlArray(
                     body, self._idx, p.VELOCITY_CONTROL, targetVelocities=target.tolist(),
                     forces=[self.motor_force] * self._n, physicsClientId=cid,
@@ -436,8 +448,8 @@ class PyBulletEngine(Engine):
                 p.setJointMotorControlArray(body, self._idx, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=cid)
                 self._last_tau = tau
             p.stepSimulation(physicsClientId=cid)
-            js = p.getJointStates(body, self._idx, physicsClientId=cid)
-            if self.control == "velocity":
+            js = p.getJointStates(body, self._idx, physicsClientId=cid) if self._n else []
+            if self.control == "velocity" and self._n:
                 self._last_tau = np.array([s[3] for s in js])
             pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)
         except EngineError:
