@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -307,12 +308,10 @@ def test_joint_damping_and_motors_are_off(stage1):
     # the default motor of a freshly loaded URDF brakes the joint within a step
     cid = p.connect(p.DIRECT)
     try:
-        import tempfile
-
         with tempfile.TemporaryDirectory() as d:
-            path = f"{d}/t.urdf"
-            open(path, "w").write(tree_to_urdf(tree, principal_axes=True))
-            body = p.loadURDF(path, flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
+            path = Path(d) / "t.urdf"
+            path.write_text(tree_to_urdf(tree, principal_axes=True))
+            body = p.loadURDF(str(path), flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
         p.resetJointState(body, tree.n_joints - 1, 0.0, 1.0, physicsClientId=cid)
         p.stepSimulation(physicsClientId=cid)
         assert abs(p.getJointState(body, tree.n_joints - 1, physicsClientId=cid)[1]) < 0.01
