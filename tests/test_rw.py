@@ -37,9 +37,10 @@ def _stage_trees():
 
 
 def chain_tree(n_bodies: int, seed: int = 0, gravity=(0.0, 0.0, 0.0)) -> MultibodyTree:
-    """A long serial chain with random axes, offsets and full inertia tensors (base much heavier)."""
+    """A long serial chain with random axes, offsets and full inertia tensors (base much heavier; its
+    CoM off its frame origin, to exercise the general case c_11 != 0)."""
     rng = np.random.default_rng(seed)
-    bodies = [Body("B1", 800.0, np.zeros(3), np.array([[300.0, 5.0, -3.0], [5.0, 320.0, 2.0], [-3.0, 2.0, 280.0]]))]
+    bodies = [Body("B1", 800.0, np.array([0.05, -0.02, 0.03]), np.array([[300.0, 5.0, -3.0], [5.0, 320.0, 2.0], [-3.0, 2.0, 280.0]]))]
     joints = []
     for i in range(1, n_bodies):
         A = rng.normal(size=(3, 3))
