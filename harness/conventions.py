@@ -42,6 +42,23 @@ def skew(v: np.ndarray) -> np.ndarray:
     return out
 
 
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
+_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
+
+
+def cross(a, b) -> np.ndarray:
+    """Cross product over the last axis with broadcasting (one einsum; cheaper than np.cross)."""
+    return np.einsum("ijk,...j,...k->...i", _LEVI_CIVITA, a, b)
+
+
+def cross3(a, b) -> np.ndarray:
+    """Cross product of two 3-vectors (much cheaper than np.cross for single vectors)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
+
+
 def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
     """Rodrigues' formula for a unit axis."""
     axis = np.asarray(axis, dtype=float)

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from harness.conventions import cross3 as _cross3
+
 from harness.conventions import skew
 from harness.kinematics import body_poses
 from harness.tree import MultibodyTree, TreeState
@@ -32,26 +34,26 @@ def _newton_euler(tree, R, p, w0, v0, alpha0, a0, qd, qdd, g):
         axes[j] = u
         r = p[C] - p[P]
         w[C] = w[P] + u * qd[j]
-        alpha[C] = alpha[P] + u * qdd[j] + np.cross(w[P], u) * qd[j]
-        vo[C] = vo[P] + np.cross(w[P], r)
-        ao[C] = ao[P] + np.cross(alpha[P], r) + np.cross(w[P], np.cross(w[P], r))
+        alpha[C] = alpha[P] + u * qdd[j] + _cross3(w[P], u) * qd[j]
+        vo[C] = vo[P] + _cross3(w[P], r)
+        ao[C] = ao[P] + _cross3(alpha[P], r) + _cross3(w[P], _cross3(w[P], r))
     F = np.empty((N, 3))
     Nm = np.empty((N, 3))  # moment about the body frame origin
     for i, b in enumerate(tree.bodies):
         rc = R[i] @ b.com
-        ac = ao[i] + np.cross(alpha[i], rc) + np.cross(w[i], np.cross(w[i], rc))
+        ac = ao[i] + _cross3(alpha[i], rc) + _cross3(w[i], _cross3(w[i], rc))
         I = R[i] @ b.inertia @ R[i].T
         f = b.mass * (ac - g)
-        n = I @ alpha[i] + np.cross(w[i], I @ w[i])
+        n = I @ alpha[i] + _cross3(w[i], I @ w[i])
         F[i] = f
-        Nm[i] = n + np.cross(rc, f)
+        Nm[i] = n + _cross3(rc, f)
     tau = np.empty(tree.n_joints)
     for j in range(tree.n_joints - 1, -1, -1):
         jt = tree.joints[j]
         C, P = jt.child, jt.parent
         tau[j] = axes[j] @ Nm[C]
         F[P] += F[C]
-        Nm[P] += Nm[C] + np.cross(p[C] - p[P], F[C])
+        Nm[P] += Nm[C] + _cross3(p[C] - p[P], F[C])
     return F[0], Nm[0], tau
 
 

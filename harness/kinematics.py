@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from harness.conventions import cross3 as _cross3
+
 from harness.conventions import axis_angle_matrix, quat_to_matrix, skew
 from harness.tree import BodyStates, MultibodyTree, TreeState
 
@@ -90,7 +92,7 @@ def body_states(tree: MultibodyTree, state: TreeState) -> BodyStates:
     for j, joint in enumerate(tree.joints):
         P, C = joint.parent, joint.child
         w[C] = w[P] + (R[P] @ joint.axis) * state.qd[j]
-        v_origin[C] = v_origin[P] + np.cross(w[P], p[C] - p[P])
+        v_origin[C] = v_origin[P] + _cross3(w[P], p[C] - p[P])
     com = np.array([p[i] + R[i] @ b.com for i, b in enumerate(tree.bodies)])
     v = v_origin + np.cross(w, com - p)
     return BodyStates(R=R, origin=p, com=com, v=v, w=w)

@@ -78,17 +78,31 @@ class JointMotion:
         pts = sorted({b for p in self.profiles.values() for b in p.breakpoints})
         return tuple(pts)
 
+    def __post_init__(self):
+        # Profiles sharing one timing are evaluated once as a unit profile and scaled by their deltas
+        # (vectorised: the cost per evaluation does not grow with the number of joints).
+        groups: dict = {}
+        index = {name: i for i, name in enumerate(self.joint_names)}
+        for name, p in self.profiles.items():
+            if name not in index:
+                raise ValueError(f"profile for unknown joint {name!r}")
+            key = (p.start, p.duration, p.accel_time)
+            groups.setdefault(key, np.zeros(len(self.joint_names)))[index[name]] = p.delta
+        units = [(Trapezoid(s, T, ta, 1.0), d) for (s, T, ta), d in groups.items()]
+        object.__setattr__(self, "_units", units)
+        object.__setattr__(self, "_q0", np.asarray(self.q0, dtype=float))
+
     def evaluate(self, t: float, piece_time: float | None = None):
         """Arrays (q, qd, qdd) in tree joint order."""
-        n = len(self.joint_names)
-        q = np.array(self.q0, dtype=float, copy=True)
+        q = self._q0.copy()
+        n = len(q)
         qd = np.zeros(n)
         qdd = np.zeros(n)
-        for i, name in enumerate(self.joint_names):
-            prof = self.profiles.get(name)
-            if prof is not None:
-                dq, qd[i], qdd[i] = prof.evaluate(t, piece_time)
-                q[i] += dq
+        for unit, deltas in self._units:
+            s, sd, sdd = unit.evaluate(t, piece_time)
+            q += s * deltas
+            qd += sd * deltas
+            qdd += sdd * deltas
         return q, qd, qdd
 
     def piece(self, t: float) -> tuple:

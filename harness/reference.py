@@ -18,7 +18,8 @@ from scipy.integrate import solve_ivp
 from adapters.base import Engine, EngineError
 from harness.conventions import quat_multiply, quat_to_matrix
 from harness.inverse_dynamics import joint_torques as ne_joint_torques
-from harness.kinematics import body_poses, momentum_matrix
+from harness.conventions import cross, skew
+from harness.kinematics import body_poses, momentum_matrix, support, world_axes
 from harness.tree import MultibodyTree, TreeState
 
 
@@ -46,6 +47,12 @@ class ReferenceEngine(Engine):
         com = sum(b.mass * (p[i] + R[i] @ b.com) for i, b in enumerate(tree.bodies)) / self._mass
         self._c0 = com
         self._solution = None
+        self._constants = (
+            np.array([b.mass for b in tree.bodies]),
+            np.array([b.inertia for b in tree.bodies]),
+            np.array([b.com for b in tree.bodies]),
+            support(tree).T.astype(float),
+        )
 
     def _momentum(self, t: float) -> np.ndarray:
         """Total momentum at t: constant, or changed by uniform gravity."""
@@ -60,11 +67,32 @@ class ReferenceEngine(Engine):
         return h
 
     def _base_velocity(self, t, pos, quat, q, qd):
+        """Solve the momentum map for the base twist (vectorised over bodies)."""
+        tree = self.tree
+        m, I_body, com_body, mask_T = self._constants
         R = quat_to_matrix(quat)
-        Rb, pb = body_poses(self.tree, R, pos, q)
-        A = momentum_matrix(self.tree, Rb, pb)
-        rhs = self._momentum(t) - A[:, 6:] @ qd
-        return np.linalg.solve(A[:, :6], rhs)
+        Rb, pb = body_poses(tree, R, pos, q)
+        axes, anchors = world_axes(tree, Rb, pb)
+        com = pb + np.einsum("iab,ib->ia", Rb, com_body)
+        Iw = np.einsum("iab,ibc,idc->iad", Rb, I_body, Rb)
+        # momentum of the joint rates with the base at rest
+        u = axes * qd[:, None]
+        w_q = mask_T @ u
+        lever = com[:, None, :] - anchors[None, :, :]
+        v_q = np.einsum("ij,ija->ia", mask_T, cross(u[None, :, :], lever))
+        P_q = m @ v_q
+        L_q = np.einsum("iab,ib->a", Iw, w_q) + m @ cross(com, v_q)
+        # locked inertia of the whole system about the world origin, for [v_base, w_base]
+        M = m.sum()
+        c = m @ com / M
+        r = com - pos
+        A = np.zeros((6, 6))
+        A[:3, :3] = M * np.eye(3)
+        A[:3, 3:] = -M * skew(c - pos)
+        A[3:, :3] = M * skew(c)
+        A[3:, 3:] = Iw.sum(0) - np.einsum("i,iab,ibc->ac", m, skew(com), skew(r))
+        rhs = self._momentum(t) - np.concatenate([P_q, L_q])
+        return np.linalg.solve(A, rhs)
 
     def _rhs(self, t, y, motion, piece_time):
         q, qd, _ = motion.evaluate(t, piece_time)
