@@ -1,6 +1,6 @@
 """Exudyn adapter: the tree as one minimal-coordinate ``ObjectKinematicTree``, explicit RK4 stepping.
 
-Model (chosen after probes, numbers in the module notes at the end of this docstring):
+Model (chosen after probes; their numbers are in "Probes" at the end of this docstring):
 
 * One ``ObjectKinematicTree`` holds the whole system in minimal coordinates
   ``u = [x, y, z, a, b, c, q_1 .. q_n]``.  The free base is a chain of six virtual joints
@@ -33,19 +33,57 @@ Model (chosen after probes, numbers in the module notes at the end of this docst
   time, end time and step size from the arguments and calls ``SolveSteps`` (one RK44 step).
 
 Output: no solution file, no sensors, no rendering; nothing is written to the working directory.
+
+Pitfalls found in exudyn 1.13.6:
+
+* RK44 (any explicit solver) silently ignores ``offsetUserFunction`` of ``ObjectConnectorCoordinate``
+  (see above); only the implicit solvers honour it.
+* ``timeIntegration.adaptiveStep = False`` breaks repeated ``MainSolverExplicit.SolveSteps`` calls: later
+  calls re-integrate earlier intervals (stage times went 0.002, 0.0025, 0.003, 0.001, 0.0015 in the third
+  step) and the joints drifted by 0.066 rad within 12 steps.  The default (True) is kept; a test checks
+  that every step evaluates the motion at t0, t0 + h/2 and t1 only.
+* Many settings were renamed; the old names emit ``DeprecationWarning`` (``solutionSettings.*`` ->
+  ``solution.file.*``/``solution.sensors.*``, ``displayStatistics``/``displayComputationTime`` ->
+  ``show.*``, ``linearSolverType`` -> ``linearSolver.solverType``, ``explicitIntegration`` ->
+  ``timeIntegration.explicit``; ``ObjectRigidBody(physicsMass, physicsInertia)`` -> ``mass, inertia``;
+  ``ObjectJointGeneric(rotationMarker0/1)`` -> marker ``localHT``; ``factorValue1`` -> ``factor1``).
+  Only the new names are used here.  Under ``-W error`` a deprecation inside ``AddObject`` surfaces as
+  ``RuntimeError: Error in AddObject(...)``.  The version is read with ``exu.config.Version()``.
+* The default ``solution.file.write = True`` would create ``solution/coordinatesSolution.txt`` in the
+  working directory.
+
+Probes (stage-1 tree, 1 s stage-1 motion with 0.25 s ramps from rest, dt = 1 ms, against a DOP853
+momentum-map solution at rtol 1e-12; CPU time per step on the shared 2-core machine):
+
+* this adapter (kinematic tree, RK44, per-stage inverse dynamics): base attitude error 3.3e-13 rad,
+  joints 7e-14 rad, 0.57-0.60 ms/step; errors 3.26e-9, 2.04e-10, 1.27e-11 rad at 10, 5, 2.5 ms (order 4.0);
+* kinematic tree + coordinate constraints with offset user functions, generalized-alpha (index 3):
+  attitude error 6.1e-8 (rho_inf 0.9), 8.3e-8 (0.5), 2.65e-7 (0.0) rad, 0.42 ms/step; the joint-torque
+  multipliers ring after each acceleration jump: raw peak 88.1 / 75.6 / 67.8 N m for an exact peak of
+  46.9 N m (11 ms moving average: 49.2 / 48.7 / 48.8 N m); 20 ms after a jump the raw error is still
+  10 N m at rho_inf 0.9 (8e-3 at 0.5, 3e-5 at 0.0);
+* redundant rigid bodies (NodeRigidBodyRotVecLG) + ObjectJointGeneric with rotation offsets,
+  generalized-alpha: 60 ODE2 + 54 algebraic coordinates, attitude error 2.3e-7 rad, 0.85 ms/step dense,
+  0.75 ms/step EigenSparse; Newton failed to converge at dt = 0.5 ms and on a 10-module chain at 1 ms;
+  a 50-module chain took 18 ms/step dense vs 4.2 ms/step EigenSparse.
+* RK44 cost for chains of 10 / 50 modules: 0.61 / 2.18 ms/step dense, 0.69 / 2.13 ms/step EigenSparse
+  (the kinematic tree's mass matrix is one dense block, so the sparse solver does not help; default
+  dense, ``linear_solver="sparse"`` available).  Stepping by ``SolveSteps``: 0.57 ms/step vs 0.67 with
+  ``exu.SolveDynamic`` per step and 0.51 for one ``SolveDynamic`` call over the whole motion (same
+  result to 2e-16 rad).
 """
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg.lapack import dposv
 
 import exudyn as exu
 import exudyn.itemInterface as eii
 
 from adapters.base import Engine, EngineError
-from harness.conventions import axis_angle_matrix
+from harness.conventions import axis_angle_matrix, matrix_to_quat
 from harness.motion import JointMotion
 from harness.tree import BodyStates, MultibodyTree, TreeState
-from harness.conventions import matrix_to_quat
 
 _NB = 6  # base coordinates: 3 translations + 3 Cardan angles
 _EX, _EY, _EZ = np.eye(3)
@@ -196,8 +234,14 @@ class ExudynEngine(Engine):
             F = -np.asarray(mbs.ComputeItem(self._oKT, CI.ODE2LHS))
         finally:
             self._guard = False
-        a_base = np.linalg.solve(M[:_NB, :_NB], F[:_NB] - M[:_NB, _NB:] @ qdd)
-        return M[_NB:, :_NB] @ a_base + M[_NB:, _NB:] @ qdd - F[_NB:]
+        # M_bb is the locked system's 6x6 inertia (SPD): Cholesky by LAPACK, 5x cheaper than np.linalg.solve
+        _, a_base, info = dposv(M[:_NB, :_NB], F[:_NB] - M[:_NB, _NB:] @ qdd)
+        if info != 0:
+            raise EngineError(f"exudyn: the base block of the mass matrix is not positive definite (dposv info {info})")
+        x = np.empty(self._nu)
+        x[:_NB] = a_base
+        x[_NB:] = qdd
+        return M[_NB:] @ x - F[_NB:]
 
     def _force_user_function(self, mbs, t, itemNumber, q, q_t):
         if self._guard or self._motion is None:
