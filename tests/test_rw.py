@@ -248,6 +248,7 @@ def test_Z_z_against_pinocchio(tree):
         z_ref = M_h @ c - G @ h_pin
         assert np.linalg.norm(Z - M_h) <= 1e-10 * np.linalg.norm(M_h)
         assert np.linalg.norm(Z - Z.T) <= 1e-14 * np.linalg.norm(Z)
+        assert np.linalg.norm(dyn.base_inertia(model, kin) - Z[:6, :6]) <= 1e-13 * np.linalg.norm(Z[:6, :6])
         assert np.linalg.norm(z - z_ref) <= 1e-10 * max(np.linalg.norm(z_ref), np.linalg.norm(M_h) * 1e-6)
         # and the harness's own recursive mass matrix
         assert np.linalg.norm(Z - hk.mass_matrix(tree, st)) <= 1e-12 * np.linalg.norm(Z)
@@ -438,3 +439,19 @@ def test_engine_reports_divergence():
     eng.load(tree, st, 0.0)
     with pytest.raises(EngineError, match="rw:"):
         eng.step(0.0, 1e-3, short_motion(tree, 0))
+
+
+def test_engine_applies_tree_gravity():
+    """tree.gravity reaches the engine: with the joints held, the tree falls freely (r = r0 + v t + g t^2/2)."""
+    tree = dataclasses.replace(_stage_trees()[0], gravity=GRAVITY)
+    held = JointMotion(tuple(tree.joint_names), np.zeros(tree.n_joints), {})
+    st = TreeState.at_rest(tree.n_joints, position=[1.0, 2.0, 3.0])
+    st.base_linear_velocity = np.array([0.1, 0.2, -0.3])
+    eng = RWEngine(dt=0.01)
+    eng.load(tree, st, 0.0)
+    for i in range(50):
+        eng.step(i * 0.01, (i + 1) * 0.01, held)
+    s = eng.state()
+    assert np.allclose(s.base_position, st.base_position + 0.5 * st.base_linear_velocity + 0.125 * GRAVITY, rtol=0, atol=1e-12)
+    assert np.allclose(s.base_linear_velocity, st.base_linear_velocity + 0.5 * GRAVITY, rtol=0, atol=1e-12)
+    assert np.allclose(eng.joint_torques(0.5, held), 0.0, rtol=0, atol=1e-10)

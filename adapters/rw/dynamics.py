@@ -222,9 +222,10 @@ def forward_from_full(Z: np.ndarray, z: np.ndarray, tau: np.ndarray) -> np.ndarr
 
 def base_inertia(model: RWModel, kin: RWKinematics) -> np.ndarray:
     """Z_bb = alpha_b^T m alpha_b + beta_b^T J beta_b with alpha_ib = [I, -[rho_i x]], beta_ib = [0, I]
-    (rho_i = r_i - r_0): the whole system's 6x6 inertia about hinge H1."""
+    (rho_i = r_i - r_0): the whole system's 6x6 inertia about hinge H1.  :func:`mixed_dynamics` solves
+    with it by blocks without forming it; this explicit form is for checks."""
     m = model.mass
-    rho = kin.r - kin.r0
+    rho = kin.rho
     M = m.sum()
     Sm = skew(m @ rho)
     P = (m[:, None] * rho).T @ rho  # sum m rho rho^T
