@@ -97,8 +97,9 @@ def build_spec(tree: MultibodyTree, state: TreeState | None = None, dt: float = 
 
 
 def _piecewise_constant(motion: JointMotion) -> bool:
-    """True if every profile's acceleration is constant on each piece (trapezoids)."""
-    return all(isinstance(p, Trapezoid) for p in motion.profiles.values())
+    """True if the motion's acceleration is constant on each piece: JointMotion's own trapezoids (a
+    subclass with its own ``evaluate`` is evaluated at every integrator stage instead)."""
+    return type(motion).evaluate is JointMotion.evaluate and all(isinstance(p, Trapezoid) for p in motion.profiles.values())
 
 
 class MujocoEngine(Engine):

@@ -1,7 +1,7 @@
 """MuJoCo adapter: model, coordinates, gravity, prescribed motion against the reference solution."""
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -258,13 +258,11 @@ def test_control_callback_is_cleared(stage1, rk4_run):
     eng = MujocoEngine()
     eng.load(tree, state, 0.0)
 
-    class BrokenProfile:  # not a trapezoid: evaluated inside the callback, at every stage
-        breakpoints = ()
-
+    class Broken(JointMotion):  # its own evaluate: called inside the callback, at every stage
         def evaluate(self, t, piece_time=None):
             raise ValueError("profile failure")
 
-    broken = JointMotion(motion.joint_names, motion.q0, {"m3": BrokenProfile()})
+    broken = Broken(motion.joint_names, motion.q0, motion.profiles)
     with pytest.raises(EngineError, match="profile failure"):
         eng.step(0.0, 1e-3, broken)
     assert mujoco.get_mjcb_control() is None
@@ -274,27 +272,29 @@ def test_control_callback_is_cleared(stage1, rk4_run):
     assert eng.data is None
 
 
-class SineProfile:
-    """q = a (1 - cos(w t)): a smooth profile whose acceleration varies within its single piece."""
+@dataclass(frozen=True)
+class SineMotion(JointMotion):
+    """q = q0 + a (1 - cos(w t)) per joint: a smooth motion whose acceleration varies within its piece."""
 
-    breakpoints = ()
-
-    def __init__(self, a, w):
-        self.a, self.w = a, w
-
-    def piece(self, t):
-        return 0
+    amp: np.ndarray = None
+    omega: np.ndarray = None
 
     def evaluate(self, t, piece_time=None):
-        a, w = self.a, self.w
-        return a * (1 - np.cos(w * t)), a * w * np.sin(w * t), a * w * w * np.cos(w * t)
+        a, w = self.amp, self.omega
+        return self.q0 + a * (1 - np.cos(w * t)), a * w * np.sin(w * t), a * w * w * np.cos(w * t)
+
+
+def sine_motion(tree):
+    amp, omega = np.zeros(tree.n_joints), np.ones(tree.n_joints)
+    amp[tree.joint_index("m3")], omega[tree.joint_index("m3")] = 1.0, 10.0
+    amp[tree.joint_index("m7")], omega[tree.joint_index("m7")] = -0.5, 7.0
+    return SineMotion(tuple(tree.joint_names), np.zeros(tree.n_joints), {}, 0.0, 0.2, amp, omega)
 
 
 def test_rk4_stage_times_for_a_smooth_profile(stage1):
     """A non-trapezoid profile is evaluated at every RK4 stage's own time: still fourth order."""
     tree, state, _ = stage1
-    motion = JointMotion(tuple(tree.joint_names), np.zeros(tree.n_joints),
-                         {"m3": SineProfile(1.0, 10.0), "m7": SineProfile(-0.5, 7.0)}, 0.0, 0.2)
+    motion = sine_motion(tree)
     ref = ReferenceEngine(rtol=1e-12, atol=1e-14)
     ref.load(tree, state, 0.0)
     ref.step(0.0, 0.2, motion)
