@@ -107,6 +107,7 @@ class ExudynEngine(Engine):
     name = "exudyn"
     nominal_order = 4  # exu.DynamicSolverType.RK44
     stepping = "step"
+    _SIDE_EPS = 1e-9  # s, as the other adapters
 
     def __init__(self, dt: float = 1e-3, **options):
         super().__init__(dt, **options)
@@ -333,8 +334,8 @@ class ExudynEngine(Engine):
             raise EngineError("exudyn: joint_torques() before load()")
         if side not in ("left", "right"):
             raise EngineError(f"exudyn: side must be 'left' or 'right', not {side!r}")
-        # the piece of the step ending (left) or starting (right) at t, robust to float noise in t
-        pt = motion.piece_time(t - self.dt, t) if side == "left" else motion.piece_time(t, t + self.dt)
+        # the piece just before (left) or after (right) t; the harness snaps step ends to breakpoints
+        pt = t - self._SIDE_EPS if side == "left" else t + self._SIDE_EPS
         qdd = motion.evaluate(t, pt)[2]
         try:
             return self._inverse_dynamics(qdd)

@@ -288,6 +288,41 @@ def test_one_rk44_step_per_harness_step(tree1, paper):
     assert np.abs(eng.state().q - q).max() < 1e-12
 
 
+def test_pitfall_explicit_solvers_ignore_constraint_offsets():
+    """Why the adapter drives the joints by torques: RK44 drops a CoordinateConstraint's offsetUserFunction.
+
+    A point mass whose coordinate is prescribed as q(t) = t^2 by a coordinate constraint with an offset
+    user function: generalized-alpha follows it, RK44 (eliminateConstraints) keeps q = 0 without a word.
+    """
+    import exudyn.itemInterface as eii
+
+    results = {}
+    for solver in (exu.DynamicSolverType.RK44, exu.DynamicSolverType.GeneralizedAlpha):
+        SC = exu.SystemContainer()
+        mbs = SC.AddSystem()
+        ground = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=mbs.AddNode(eii.NodePointGround()), coordinate=0))
+        node = mbs.AddNode(eii.NodeGenericODE2(referenceCoordinates=[0.0], initialCoordinates=[0.0],
+                                               initialCoordinates_t=[0.0], numberOfODE2Coordinates=1))
+        mbs.AddObject(eii.ObjectGenericODE2(nodeNumbers=[node], massMatrix=np.eye(1), stiffnessMatrix=np.zeros((1, 1))))
+        coord = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=node, coordinate=0))
+        mbs.AddObject(eii.ObjectConnectorCoordinate(markerNumbers=[ground, coord],
+                                                    offsetUserFunction=lambda mbs, t, i, off: t * t,
+                                                    offsetUserFunction_t=lambda mbs, t, i, off: 2.0 * t))
+        mbs.Assemble()
+        ss = exu.SimulationSettings()
+        ss.solution.file.write = False
+        ss.solution.sensors.active = False
+        ss.timeIntegration.verboseMode = 0
+        ss.timeIntegration.endTime = 0.5
+        ss.timeIntegration.numberOfSteps = 50
+        ss.timeIntegration.automaticStepSize = False
+        exu.SolveDynamic(mbs, ss, solverType=solver)
+        results[solver] = mbs.systemData.GetODE2Coordinates()[0]
+        SC.Reset()
+    assert abs(results[exu.DynamicSolverType.GeneralizedAlpha] - 0.25) < 1e-10
+    assert results[exu.DynamicSolverType.RK44] == 0.0
+
+
 # ------------------------------------------------------------------------------------- torques
 @pytest.mark.parametrize("t, side", [(0.1, "left"), (0.25, "left"), (0.25, "right"), (0.5, "left"), (0.9, "right")])
 def test_torques_match_newton_euler(tree1, paper, t, side):
