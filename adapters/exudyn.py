@@ -111,6 +111,9 @@ class ExudynEngine(Engine):
 
     def __init__(self, dt: float = 1e-3, **options):
         super().__init__(dt, **options)
+        unknown = sorted(set(options) - {"reanchor_angle", "linear_solver"})
+        if unknown:
+            raise EngineError(f"exudyn: unknown option(s) {', '.join(unknown)} (known: reanchor_angle, linear_solver)")
         self.reanchor_angle = float(options.get("reanchor_angle", 1.0))
         solver = options.get("linear_solver", "dense")
         if solver not in ("dense", "sparse"):

@@ -400,6 +400,8 @@ def test_errors_are_engine_errors(tree1, paper):
         eng.step(0.0, 0.001, wrong)
     with pytest.raises(EngineError):
         ExudynEngine(linear_solver="magic")
+    with pytest.raises(EngineError, match="unknown option"):
+        ExudynEngine(integrator="euler")
 
 
 def test_no_files_and_no_warnings(tree1, paper, tmp_path, monkeypatch):
