@@ -136,9 +136,9 @@ def run_engine(scenario, name: str, dt: float | None = None, output_rate_hz: flo
     try:
         cls = engine_class(name)
         run.versions = cls.versions()
-        run.torque_semantics = cls.torque_semantics
-        run.nominal_order = cls.nominal_order
         engine = cls(dt=dt, **(engine_options or {}))
+        run.torque_semantics = engine.torque_semantics
+        run.nominal_order = engine.nominal_order  # options may change it (e.g. MuJoCo Euler)
         _run_stages(scenario, engine, run, dt, out_dt, progress)
     except Diverged as exc:
         run.status, run.message = "diverged", str(exc)
