@@ -10,7 +10,7 @@ import pytest
 from adapters.base import EngineError
 from adapters.rw import dynamics as dyn
 from adapters.rw.adapter import RWEngine
-from adapters.rw.integrator import rk4_step
+from adapters.rw.integrator import ConfigurationCache, base_rates, rk4_step
 from adapters.rw.matrices import build_model, com_positions, world_path_vectors
 from harness import kinematics as hk
 from harness.conventions import axis_angle_matrix, quat_to_matrix, quat_xyzw, rotation_angle
@@ -269,6 +269,10 @@ def test_Z_z_against_pinocchio(tree):
         assert np.linalg.norm(tau_fast - tau_full) <= 1e-12 * np.linalg.norm(tau_full)
         acc_only, none = dyn.mixed_dynamics(model, kin, qdd, tree.gravity, torques=False)
         assert none is None and np.array_equal(acc_only, acc_fast)
+        # the integrator's base-frame fast path (cached joint-only terms)
+        cfg = dyn.configuration(model, st.q, st.qd, qdd)
+        acc_cfg = dyn.base_acceleration(model, cfg, st.base_rotation, st.base_angular_velocity, tree.gravity)
+        assert np.linalg.norm(acc_cfg - acc_fast) <= 1e-12 * max(1.0, np.linalg.norm(acc_fast))
         gen = pin.rnea(pm, data, q, v, world_to_pin_acceleration(st, np.concatenate([acc_fast, qdd])))
         scale = np.linalg.norm(gen) + np.linalg.norm(tau_fast)
         assert np.linalg.norm(gen[:6]) <= 1e-10 * scale
@@ -372,6 +376,30 @@ def test_rk4_order():
     assert all(3.5 < p < 4.5 for p in orders), (errs, orders)
     drift_orders = [np.log2(drifts[0] / drifts[1]), np.log2(drifts[1] / drifts[2])]
     assert all(3.5 < p < 4.5 for p in drift_orders), (drifts, drift_orders)
+
+
+def test_cached_rk4_matches_world_formulation():
+    """rk4_step (base-frame fast path, configurations cached across steps) == RK4 on the world-frame
+    right-hand side, step after step, through a profile breakpoint, with gravity."""
+    tree = dataclasses.replace(_stage_trees()[2], gravity=GRAVITY)
+    model = build_model(tree)
+    motion = short_motion(tree, 2)
+    y0 = np.concatenate([[0.1, 0.2, -0.3], [0.9, 0.1, -0.3, 0.2], [0.02, -0.01, 0.03], [0.05, -0.04, 0.03]])
+    y0[3:7] /= np.linalg.norm(y0[3:7])
+    cache = ConfigurationCache(model)
+    y_fast, y_world, h = y0.copy(), y0.copy(), 0.05
+    for i in range(8):  # the 0.25 s breakpoint is a step end
+        t0, t1 = i * h, (i + 1) * h
+        y_fast = rk4_step(model, y_fast, t0, t1, motion, tree.gravity, cache)
+        pt, tm = motion.piece_time(t0, t1), t0 + 0.5 * h
+        k1 = base_rates(model, y_world, *motion.evaluate(t0, piece_time=pt), tree.gravity)
+        k2 = base_rates(model, y_world + 0.5 * h * k1, *motion.evaluate(tm, piece_time=pt), tree.gravity)
+        k3 = base_rates(model, y_world + 0.5 * h * k2, *motion.evaluate(tm, piece_time=pt), tree.gravity)
+        k4 = base_rates(model, y_world + h * k3, *motion.evaluate(t1, piece_time=pt), tree.gravity)
+        y_world = y_world + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        y_world[3:7] /= np.linalg.norm(y_world[3:7])
+        assert np.allclose(y_fast, y_world, rtol=0, atol=1e-13), i
+    assert len(cache._items) == cache.size
 
 
 # ---------------------------------------------------------------------------------------------

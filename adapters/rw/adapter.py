@@ -15,7 +15,7 @@ import numpy as np
 
 from adapters.base import Engine, EngineError
 from adapters.rw.dynamics import com_velocities, kinematics, mixed_dynamics
-from adapters.rw.integrator import quat_to_rotation, rk4_step
+from adapters.rw.integrator import ConfigurationCache, quat_to_rotation, rk4_step
 from adapters.rw.matrices import RWModel, build_model
 from harness.motion import JointMotion
 from harness.tree import BodyStates, MultibodyTree, TreeState
@@ -34,12 +34,14 @@ class RWEngine(Engine):
         self._q: np.ndarray | None = None
         self._qd: np.ndarray | None = None
         self._gravity = None
+        self._cache: ConfigurationCache | None = None
         self.t = 0.0
 
     # ------------------------------------------------------------------------------------------
     def load(self, tree: MultibodyTree, state: TreeState, t: float = 0.0) -> None:
         try:
             self.model = build_model(tree)
+            self._cache = ConfigurationCache(self.model)
         except Exception as exc:  # noqa: BLE001 - any failure is an engine error with a short message
             raise EngineError(f"rw: cannot build the R-W model of {tree.label or 'the tree'}: {exc}") from None
         self.tree = tree
@@ -77,7 +79,7 @@ class RWEngine(Engine):
         if not t1 > t0:
             raise EngineError(f"rw: step end {t1} is not after its start {t0}")
         try:
-            y = rk4_step(self.model, self._y, t0, t1, motion, self._gravity)
+            y = rk4_step(self.model, self._y, t0, t1, motion, self._gravity, self._cache)
         except (FloatingPointError, ValueError, ZeroDivisionError, np.linalg.LinAlgError) as exc:
             raise EngineError(f"rw: step {t0:.6g}->{t1:.6g} s failed: {exc}") from None
         if not np.all(np.isfinite(y)):

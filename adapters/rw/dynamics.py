@@ -51,22 +51,9 @@ def cross3(a, b) -> np.ndarray:
 
 def solve_spd3(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Solve A x = b for a symmetric positive definite 3x3 A by its Cholesky factor, in Python floats
-    (np.linalg.solve costs ~20 us on a 3x3; this is backward stable for SPD matrices)."""
-    (a00, a01, a02), (_, a11, a12), (_, _, a22) = A.tolist()
-    b0, b1, b2 = b.tolist()
-    l00 = math.sqrt(a00)
-    l10 = a01 / l00
-    l20 = a02 / l00
-    l11 = math.sqrt(a11 - l10 * l10)
-    l21 = (a12 - l20 * l10) / l11
-    l22 = math.sqrt(a22 - l20 * l20 - l21 * l21)
-    y0 = b0 / l00
-    y1 = (b1 - l10 * y0) / l11
-    y2 = (b2 - l20 * y0 - l21 * y1) / l22
-    x2 = y2 / l22
-    x1 = (y1 - l21 * x2) / l11
-    x0 = (y0 - l10 * x1 - l20 * x2) / l00
-    return np.array([x0, x1, x2])
+    (np.linalg.solve costs ~20 us on a 3x3; Cholesky is backward stable for SPD matrices).  A matrix
+    that is not positive definite raises ValueError (math domain error)."""
+    return _chol_solve3(_cholesky3(A), b)
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -282,3 +269,105 @@ def mixed_dynamics(model: RWModel, kin: RWKinematics, qdd, gravity=None, torques
     W[:, :3] += cross(rho, fb) + kin.J @ aw
     tau = (kin.screw[1:] * (path[1:] @ W)).sum(axis=1)
     return acc_base, tau
+
+
+# --------------------------------------------------------------------------------------------------
+# Fast path for the integrator: the same equations in base-frame coordinates.
+#
+# With the joints prescribed, everything that depends on (q, q', q'') alone -- orientations relative to
+# the base A^{0i}, path and hinge vectors, inertias, the joints' share of the angular velocities and of
+# sigma, the q'' terms and the system inertia about its CoM -- is the same at every RK4 stage at one
+# time, and the state enters only through the base rotation A^0 and angular velocity w0.  Expressed in
+# base coordinates (a constant change of basis at each instant; all equations are vector identities)
+# these q-only terms are computed once per distinct stage time (:func:`configuration`) and each stage
+# adds the w0-dependent terms (:func:`base_acceleration`).  v0 never enters: the dynamics are
+# translation invariant.
+
+
+@dataclass
+class RWConfiguration:
+    """Terms of eq. (1-28) that depend on the joint motion only, in base-frame coordinates."""
+
+    R: np.ndarray  # (N,3,3) A^{0i}, orientation relative to the base
+    rho: np.ndarray  # (N,3) CoM positions from H1
+    J: np.ndarray  # (N,3,3) inertias
+    Om: np.ndarray  # (N,3) sum_k path[k,i] p_k qd_k: the joints' share of omega_i
+    sigma_q: np.ndarray  # (N,3) path^T (Om_L(k) x p_k qd_k): the joints' share of sigma
+    U: np.ndarray  # (N,3) path^T (p qdd): the q'' share of omega'_i
+    dv_q: np.ndarray  # (N,3) the q'' share of r''_i
+    JU: np.ndarray  # (N,3) J_i U_i
+    cm: np.ndarray  # (3,) system CoM from H1
+    chol: tuple  # Cholesky factor of the system inertia about its CoM (6 floats)
+
+
+def configuration(model: RWModel, q, qd, qdd) -> RWConfiguration:
+    N = model.n_bodies
+    path = model.path
+    R = orientations(model, _I3, np.asarray(q, dtype=float))
+    rho = rotate_blocks(model, R)
+    own = R @ model.own_vectors
+    arm = rho + own[:, :, 0]
+    p = own[:, :, 1]
+    screw = np.empty((N, 6))
+    screw[:, :3] = p
+    screw[:, 3:] = cross(arm, p)
+    u = p * model.pad(np.asarray(qd, dtype=float))[:, None]
+    Om = path.T @ u
+    zeta = cross(Om[model.parent_idx], u)
+    zeta[0] = 0.0
+    sigma_q = path.T @ zeta
+    UV = path.T @ (screw * model.pad(np.asarray(qdd, dtype=float))[:, None])
+    U = UV[:, :3]
+    dv_q = cross(U, rho) + UV[:, 3:]
+    J = R @ model.inertia @ R.transpose(0, 2, 1)
+    JU = (J @ U[:, :, None])[:, :, 0]
+    Mtot = model.total_mass
+    cm = model.mass @ rho / Mtot
+    Pc = (model.mass[:, None] * rho).T @ rho - Mtot * np.outer(cm, cm)
+    Jc = J.sum(axis=0) + (Pc[0, 0] + Pc[1, 1] + Pc[2, 2]) * _I3 - Pc
+    return RWConfiguration(R, rho, J, Om, sigma_q, U, dv_q, JU, cm, _cholesky3(Jc))
+
+
+def _cholesky3(A: np.ndarray) -> tuple:
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = A.tolist()
+    l00 = math.sqrt(a00)
+    l10 = a01 / l00
+    l20 = a02 / l00
+    l11 = math.sqrt(a11 - l10 * l10)
+    l21 = (a12 - l20 * l10) / l11
+    l22 = math.sqrt(a22 - l20 * l20 - l21 * l21)
+    return l00, l10, l20, l11, l21, l22
+
+
+def _chol_solve3(L: tuple, b: np.ndarray) -> np.ndarray:
+    l00, l10, l20, l11, l21, l22 = L
+    b0, b1, b2 = b.tolist()
+    y0 = b0 / l00
+    y1 = (b1 - l10 * y0) / l11
+    y2 = (b2 - l20 * y0 - l21 * y1) / l22
+    x2 = y2 / l22
+    x1 = (y1 - l21 * x2) / l11
+    x0 = (y0 - l10 * x1 - l20 * x2) / l00
+    return np.array([x0, x1, x2])
+
+
+def base_acceleration(model: RWModel, cfg: RWConfiguration, R0: np.ndarray, w0, gravity=None) -> np.ndarray:
+    """[v0', w0'] (world) of the mixed dynamics: the 6 unactuated rows of eq. (28), as in
+    :func:`mixed_dynamics` but from a cached :class:`RWConfiguration`."""
+    w0b = R0.T @ np.asarray(w0, dtype=float)
+    omega = cfg.Om + w0b
+    # sigma = path^T (omega_L(k) x omega_rk) with omega_L = w0 + Om_L: sigma_q + w0 x Om
+    sigma = cfg.sigma_q + cfg.Om @ skew_rows(w0b[None, :])[0].T
+    So = skew_rows(omega)
+    w = rotate_blocks(model, (skew_rows(sigma) + So @ So) @ cfg.R)
+    m = model.mass[:, None]
+    f = m * (cfg.dv_q + w)
+    if gravity is not None:
+        f -= m * (R0.T @ np.asarray(gravity, dtype=float))
+    # moments about H1: rho x f + J (U + sigma) + omega x J omega
+    mu = cross(cfg.rho, f) + cfg.JU + (cfg.J @ sigma[:, :, None])[:, :, 0] + cross(omega, (cfg.J @ omega[:, :, None])[:, :, 0])
+    Fb = f.sum(axis=0)
+    Nb = mu.sum(axis=0)
+    aw = _chol_solve3(cfg.chol, cross3(cfg.cm, Fb) - Nb)
+    av = cross3(cfg.cm, aw) - Fb / model.total_mass
+    return (np.array([av, aw]) @ R0.T).reshape(6)

@@ -6,6 +6,10 @@ world angular velocity w0.  The joints are not integrated: at every RK4 stage ti
 profile gives (q, q', q''), with the profile piece chosen by the step's ``piece_time`` (its midpoint),
 so a stage at a step end that lands on a breakpoint uses the step's own (left-side) acceleration and
 the integrand is smooth within each step.
+
+The stages use the base-frame fast path of :mod:`adapters.rw.dynamics` (joint-only terms computed once
+per distinct stage time and cached across steps); :func:`base_rates` is the same right-hand side from
+the world-frame formulation, for checks.
 """
 from __future__ import annotations
 
@@ -13,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from adapters.rw.dynamics import kinematics, mixed_dynamics
+from adapters.rw.dynamics import RWConfiguration, base_acceleration, configuration, kinematics, mixed_dynamics
 from adapters.rw.matrices import RWModel
 
 
@@ -60,7 +64,7 @@ def quat_rate(qt: np.ndarray, w_world: np.ndarray) -> np.ndarray:
 
 
 def base_rates(model: RWModel, y: np.ndarray, q, qd, qdd, gravity=None) -> np.ndarray:
-    """dy/dt of the packed base state for the joint state (q, q', q'')."""
+    """dy/dt of the packed base state for the joint state (q, q', q'') (world-frame formulation)."""
     quat = y[3:7]
     v0 = y[7:10]
     w0 = y[10:13]
@@ -69,19 +73,50 @@ def base_rates(model: RWModel, y: np.ndarray, q, qd, qdd, gravity=None) -> np.nd
     return np.concatenate([v0, quat_rate(quat, w0), acc])
 
 
-def rk4_step(model: RWModel, y: np.ndarray, t0: float, t1: float, motion, gravity=None) -> np.ndarray:
+class ConfigurationCache:
+    """The last few joint-motion configurations (q, q', q'' -> :class:`RWConfiguration`).
+
+    One RK4 step needs them at t0, the midpoint (twice) and t1; t0 is the previous step's t1, so a
+    step computes two new ones.  Lookup compares the joint values exactly (a breakpoint at t0, where
+    the step's piece gives a different q'', simply misses)."""
+
+    def __init__(self, model: RWModel, size: int = 3):
+        self.model = model
+        self.size = size
+        self._items: list = []
+
+    def get(self, q, qd, qdd) -> RWConfiguration:
+        for key, cfg in self._items:
+            if np.array_equal(key[0], q) and np.array_equal(key[1], qd) and np.array_equal(key[2], qdd):
+                return cfg
+        cfg = configuration(self.model, q, qd, qdd)
+        self._items.append(((np.array(q, dtype=float), np.array(qd, dtype=float), np.array(qdd, dtype=float)), cfg))
+        if len(self._items) > self.size:
+            self._items.pop(0)
+        return cfg
+
+
+def _rates(model: RWModel, y: np.ndarray, cfg: RWConfiguration, gravity) -> np.ndarray:
+    quat = y[3:7]
+    w0 = y[10:13]
+    acc = base_acceleration(model, cfg, quat_to_rotation(quat), w0, gravity)
+    return np.concatenate([y[7:10], quat_rate(quat, w0), acc])
+
+
+def rk4_step(model: RWModel, y: np.ndarray, t0: float, t1: float, motion, gravity=None, cache: ConfigurationCache | None = None) -> np.ndarray:
     """One classical RK4 step of the packed base state from t0 to t1 under the prescribed motion."""
     h = t1 - t0
     pt = motion.piece_time(t0, t1)
     tm = t0 + 0.5 * h
-
-    j0 = motion.evaluate(t0, piece_time=pt)
-    jm = motion.evaluate(tm, piece_time=pt)
-    j1 = motion.evaluate(t1, piece_time=pt)
-    k1 = base_rates(model, y, *j0, gravity)
-    k2 = base_rates(model, y + (0.5 * h) * k1, *jm, gravity)
-    k3 = base_rates(model, y + (0.5 * h) * k2, *jm, gravity)
-    k4 = base_rates(model, y + h * k3, *j1, gravity)
+    if cache is None or cache.model is not model:
+        cache = ConfigurationCache(model)
+    c0 = cache.get(*motion.evaluate(t0, piece_time=pt))
+    cm = cache.get(*motion.evaluate(tm, piece_time=pt))
+    c1 = cache.get(*motion.evaluate(t1, piece_time=pt))
+    k1 = _rates(model, y, c0, gravity)
+    k2 = _rates(model, y + (0.5 * h) * k1, cm, gravity)
+    k3 = _rates(model, y + (0.5 * h) * k2, cm, gravity)
+    k4 = _rates(model, y + h * k3, c1, gravity)
     out = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     out[3:7] /= np.linalg.norm(out[3:7])
     return out
