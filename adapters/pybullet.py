@@ -87,8 +87,28 @@ from harness.motion import JointMotion
 from harness.tree import BodyStates, MultibodyTree, TreeState
 from harness.urdf import tree_to_urdf
 
+def _import_pybullet_quietly():
+    """Import pybullet with its C-level 'pybullet build time' banner sent to /dev/null."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        import pybullet
+
+        try:
+            ctypes.CDLL(None).fflush(None)  # the banner sits in C's stdout buffer: drop it here
+        except OSError:  # pragma: no cover
+            pass
+        return pybullet
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
 try:
-    import pybullet as p
+    p = _import_pybullet_quietly()
 except ImportError as exc:  # pragma: no cover - reported through the registry
     raise ImportError(f"pybullet is not installed ({exc})") from None
 

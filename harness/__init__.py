@@ -3,6 +3,14 @@
 Public API: :func:`run_scenario` (see :mod:`harness.api`).
 """
 
+import os as _os
+
+# The dynamics here are many small matrix operations: BLAS threads only fight over the cores
+# (measured: a 300-body R-W step took 53 ms of CPU with OpenBLAS threading under load, 15 ms
+# without).  Respect an explicit user setting.
+_os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+_os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 __version__ = "0.1.0"
 
 
