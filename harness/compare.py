@@ -30,7 +30,6 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from harness.scenario import ScenarioError
@@ -362,7 +361,3 @@ def dt_note(result, tolerances: Tolerances) -> str | None:
         return (f"note: this run used dt = {dt:g} s, coarser than the dt = {tolerances.dt:g} s the tolerances in "
                 f"{tolerances.path} were set at; first-order engines' errors grow with dt")
     return None
-
-
-def finite_or_none(x):
-    return x if isinstance(x, float) and np.isfinite(x) else None
