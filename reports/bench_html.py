@@ -1,0 +1,294 @@
+"""``bench.html``: the benchmark as one self-contained page (plotly.js embedded, no CDN, no network).
+
+Sections: machine and load; per-engine table (mission cost, harness share, cost per step at the
+smallest and largest N, scaling exponents, observed and nominal orders, ratios to Pinocchio); mission
+cost; cost per step against module count (chains and trees, log-log, N and N^2 guides); work-precision
+(final base attitude error and peak-torque error against wall time, every engine on one figure);
+error against time step; flagged runs.  Input: the DataFrames written to ``bench.csv`` and
+``bench_summary.csv`` and the ``bench.json`` info dict (see :mod:`harness.bench`).
+"""
+from __future__ import annotations
+
+import html
+import math
+
+import numpy as np
+import pandas as pd
+import plotly.graph_objects as go
+from plotly.offline import get_plotlyjs
+from plotly.subplots import make_subplots
+
+PALETTE = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#7f7f7f",
+           "#bcbd22", "#393b79", "#637939"]
+SYMBOLS = ["circle", "square", "diamond", "triangle-up", "x", "cross", "star", "triangle-down", "pentagon", "hexagon",
+           "circle-open", "square-open"]
+CONFIG = {"displaylogo": False, "responsive": True, "toImageButtonOptions": {"format": "svg"}}
+OK = ("ok", "disagrees")
+
+
+def _styles(labels) -> dict:
+    return {lab: dict(color=PALETTE[i % len(PALETTE)], symbol=SYMBOLS[i % len(SYMBOLS)]) for i, lab in enumerate(labels)}
+
+
+def _div(fig: go.Figure) -> str:
+    return fig.to_html(full_html=False, include_plotlyjs=False, config=CONFIG)
+
+
+def _finite(v) -> bool:
+    try:
+        return v is not None and math.isfinite(float(v))
+    except (TypeError, ValueError):
+        return False
+
+
+def _fmt(v, spec=".3g", unit="") -> str:
+    return f"{float(v):{spec}}{unit}" if _finite(v) else "–"
+
+
+def _q(summary: pd.DataFrame, label: str, quantity: str, **kw):
+    s = summary[(summary["label"] == label) & (summary["quantity"] == quantity)]
+    for k, v in kw.items():
+        s = s[s[k] == v]
+    return float(s["value"].iloc[0]) if len(s) else float("nan")
+
+
+# ----------------------------------------------------------------------------------------------
+# figures
+
+
+def fig_mission(df: pd.DataFrame, styles: dict) -> go.Figure | None:
+    mi = df[df["measure"].isin(["mission", "mission_stepping"]) & df["status"].isin(OK)]
+    if mi.empty:
+        return None
+    labels = list(dict.fromkeys(mi["label"]))
+    fig = go.Figure()
+    for measure, name, colour in (("mission", "run_engine (whole harness)", "#1f77b4"),
+                                  ("mission_stepping", "pure engine.step loop", "#ff7f0e")):
+        part = mi[mi["measure"] == measure].set_index("label").reindex(labels)
+        hover = [f"{lab}<br>{_fmt(r.wall_s, '.2f', ' s')} for {_fmt(r.sim_s, 'g', ' s')} simulated"
+                 f"<br>{_fmt(r.us_per_step, '.0f', ' us/step')} ({_fmt(r.steps, '.0f')} steps)"
+                 f"<br>x pinocchio: {_fmt(r.ratio_to_pinocchio, '.2f')}"
+                 + (f"<br>harness share {_fmt(100 * r.harness_share, '.0f', '%')}" if measure == "mission" else "")
+                 for lab, r in part.iterrows()]
+        fig.add_trace(go.Bar(x=labels, y=part["wall_per_sim_s"], name=name, marker_color=colour, hovertext=hover,
+                             hoverinfo="text"))
+    case = mi["case"].iloc[0]
+    fig.update_layout(barmode="group", title=f"Mission cost: wall time per simulated second ({case})",
+                      yaxis=dict(title="wall s per simulated s", type="log"), height=430,
+                      legend=dict(orientation="h", y=-0.2))
+    return fig
+
+
+def fig_scaling(df: pd.DataFrame, summary: pd.DataFrame, styles: dict) -> go.Figure | None:
+    sc = df[(df["measure"] == "scaling") & df["status"].isin(OK)]
+    if sc.empty:
+        return None
+    kinds = [k for k in ("chain", "tree") if (sc["kind"] == k).any()]
+    fig = make_subplots(rows=1, cols=len(kinds), subplot_titles=[f"{k}s" for k in kinds], shared_yaxes=True)
+    for c, kind in enumerate(kinds, start=1):
+        part = sc[sc["kind"] == kind]
+        for label in dict.fromkeys(part["label"]):
+            g = part[part["label"] == label].groupby("n_modules")["us_per_step"]
+            med, lo, hi = g.median(), g.min(), g.max()
+            p = _q(summary, label, "scaling_exponent", kind=kind)
+            st = styles[label]
+            fig.add_trace(go.Scatter(
+                x=med.index, y=med.values, mode="lines+markers", name=f"{label} (N^{_fmt(p, '.2f')})",
+                legendgroup=label, showlegend=True, line=dict(color=st["color"]), marker=dict(symbol=st["symbol"], size=8),
+                error_y=dict(type="data", symmetric=False, array=(hi - med).values, arrayminus=(med - lo).values,
+                             thickness=1),
+                hovertemplate=f"{label}<br>N = %{{x}}<br>median %{{y:.0f}} us/step<extra>{kind}</extra>"), row=1, col=c)
+        # guides: N and N^2 through Pinocchio's (or the first engine's) smallest-N point
+        base = part[part["label"] == "pinocchio"]
+        base = base if len(base) else part
+        g = base.groupby("n_modules")["us_per_step"].median()
+        if len(g):
+            n0, y0 = float(g.index[0]), float(g.iloc[0])
+            ns = np.array(sorted(part["n_modules"].unique()), dtype=float)
+            for power, dash in ((1, "dot"), (2, "dash")):
+                fig.add_trace(go.Scatter(x=ns, y=y0 * (ns / n0) ** power, mode="lines", name=f"~N^{power}",
+                                         legendgroup=f"guide{power}", showlegend=(c == 1),
+                                         line=dict(color="#999", dash=dash, width=1), hoverinfo="skip"), row=1, col=c)
+        fig.update_xaxes(type="log", title_text="modules N", row=1, col=c)
+    fig.update_yaxes(type="log", title_text="us per step (median, bars: min-max)", row=1, col=1)
+    fig.update_yaxes(type="log", row=1, col=len(kinds))
+    dt = sc["dt"].iloc[0]
+    fig.update_layout(title=f"Cost per step against module count (dt {dt * 1e3:g} ms; exponent: log-log fit)",
+                      height=520)
+    return fig
+
+
+def fig_work_precision(df: pd.DataFrame, styles: dict) -> go.Figure | None:
+    acc = df[(df["measure"] == "accuracy") & df["status"].isin(OK)]
+    if acc.empty:
+        return None
+    fig = make_subplots(rows=1, cols=2, subplot_titles=["final base attitude error (deg)",
+                                                        "peak joint torque error (relative to the reference peak)"])
+    for label in dict.fromkeys(acc["label"]):
+        g = acc[acc["label"] == label].copy()
+        adaptive = not np.isfinite(g["dt"]).any()
+        g = g.sort_values("accuracy_option" if adaptive else "dt", ascending=False)
+        text = [f"acc {a:g}" if adaptive else f"{d * 1e3:g} ms" for a, d in zip(g["accuracy_option"], g["dt"])]
+        st = styles[label]
+        for col, ycol in ((1, "attitude_error_deg"), (2, "peak_torque_error_rel")):
+            y = g[ycol].where(g[ycol] > 0)
+            fig.add_trace(go.Scatter(
+                x=g["wall_s"], y=y, mode="lines+markers", name=label, legendgroup=label, showlegend=(col == 1),
+                line=dict(color=st["color"]), marker=dict(symbol=st["symbol"], size=8), text=text,
+                hovertemplate=f"{label} %{{text}}<br>wall %{{x:.3g}} s<br>error %{{y:.3g}}<extra></extra>"), row=1, col=col)
+    for col in (1, 2):
+        fig.update_xaxes(type="log", title_text="wall time of the stepping (s)", row=1, col=col)
+        fig.update_yaxes(type="log", exponentformat="power", row=1, col=col)
+    case = acc["case"].iloc[0]
+    fig.update_layout(title=f"Accuracy per cost (work-precision), {case}: time steps swept; error-controlled engines swept "
+                            f"over their accuracy", height=540)
+    return fig
+
+
+def fig_convergence(df: pd.DataFrame, summary: pd.DataFrame, styles: dict) -> go.Figure | None:
+    acc = df[(df["measure"] == "accuracy") & df["status"].isin(OK) & np.isfinite(df["dt"])]
+    if acc.empty:
+        return None
+    fig = go.Figure()
+    for label in dict.fromkeys(acc["label"]):
+        g = acc[acc["label"] == label].sort_values("dt")
+        p = _q(summary, label, "observed_order_attitude")
+        nom = _q(summary, label, "nominal_order")
+        st = styles[label]
+        fig.add_trace(go.Scatter(x=g["dt"] * 1e3, y=g["attitude_error_deg"].where(g["attitude_error_deg"] > 0),
+                                 mode="lines+markers", name=f"{label}: order {_fmt(p, '.2f')} (nominal {_fmt(nom, '.0f')})",
+                                 line=dict(color=st["color"]), marker=dict(symbol=st["symbol"], size=8),
+                                 hovertemplate=f"{label}<br>dt %{{x:g}} ms<br>%{{y:.3g}} deg<extra></extra>"))
+    fig.update_layout(title="Final base attitude error against time step (observed order: log-log slope above the "
+                            "reference's noise floor)", height=480,
+                      xaxis=dict(type="log", title="time step (ms)"),
+                      yaxis=dict(type="log", title="attitude error (deg)", exponentformat="power"))
+    return fig
+
+
+# ----------------------------------------------------------------------------------------------
+# tables
+
+
+def _table(headers, rows, cls="") -> str:
+    head = "".join(f"<th>{html.escape(str(h))}</th>" for h in headers)
+    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
+    return f'<table class="{cls}"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
+
+
+def engine_table(df: pd.DataFrame, summary: pd.DataFrame) -> str:
+    labels = list(dict.fromkeys(df["label"]))
+    sc = df[df["measure"] == "scaling"]
+    ns = sorted(int(n) for n in sc["n_modules"].unique()) if len(sc) else []
+    headers = ["engine", "mission wall (s)", "x pin", "harness share"]
+    for n in (ns[:1] + ns[-1:] if len(ns) > 1 else ns):
+        headers += [f"chain N={n} us/step", "x pin", f"tree N={n} us/step", "x pin"]
+    headers += ["exponent chain", "exponent tree", "observed order", "nominal order", "status"]
+    rows = []
+    mi = df[df["measure"] == "mission"]
+    for label in labels:
+        m = mi[mi["label"] == label]
+        row = [html.escape(label)]
+        row += [_fmt(m["wall_s"].iloc[0] if len(m) else np.nan, ".2f"),
+                _fmt(m["ratio_to_pinocchio"].iloc[0] if len(m) else np.nan, ".2f"),
+                _fmt(100 * m["harness_share"].iloc[0] if len(m) else np.nan, ".0f", "%")]
+        for n in (ns[:1] + ns[-1:] if len(ns) > 1 else ns):
+            for kind in ("chain", "tree"):
+                row += [_fmt(_q(summary, label, "us_per_step_median", kind=kind, n_modules=n), ".0f"),
+                        _fmt(_q(summary, label, "ratio_to_pinocchio_median", kind=kind, n_modules=n), ".2f")]
+        for kind in ("chain", "tree"):
+            p = _q(summary, label, "scaling_exponent", kind=kind)
+            row.append(f'<span class="warn">{_fmt(p, ".2f")}</span>' if _finite(p) and p > 2 else _fmt(p, ".2f"))
+        row += [_fmt(_q(summary, label, "observed_order_attitude"), ".2f"), _fmt(_q(summary, label, "nominal_order"), ".0f")]
+        st = df[df["label"] == label]["status"]
+        bad = st[st != "ok"]
+        row.append("ok" if bad.empty else f'<span class="warn">{html.escape(", ".join(sorted(set(bad))))}</span>')
+        rows.append(row)
+    return _table(headers, rows, "num")
+
+
+def flagged_table(df: pd.DataFrame) -> str:
+    bad = df[df["status"] != "ok"]
+    if bad.empty:
+        return "<p>No run failed or disagreed with the reference.</p>"
+    rows = []
+    for _, r in bad.iterrows():
+        rows.append([html.escape(str(r["label"])), r["measure"], html.escape(str(r["case"])),
+                     _fmt(r["dt"] * 1e3 if _finite(r["dt"]) else np.nan, "g"), r["repeat"], html.escape(str(r["status"])),
+                     html.escape(str(r["message"]) if isinstance(r["message"], str) else "")])
+    return _table(["engine", "measure", "case", "dt (ms)", "repeat", "status", "message"], rows)
+
+
+def order_table(summary: pd.DataFrame) -> str:
+    s = summary[summary["quantity"].isin(["observed_order_attitude", "observed_order_torque", "nominal_order"])]
+    if s.empty:
+        return ""
+    rows = []
+    for label in dict.fromkeys(s["label"]):
+        g = s[s["label"] == label].set_index("quantity")
+        get = lambda q: (g.loc[q, "value"], g.loc[q, "detail"]) if q in g.index else (np.nan, "")  # noqa: E731
+        pa, da = get("observed_order_attitude")
+        pt, dtq = get("observed_order_torque")
+        nom, _ = get("nominal_order")
+        rows.append([html.escape(label), _fmt(pa, ".2f"), html.escape(str(da)), _fmt(pt, ".2f"), html.escape(str(dtq)),
+                     _fmt(nom, ".0f")])
+    return _table(["engine", "order (attitude)", "points used", "order (torque)", "points used", "nominal"], rows)
+
+
+STYLE = """
+body { font-family: -apple-system, "Segoe UI", Helvetica, Arial, sans-serif; margin: 1.5em auto; max-width: 1250px;
+       color: #222; padding: 0 1em; }
+h1 { font-size: 1.6em; } h2 { font-size: 1.25em; margin-top: 1.6em; border-bottom: 1px solid #ddd; }
+table { border-collapse: collapse; margin: 0.6em 0; font-size: 0.88em; }
+th, td { border: 1px solid #ccc; padding: 3px 7px; text-align: left; vertical-align: top; }
+th { background: #f3f3f3; } table.num td { text-align: right; } table.num td:first-child { text-align: left; }
+.warn { color: #b00; font-weight: 600; } .note { color: #555; font-size: 0.9em; }
+code { background: #f5f5f5; padding: 0 3px; }
+"""
+
+
+def render_bench_html(df: pd.DataFrame, summary: pd.DataFrame, info: dict) -> str:
+    labels = list(dict.fromkeys(df["label"])) if len(df) else []
+    styles = _styles(labels)
+    la0 = info.get("load_average_start", [np.nan])[0]
+    la1 = info.get("load_average_end", [np.nan])[0]
+    settings = info.get("settings", {})
+    parts = [
+        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
+        "<title>msr-harness bench</title>",
+        f"<style>{STYLE}</style>",
+        f"<script type='text/javascript'>{get_plotlyjs()}</script>",
+        "</head><body>",
+        "<h1>msr-harness bench" + (" (quick)" if settings.get("quick") else "") + "</h1>",
+        f"<p class='note'>{info.get('cpu_count', '?')} cores; load average {_fmt(la0, '.2f')} at the start, "
+        f"{_fmt(la1, '.2f')} at the end; bench wall {_fmt(info.get('bench_wall_s'), '.1f', ' s')}; git "
+        f"{html.escape(str(info.get('git_revision', '?')))}. Absolute times depend on the machine and its load: "
+        "compare the ratios to Pinocchio (<i>x pin</i>), measured in the same process run, engines interleaved.</p>",
+        "<h2>Engines</h2>",
+        engine_table(df, summary) if len(df) else "<p>No measurements.</p>",
+        "<p class='note'>Harness share: the part of <code>run_engine</code>'s wall time not spent in engine "
+        "<code>load</code>/<code>step</code> (sampling, metrics, torques at the samples, docking transfer, feasibility). "
+        "Exponent: log-log slope of the median cost per step against N; above 2 in red.</p>",
+    ]
+    for title, fig in (("Mission", fig_mission(df, styles)),
+                       ("Scaling with module count", fig_scaling(df, summary, styles)),
+                       ("Accuracy per cost", fig_work_precision(df, styles)),
+                       ("Convergence", fig_convergence(df, summary, styles))):
+        if fig is not None:
+            parts += [f"<h2>{title}</h2>", _div(fig)]
+            if title == "Convergence":
+                parts.append(order_table(summary))
+    bounds = info.get("agreement_bounds", {})
+    parts += [
+        "<h2>Flagged runs</h2>",
+        f"<p class='note'>A run disagrees when its base attitude differs from the reference by more than "
+        f"{_fmt(bounds.get('attitude_rel'), 'g')} of the reference's attitude excursion (at least "
+        f"{_fmt(bounds.get('attitude_abs_deg'), 'g')} deg) or its torques by more than {_fmt(bounds.get('torque_rel'), 'g')} "
+        "of the peak torque.</p>",
+        flagged_table(df) if len(df) else "",
+        "<h2>Settings and versions</h2>",
+        _table(["setting", "value"], [[html.escape(str(k)), html.escape(str(v))] for k, v in settings.items()]),
+        _table(["package", "version"], [[html.escape(k), html.escape(str(v))] for k, v in info.get("packages", {}).items()]),
+        "</body></html>",
+    ]
+    return "\n".join(parts)
