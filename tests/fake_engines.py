@@ -1,0 +1,101 @@
+"""Test-only engines for the isolation, nightly and history tests: a real engine (Pinocchio) that
+segfaults, hangs, produces NaN, or runs a slightly different model, from a given simulated time on.
+
+Used through engine specs such as ``crash=fake_engines:CrashEngine`` (see harness.isolation); the
+child process imports this module through the parent's ``sys.path``.
+"""
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import os
+import signal
+import time
+
+import numpy as np
+
+from adapters.pinocchio import PinocchioEngine
+
+
+class CrashEngine(PinocchioEngine):
+    """Dies inside native code once the simulated time reaches ``at`` (s): ``how`` = 'segv' reads
+    address 0 through ctypes (a real segmentation fault), 'kill' sends itself SIGSEGV, 'exit' calls
+    os._exit(3) (an engine library that calls exit())."""
+
+    name = "crash"
+
+    def __init__(self, dt: float = 1e-3, at: float = 0.3, how: str = "segv", **options):
+        super().__init__(dt, **options)
+        self.at, self.how = float(at), how
+
+    def step(self, t0, t1, motion):
+        if t1 >= self.at:
+            if self.how == "segv":
+                ctypes.string_at(0)
+            elif self.how == "kill":
+                os.kill(os.getpid(), signal.SIGSEGV)
+            else:
+                os._exit(3)
+        super().step(t0, t1, motion)
+
+
+class HangEngine(PinocchioEngine):
+    """Stops making progress (sleeps) once the simulated time reaches ``at``; writes its pid to
+    ``pidfile`` first when given (so a test can check that the process is gone afterwards)."""
+
+    name = "hang"
+
+    def __init__(self, dt: float = 1e-3, at: float = 0.3, pidfile: str | None = None, **options):
+        super().__init__(dt, **options)
+        self.at = float(at)
+        self.pidfile = pidfile
+
+    def step(self, t0, t1, motion):
+        if t1 >= self.at:
+            if self.pidfile:
+                with open(self.pidfile + ".tmp", "w") as f:
+                    f.write(str(os.getpid()))
+                os.replace(self.pidfile + ".tmp", self.pidfile)
+            time.sleep(3600)
+        super().step(t0, t1, motion)
+
+
+class NaNEngine(PinocchioEngine):
+    """Its base angular velocity becomes NaN once the simulated time reaches ``at``."""
+
+    name = "nan"
+
+    def __init__(self, dt: float = 1e-3, at: float = 0.3, **options):
+        super().__init__(dt, **options)
+        self.at = float(at)
+        self._t1 = 0.0
+
+    def step(self, t0, t1, motion):
+        super().step(t0, t1, motion)
+        self._t1 = t1
+
+    def body_states(self):
+        bs = super().body_states()
+        if self._t1 >= self.at:
+            bs.w[0] = np.nan
+        return bs
+
+
+class ScaledPlatformEngine(PinocchioEngine):
+    """Pinocchio on a model whose base body inertia is scaled by ``inertia_scale``: a stand-in for an
+    engine release that changed the result (the base attitude grows as the base inertia shrinks)."""
+
+    name = "scaled"
+
+    def __init__(self, dt: float = 1e-3, inertia_scale: float = 1.0, **options):
+        super().__init__(dt, **options)
+        self.inertia_scale = float(inertia_scale)
+
+    def load(self, tree, state, t=0.0):
+        base = tree.bodies[0]
+        base = dataclasses.replace(base, inertia=base.inertia * self.inertia_scale)
+        super().load(dataclasses.replace(tree, bodies=(base,) + tuple(tree.bodies[1:])), state, t)
+
+    @classmethod
+    def versions(cls):
+        return {**PinocchioEngine.versions(), "fake-scaled": "1"}
