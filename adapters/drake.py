@@ -46,7 +46,6 @@ import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
 from adapters.base import Engine, EngineError
-from harness.conventions import quat_to_matrix
 from harness.motion import JointMotion, Trapezoid
 from harness.tree import BodyStates, MultibodyTree, TreeState
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from harness.conventions import cross3 as _cross3
 
-from harness.conventions import axis_angle_matrix, quat_to_matrix, skew
+from harness.conventions import skew
 from harness.tree import BodyStates, MultibodyTree, TreeState
 
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from harness.feasibility import check_feasibility
 from harness.lattice import angle_to_steps
-from harness.topology import PLATFORM, Assembly, build_tree, half_name, lattice_poses
+from harness.topology import PLATFORM, Assembly, build_tree, lattice_poses
 from harness.tree import MultibodyTree, TreeState
 
 

@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from adapters.base import EngineError, engine_class
-from harness.conventions import DIAGONAL
 from harness.lattice import face_normal
 from harness.metrics import add_drifts, momentum_scales, sample_row
 from harness.mission import initial_tree, stage_motion_profiles

@@ -32,3 +32,17 @@ def paper():
     from harness.scenario import load_scenario
 
     return load_scenario(PAPER)
+
+
+@pytest.fixture(scope="session")
+def scenario(paper):
+    """The paper mission scenario (alias used by the adapter tests)."""
+    return paper
+
+
+@pytest.fixture(scope="session")
+def trees(paper):
+    """The three paper stage trees (after each stage's events)."""
+    from harness.mission import stage_trees
+
+    return stage_trees(paper)

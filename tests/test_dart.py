@@ -16,23 +16,11 @@ from adapters.base import EngineError, engine_class  # noqa: E402
 from adapters.dart import DartEngine  # noqa: E402
 from harness import kinematics as K  # noqa: E402
 from harness.conventions import axis_angle_matrix, matrix_to_quat, quat_multiply, quat_to_matrix, rotation_angle, rotation_vector, skew  # noqa: E402
-from harness.mission import initial_tree, stage_motion_profiles, stage_trees  # noqa: E402
+from harness.mission import initial_tree, stage_motion_profiles  # noqa: E402
 from harness.motion import JointMotion, Trapezoid  # noqa: E402
-from harness.scenario import load_scenario  # noqa: E402
 from harness.tree import MultibodyTree, TreeState  # noqa: E402
 
-SCENARIO = "/work/main/scenarios/paper_mission.toml"
 T_END = 1.0  # short test motion: 1 s trapezoids with 0.25 s ramps
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return load_scenario(SCENARIO)
-
-
-@pytest.fixture(scope="module")
-def trees(scenario):
-    return stage_trees(scenario)  # runs the feasibility check: seconds, so once
 
 
 @pytest.fixture(scope="module")

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,24 +13,12 @@ from adapters.drake import DrakeEngine  # noqa: E402
 from harness import kinematics as K  # noqa: E402
 from harness.conventions import rotation_angle  # noqa: E402
 from harness.inverse_dynamics import joint_torques as ne_joint_torques  # noqa: E402
-from harness.mission import initial_tree, stage_motion_profiles, stage_trees  # noqa: E402
+from harness.mission import initial_tree, stage_motion_profiles  # noqa: E402
 from harness.motion import JointMotion, Trapezoid  # noqa: E402
 from harness.reference import ReferenceEngine  # noqa: E402
-from harness.scenario import load_scenario  # noqa: E402
 from harness.tree import TreeState  # noqa: E402
 
-SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "paper_mission.toml"
 SAMPLES = (0.1, 0.25, 0.5, 0.75, 1.0)  # includes the breakpoints 0.25 and 0.75
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return load_scenario(SCENARIO)
-
-
-@pytest.fixture(scope="module")
-def trees(scenario):
-    return stage_trees(scenario)
 
 
 @pytest.fixture(scope="module")

@@ -11,24 +11,12 @@ pin = pytest.importorskip("pinocchio")
 from adapters.base import EngineError, engine_class  # noqa: E402
 from adapters.pinocchio import PinocchioEngine, build_model, to_pinocchio, velocity_map  # noqa: E402
 from harness import kinematics as K  # noqa: E402
-from harness.conventions import axis_angle_matrix, quat_to_matrix, rotation_vector  # noqa: E402
-from harness.mission import initial_tree, stage_motion_profiles, stage_trees  # noqa: E402
+from harness.conventions import axis_angle_matrix, rotation_vector  # noqa: E402
+from harness.mission import initial_tree, stage_motion_profiles  # noqa: E402
 from harness.motion import JointMotion, Trapezoid  # noqa: E402
 from harness.probe import probe_motion, probe_tree, serial_chain  # noqa: E402
-from harness.scenario import load_scenario  # noqa: E402
 from harness.tree import MultibodyTree, TreeState  # noqa: E402
 
-SCENARIO = "/work/main/scenarios/paper_mission.toml"
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return load_scenario(SCENARIO)
-
-
-@pytest.fixture(scope="module")
-def trees(scenario):
-    return stage_trees(scenario)
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,7 @@ import pandas as pd
 import pytest
 
 from conftest import shortened_mission_text
-from harness.motion import JointMotion, Trapezoid
+from harness.motion import Trapezoid
 from harness.runner import run_engine, sample_times, time_grid
 from harness.scenario import load_scenario
 

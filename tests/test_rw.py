@@ -22,7 +22,7 @@ from harness.tree import Body, Joint, MultibodyTree, TreeState
 
 pin = pytest.importorskip("pinocchio")
 
-SCENARIO = "/work/main/scenarios/paper_mission.toml"
+from conftest import PAPER as SCENARIO  # noqa: E402
 GRAVITY = np.array([0.4, -9.81, 1.3])
 
 
