@@ -88,7 +88,17 @@ from harness.tree import BodyStates, MultibodyTree, TreeState
 from harness.urdf import tree_to_urdf
 
 def _import_pybullet_quietly():
-    """Import pybullet with its C-level 'pybullet build time' banner sent to /dev/null."""
+    """Import pybullet with its C-level 'pybullet build time' banner sent to /dev/null.
+
+    The banner is printed with C stdio, which is fully buffered on a pipe (and flushed at exit, after
+    any redirection is undone), so C's stdout is made unbuffered first (Python's own sys.stdout does
+    not use it) and fd 1 points to /dev/null during the import.
+    """
+    try:
+        libc = ctypes.CDLL(None)
+        libc.setvbuf(ctypes.c_void_p.in_dll(libc, "stdout"), None, 2, 0)  # _IONBF
+    except (OSError, ValueError):  # pragma: no cover - no C runtime: the banner may show
+        pass
     sys.stdout.flush()
     saved = os.dup(1)
     devnull = os.open(os.devnull, os.O_WRONLY)
@@ -96,10 +106,6 @@ def _import_pybullet_quietly():
         os.dup2(devnull, 1)
         import pybullet
 
-        try:
-            ctypes.CDLL(None).fflush(None)  # the banner sits in C's stdout buffer: drop it here
-        except OSError:  # pragma: no cover
-            pass
         return pybullet
     finally:
         os.dup2(saved, 1)
