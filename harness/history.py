@@ -329,10 +329,13 @@ def _first_line(exc) -> str:
 # ---------------------------------------------------------------------------------------------- steps
 
 #: change below which a metric counts as unchanged, by unit suffix (float noise of well-conditioned
-#: engines is ~1e-13 of these); wall time is noisy by nature: 25 % and 0.05 s at least
+#: engines is ~1e-13 of these)
 ABS_FLOOR = {"_deg": 1e-9, "_deg_s": 1e-9, "_m": 1e-12, "_Nm": 1e-9, "_rel": 1e-12, "drift": 1e-12}
 REL_FLOOR = 1e-9
-TIMING = {"wall_time_s": (0.25, 0.05)}
+#: timing metrics are noisy by nature (machine load, caches): a step needs 50 % and 0.05 s at least,
+#: and 5 earlier values to judge the noise by
+TIMING = {"wall_time_s": (0.5, 0.05)}
+TIMING_MIN_HISTORY = 5
 
 
 def change_floor(metric: str, centre: float) -> float:
@@ -408,17 +411,19 @@ def detect_steps(values, metric: str = "", tol: float | None = None, k: float = 
     2 x ``window``; robust to the steps themselves).  A value is a step when its distance from the
     centre exceeds ``tol`` (kind 'tolerance') or max(k x noise, the metric's floor) (kind 'noise').
     A series counts as deterministic (zero noise) until it has shown a change: with one earlier value
-    only, any change above the floor is a step.
+    only, any change above the floor is a step.  Timing metrics (``TIMING``) need
+    ``TIMING_MIN_HISTORY`` earlier values since the last step.
     """
     x = np.asarray(values, dtype=float)
     out = []
     seg: list[int] = []
     diffs: list[float] = []
     last = None
+    min_history = TIMING_MIN_HISTORY if metric in TIMING else 1
     for i, xi in enumerate(x):
         if not math.isfinite(xi):
             continue
-        if seg:
+        if len(seg) >= min_history:
             prev = x[seg[-window:]]
             centre = float(np.median(prev))
             noise = 1.4826 * float(np.median(diffs[-2 * window:])) / math.sqrt(2.0) if diffs else 0.0

@@ -188,18 +188,19 @@ def _kill_group(proc: subprocess.Popen) -> None:
 
 
 def run_scenario_isolated(path, engines, dt=None, timeouts=None, engine_options=None, output_rate_hz=None,
-                          on_engine_done=None):
+                          on_engine_done=None, scenario=None):
     """Every engine of ``engines`` (specs, see :func:`parse_engine_spec`) in its own child process.
 
     Returns ``(scenario, runs, info)``: the loaded scenario (validated in the parent, so bad input
     fails once with its one-line message before any child starts), the ``EngineRun`` list (reference
     first when present) and the run.json ``info`` dict as :func:`harness.api.run_scenario` writes it.
-    ``timeouts`` maps engine name (or ``"default"``) to seconds.
+    ``timeouts`` maps engine name (or ``"default"``) to seconds.  ``scenario``: the already loaded
+    scenario of ``path`` (saves loading it again).
     """
     from harness.provenance import git_revision, machine, package_versions
     from harness.scenario import load_scenario
 
-    scenario = load_scenario(path)
+    scenario = scenario if scenario is not None else load_scenario(path)
     dt = float(dt or scenario.dt)
     specs = list(engines)
     names = [parse_engine_spec(s)[0] for s in specs]

@@ -5,6 +5,7 @@ each test gets its own schema (``options=-csearch_path=...``), dropped afterward
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import signal
@@ -23,11 +24,10 @@ from harness.history import History, HistoryError, ScenarioRecord, detect_steps,
 POSTGRES_ENV = "MSR_TEST_POSTGRES_URL"
 
 
-@pytest.fixture(params=["sqlite", "postgresql"])
-def db_url(request, tmp_path):
-    if request.param == "sqlite":
-        yield str(tmp_path / "history.sqlite")
-        return
+@contextlib.contextmanager
+def postgres_schema_url():
+    """A PostgreSQL URL on a fresh schema of MSR_TEST_POSTGRES_URL's database (dropped on exit);
+    skips the test when the variable is not set."""
     base = os.environ.get(POSTGRES_ENV)
     if not base:
         pytest.skip(f"{POSTGRES_ENV} is not set (e.g. postgresql://msr:msr@127.0.0.1:5432/msr_test): "
@@ -43,6 +43,15 @@ def db_url(request, tmp_path):
     finally:
         with psycopg.connect(base, autocommit=True) as c:
             c.execute(f"DROP SCHEMA {schema} CASCADE")
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def db_url(request, tmp_path):
+    if request.param == "sqlite":
+        yield str(tmp_path / "history.sqlite")
+        return
+    with postgres_schema_url() as url:
+        yield url
 
 
 METRICS = ["max_base_attitude_deg", "final_base_rate_deg_s", "attitude_error_deg", "wall_time_s"]
@@ -203,9 +212,10 @@ def test_detector_deterministic_series_and_floor():
     assert detect_steps(x, "max_base_attitude_deg", tol=1e-5)[0][4] == "noise"
 
 
-def test_detector_wall_time_needs_a_large_change():
-    assert detect_steps([10.0, 11.0, 9.5, 10.4, 12.0], "wall_time_s") == []
-    assert [s[0] for s in detect_steps([10.0, 11.0, 9.5, 10.4, 16.0], "wall_time_s")] == [4]
+def test_detector_wall_time_needs_history_and_a_large_change():
+    assert detect_steps([3.4, 0.85], "wall_time_s") == []  # one earlier value says nothing about timing noise
+    assert detect_steps([10.0, 11.0, 9.5, 10.4, 10.2, 14.0], "wall_time_s") == []  # +40 %: within the 50 % floor
+    assert [s[0] for s in detect_steps([10.0, 11.0, 9.5, 10.4, 10.2, 16.0], "wall_time_s")] == [5]
 
 
 class _Tol:

@@ -1,0 +1,430 @@
+"""``msr-harness nightly``, ``history`` and ``sweep``: scheduled runs into a history database, the
+trend report, and parameter sweeps on Dask.
+
+Nightly config (TOML; relative paths are relative to the config file's directory)::
+
+    [nightly]
+    scenarios = ["paper_mission.toml"]     # scenario files
+    engines = "core"                       # 'core', 'all' or a list of specs (name or name=module:Class)
+    dt = 0.001                             # optional; default: each scenario's own dt
+    output_root = "../out/nightly"         # each run writes <output_root>/<run_id>/<scenario>/
+    history = "../out/nightly/history.sqlite"   # file path, sqlite:///FILE or postgresql://...
+    timeout_s = 3600                       # wall-time limit per engine run (s)
+    label = "nightly"                      # free text stored with the run
+    tolerances = "tolerances.toml"         # optional; default: scenarios/tolerances.toml when present
+    [nightly.timeouts]                     # optional per-engine limits (s)
+    rw = 7200
+    [nightly.engine_options.pinocchio]     # optional options passed to an engine's constructor
+
+Each engine runs in its own child process (:mod:`harness.isolation`); a crash, hang or NaN is that
+engine's status and message, the others' rows are kept.  The run's report directory is written
+under a hidden staging name and renamed into place when complete; its rows go into the history in
+one transaction (all or nothing); then ``<output_root>/history.html`` is rebuilt.  The environment
+variable ``MSR_HISTORY_URL`` overrides the config's history URL (``--history`` overrides both).
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import shutil
+import sys
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from harness.scenario import ScenarioError
+
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "scenarios" / "nightly.toml"
+STAGING_PREFIX = ".staging-"
+#: steps that make the nightly's exit code 1 (timing noise and checksum changes that come with a
+#: changed input are reported but do not fail the run)
+FAILING_KINDS = ("tolerance", "status", "nondeterminism")
+
+
+class ConfigError(ScenarioError):
+    """A bad nightly config: ``FILE: field: what is wrong`` (exit code 2)."""
+
+
+@dataclass
+class NightlyConfig:
+    path: Path
+    scenarios: list[Path]
+    engines: list[str]
+    dt: float | None
+    output_root: Path
+    history: str
+    timeouts: dict = field(default_factory=dict)  # engine or "default" -> s
+    engine_options: dict = field(default_factory=dict)
+    label: str = ""
+    tolerances: Path | None = None
+
+    def as_dict(self) -> dict:
+        return {"path": str(self.path), "scenarios": [str(p) for p in self.scenarios], "engines": self.engines,
+                "dt": self.dt, "output_root": str(self.output_root), "timeouts_s": self.timeouts,
+                "engine_options": self.engine_options, "label": self.label,
+                "tolerances": str(self.tolerances) if self.tolerances else None}
+
+
+def _resolve(base: Path, p: str) -> Path:
+    q = Path(p).expanduser()
+    return q if q.is_absolute() else (base / q)
+
+
+def _history_location(base: Path, s: str) -> str:
+    return s if "://" in s or s.startswith("sqlite:") else str(_resolve(base, s).resolve())
+
+
+def load_config(path) -> NightlyConfig:
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise ConfigError(path, "file", f"cannot read: {exc.strerror}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(path, "toml", f"malformed TOML: {exc}") from None
+    if set(data) - {"nightly"}:
+        raise ConfigError(path, sorted(set(data) - {"nightly"})[0], "unknown table (expected [nightly])")
+    n = data.get("nightly")
+    if not isinstance(n, dict):
+        raise ConfigError(path, "nightly", "missing [nightly] table")
+    known = {"scenarios", "engines", "dt", "output_root", "history", "timeout_s", "timeouts", "engine_options",
+             "label", "tolerances"}
+    for k in n:
+        if k not in known:
+            raise ConfigError(path, f"nightly.{k}", "unknown field")
+    base = path.resolve().parent
+
+    def fail(k, msg):
+        raise ConfigError(path, f"nightly.{k}", msg)
+
+    scen = n.get("scenarios")
+    if not isinstance(scen, list) or not scen or not all(isinstance(s, str) for s in scen):
+        fail("scenarios", "expected a non-empty list of scenario file paths")
+    scenarios = [_resolve(base, s) for s in scen]
+    for i, s in enumerate(scenarios):
+        if not s.is_file():
+            fail(f"scenarios[{i}]", f"{s}: no such file")
+    engines = n.get("engines", "core")
+    from adapters.base import ENGINES, resolve_engines
+    from harness.isolation import parse_engine_spec
+
+    if isinstance(engines, str) and engines in ("core", "all"):
+        engines = resolve_engines(engines)[0]
+    elif isinstance(engines, str):
+        engines = [e.strip() for e in engines.split(",") if e.strip()]
+    if not isinstance(engines, list) or not engines or not all(isinstance(e, str) for e in engines):
+        fail("engines", "expected 'core', 'all' or a list of engine names / name=module:Class specs")
+    names = []
+    for e in engines:
+        try:
+            name, target = parse_engine_spec(e)
+        except ValueError as exc:
+            fail("engines", str(exc))
+        if target is None and name not in ENGINES:
+            fail("engines", f"unknown engine {name!r} (known: {', '.join(ENGINES)}; or name=module:Class)")
+        if name in names:
+            fail("engines", f"engine {name!r} listed twice")
+        names.append(name)
+    dt = n.get("dt")
+    if dt is not None and (isinstance(dt, bool) or not isinstance(dt, (int, float)) or not dt > 0):
+        fail("dt", f"must be a positive number, got {dt!r}")
+    out = n.get("output_root", "out/nightly")
+    if not isinstance(out, str):
+        fail("output_root", "expected a path")
+    hist = n.get("history", str(Path(out) / "history.sqlite"))
+    if not isinstance(hist, str):
+        fail("history", "expected a file path or a postgresql:// URL")
+    timeouts = {}
+    t = n.get("timeout_s")
+    if t is not None:
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not t > 0:
+            fail("timeout_s", f"must be a positive number of seconds, got {t!r}")
+        timeouts["default"] = float(t)
+    per = n.get("timeouts", {})
+    if not isinstance(per, dict):
+        fail("timeouts", "expected a table engine -> seconds")
+    for k, v in per.items():
+        if k not in names:
+            fail(f"timeouts.{k}", "not one of the configured engines")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+            fail(f"timeouts.{k}", f"must be a positive number of seconds, got {v!r}")
+        timeouts[k] = float(v)
+    opts = n.get("engine_options", {})
+    if not isinstance(opts, dict) or not all(isinstance(v, dict) for v in opts.values()):
+        fail("engine_options", "expected tables [nightly.engine_options.<engine>]")
+    for k in opts:
+        if k not in names:
+            fail(f"engine_options.{k}", "not one of the configured engines")
+    label = n.get("label", "")
+    if not isinstance(label, str):
+        fail("label", "expected a string")
+    tol = n.get("tolerances")
+    if tol is not None and not isinstance(tol, str):
+        fail("tolerances", "expected a path")
+    tol_path = _resolve(base, tol) if tol else None
+    if tol_path is not None and not tol_path.is_file():
+        fail("tolerances", f"{tol_path}: no such file")
+    return NightlyConfig(path=path.resolve(), scenarios=scenarios, engines=list(engines), dt=float(dt) if dt else None,
+                         output_root=_resolve(base, out), history=_history_location(base, hist), timeouts=timeouts,
+                         engine_options=opts, label=label, tolerances=tol_path)
+
+
+# ----------------------------------------------------------------------------------------------
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def clean_stale_staging(root: Path) -> list[Path]:
+    """Remove staging directories left by nightlies that were killed (their pid is gone)."""
+    removed = []
+    if not root.is_dir():
+        return removed
+    for d in root.glob(STAGING_PREFIX + "*"):
+        try:
+            pid = int((d / "pid").read_text().strip())
+        except (OSError, ValueError):
+            pid = None
+        if pid is None or not _pid_alive(pid):
+            shutil.rmtree(d, ignore_errors=True)
+            removed.append(d)
+    return removed
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def _update_latest(root: Path, run_id: str) -> None:
+    link = root / "latest"
+    tmp = root / f".latest.{os.getpid()}"
+    try:
+        if tmp.is_symlink() or tmp.exists():
+            tmp.unlink()
+        os.symlink(run_id, tmp)
+        os.replace(tmp, link)
+    except OSError:
+        pass
+
+
+@dataclass
+class NightlyResult:
+    run_id: str
+    report_dir: Path
+    results: dict  # scenario name -> RunResult
+    steps: list  # history steps detected in this run
+    history_html: Path | None
+    exit_code: int
+
+
+def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print) -> NightlyResult:
+    """Run every scenario on every engine (isolated), write the report dir and append the history."""
+    from harness.api import timeseries_frame
+    from harness.history import History, ScenarioRecord, find_steps, new_run_id, timeseries_checksum
+    from harness.isolation import run_scenario_isolated
+    from harness.provenance import git_revision, machine, package_versions
+    from harness.results import RunResult, csv_bytes
+    from harness.scenario import load_scenario
+    from harness.summary import summarize
+
+    url = history_url or os.environ.get("MSR_HISTORY_URL") or config.history
+    # validate everything before the long part: scenarios, names, the database
+    scenarios = [load_scenario(p) for p in config.scenarios]
+    names = [s.name for s in scenarios]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise ConfigError(config.path, "nightly.scenarios", f"two scenarios named {sorted(dup)[0]!r}")
+    history = History(url)
+    root = config.output_root
+    root.mkdir(parents=True, exist_ok=True)
+    for d in clean_stale_staging(root):
+        log(f"note: removed {d} left by a nightly that did not finish")
+    started = _dt.datetime.now(_dt.timezone.utc)
+    started_iso = started.isoformat(timespec="seconds")
+    run_id = new_run_id(started)
+    staging = root / f"{STAGING_PREFIX}{run_id}"
+    staging.mkdir()
+    (staging / "pid").write_text(str(os.getpid()))
+    final = root / run_id
+    log(f"nightly {run_id}: {len(scenarios)} scenario(s) x {len(config.engines)} engine(s) -> {final}")
+    results, records = {}, []
+    try:
+        for sc_path, sc in zip(config.scenarios, scenarios):
+            def done(run, _name=sc.name):
+                status = run.status if run.status == "ok" else f"{run.status}: {run.message}"
+                log(f"  {_name} / {run.engine:<10s} {status} ({run.wall_time_s:.1f} s)")
+
+            scenario, runs, info = run_scenario_isolated(sc_path, config.engines, dt=config.dt,
+                                                         timeouts=config.timeouts,
+                                                         engine_options=config.engine_options, on_engine_done=done,
+                                                         scenario=sc)
+            ts = timeseries_frame(runs)
+            summary = summarize(ts, runs)
+            checksums = {r.engine: timeseries_checksum(r.rows) for r in runs}
+            info["nightly"] = {"run_id": run_id, "label": config.label, "checksums": checksums,
+                               "config": config.as_dict(), "history": _redacted(url)}
+            out_dir = final / scenario.name
+            result = RunResult(summary, ts, out_dir, info)
+            files = {"summary.csv": csv_bytes(summary), "timeseries.csv": csv_bytes(ts),
+                     "run.json": json.dumps(info, indent=2, default=str).encode()}
+            try:
+                from reports.html import render_report
+
+                files["index.html"] = render_report(result, config.tolerances).encode()
+            except ImportError:
+                pass
+            except Exception as exc:  # the data must not be lost to a report bug
+                log(f"note: {scenario.name}: report page not written: {type(exc).__name__}: {exc}".splitlines()[0])
+            sdir = staging / scenario.name
+            sdir.mkdir()
+            for fname, data in files.items():
+                (sdir / fname).write_bytes(data)
+            results[scenario.name] = result
+            records.append(ScenarioRecord(
+                scenario=scenario.name, scenario_hash=scenario.raw_hash, scenario_path=str(scenario.path),
+                dt=float(info["settings"]["dt"]), summary=summary, report_dir=str(out_dir),
+                engines=[dict(engine=r.engine, status=r.status, message=r.message, versions=r.versions,
+                              options=(config.engine_options or {}).get(r.engine, {}), checksum=checksums[r.engine],
+                              n_rows=len(r.rows), wall_time_s=r.wall_time_s) for r in runs]))
+        (staging / "pid").unlink()
+        manifest = {"run_id": run_id, "started_at": started_iso, "scenarios": list(results), "config": config.as_dict(),
+                    "git_revision": git_revision()}
+        (staging / "nightly.json").write_text(json.dumps(manifest, indent=2, default=str))
+        os.rename(staging, final)  # the report directory appears complete or not at all
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    _update_latest(root, run_id)
+    history.append_run(run_id, started_iso, git_revision(), package_versions(), machine(), config.as_dict(), records,
+                       label=config.label)
+    tolerances = "default"
+    if config.tolerances:
+        from harness.compare import load_tolerances
+
+        tolerances = load_tolerances(config.tolerances)
+    frames = (history.runs(), history.engine_runs(), history.values())
+    steps = find_steps(frames=frames, tolerances=tolerances)
+    html_path = root / "history.html"
+    try:
+        from reports.history_html import render_history
+
+        _atomic_write(html_path, render_history(*frames, steps, title=f"msr-harness history ({_redacted(url)})").encode())
+    except Exception as exc:
+        log(f"note: history page not written: {type(exc).__name__}: {exc}".splitlines()[0])
+        html_path = None
+    history.close()
+    mine = [s for s in steps if s.run_id == run_id]
+    code = 0
+    for r in results.values():
+        bad = r.summary[(r.summary["stage"] == "all") & (r.summary["status"] != "ok")]
+        if len(bad):
+            code = 1
+    for s in mine:
+        log(f"{'REGRESSION' if _failing(s) else 'change'}: {s.describe()}")
+        if _failing(s):
+            code = 1
+    log(f"wrote {final} and {len(records)} scenario(s) to the history {_redacted(url)}"
+        + (f"; trend report {html_path}" if html_path else ""))
+    return NightlyResult(run_id, final, results, mine, html_path, code)
+
+
+def _failing(step) -> bool:
+    if step.kind in FAILING_KINDS:
+        return True
+    return step.kind == "noise" and step.metric not in ("wall_time_s",)
+
+
+def _redacted(url: str) -> str:
+    from harness.history import redact
+
+    return redact(url)
+
+
+# ---------------------------------------------------------------------------------------------- CLI
+
+
+def cmd_nightly(args) -> int:
+    from harness.history import HistoryError
+    from harness.cli import CLIError
+
+    config = load_config(args.config or DEFAULT_CONFIG)
+    if args.engines:
+        from adapters.base import resolve_engines
+
+        config.engines = resolve_engines(args.engines)[0] if args.engines in ("core", "all") else \
+            [e.strip() for e in args.engines.split(",") if e.strip()]
+    if args.out:
+        config.output_root = Path(args.out)
+    try:
+        res = run_nightly(config, history_url=args.history)
+    except HistoryError as exc:
+        raise CLIError(str(exc)) from None
+    return res.exit_code
+
+
+def cmd_history(args) -> int:
+    from harness.cli import CLIError
+    from harness.history import History, HistoryError, find_steps
+
+    url = args.db or os.environ.get("MSR_HISTORY_URL")
+    out = Path(args.out) if args.out else None
+    if url is None or out is None:
+        cfg = load_config(args.config or DEFAULT_CONFIG)
+        url = url or cfg.history
+        out = out or cfg.output_root / "history.html"
+    since = None
+    if args.since:
+        try:
+            since = _dt.date.fromisoformat(args.since).isoformat()
+        except ValueError:
+            raise CLIError(f"--since: expected a date YYYY-MM-DD, got {args.since!r}") from None
+    if not str(url).startswith(("postgresql", "postgres", "sqlite:")) and not Path(url).is_file():
+        raise CLIError(f"{url}: no history database here (run msr-harness nightly first, or pass --db)")
+    try:
+        with History(url, create=False) as h:
+            frames = (h.runs(since), h.engine_runs(since), h.values(since))
+    except HistoryError as exc:
+        raise CLIError(str(exc)) from None
+    except Exception as exc:
+        raise CLIError(f"{_redacted(url)}: cannot read the history: {type(exc).__name__}: {exc}".splitlines()[0]) from None
+    steps = find_steps(frames=frames)
+    from reports.history_html import render_history
+
+    _atomic_write(out, render_history(*frames, steps, title=f"msr-harness history ({_redacted(url)})").encode())
+    runs = frames[0]
+    print(f"wrote {out}: {len(runs)} run(s)" + (f" since {since}" if since else "") + f", {len(steps)} step(s)")
+    for s in steps:
+        print(f"  {s.started_at[:10]} {s.kind:<14s} {s.describe()}")
+    return 0
+
+
+def register(subparsers) -> None:
+    n = subparsers.add_parser("nightly", help="run the configured scenarios and engines (each engine isolated), "
+                                              "write the day's report and append the history database")
+    n.add_argument("--config", default=None, help=f"nightly TOML config (default: {DEFAULT_CONFIG})")
+    n.add_argument("--engines", default=None, help="override the config's engines (comma list, 'core' or 'all')")
+    n.add_argument("--out", default=None, help="override the config's output_root")
+    n.add_argument("--history", default=None, help="override the history database (file path or postgresql:// URL)")
+    n.set_defaults(func=cmd_nightly)
+    h = subparsers.add_parser("history", help="trend report of the history database (HTML, engines overlaid, "
+                                              "regressions marked)")
+    h.add_argument("--since", default=None, help="first date YYYY-MM-DD")
+    h.add_argument("--db", default=None, help="history database (file path or postgresql:// URL; default: "
+                                              "MSR_HISTORY_URL or the nightly config's)")
+    h.add_argument("--out", default=None, help="HTML file to write (default: <output_root>/history.html)")
+    h.add_argument("--config", default=None, help="nightly config giving the defaults")
+    h.set_defaults(func=cmd_history)
+    from harness.sweep import register as register_sweep
+
+    register_sweep(subparsers)
