@@ -274,8 +274,8 @@ def agreement_matrix(result, tolerances: Tolerances | None = None, metrics=PAIR_
     The pair's tolerance at a stage is the sum of the two engines' bounds on their difference from
     the reference (triangle inequality), or for drifts (values in [0, tol]) the larger of the two
     drift tolerances.  ``ratio`` is the largest difference/tolerance over stages (``passed`` is
-    ``ratio <= 1``); with no tolerance for one of the engines, ``tol``, ``ratio`` and ``passed`` are
-    None.  Columns: metric, engine_a, engine_b, max_diff, stage, tol, ratio, passed.
+    ``ratio <= 1``); with no tolerance for one of the engines, ``tol`` and ``ratio`` are NaN and
+    ``passed`` is None.  Columns: metric, engine_a, engine_b, max_diff, stage, tol, ratio, passed.
     """
     summary = result.summary
     ok = [e for e in result.engines if engine_status(result, e)[0] == "ok"]
@@ -308,9 +308,13 @@ def agreement_matrix(result, tolerances: Tolerances | None = None, metrics=PAIR_
             diffs = [abs(_value(ra, s, metric) - _value(rb, s, metric)) for s in ra.index]
             row["max_diff"] = max(diffs) if diffs and all(math.isfinite(d) for d in diffs) else math.nan
             row["passed"] = None if row["ratio"] is None else bool(row["ratio"] <= 1.0)
+            row["tol"] = math.nan if row["tol"] is None else row["tol"]
+            row["ratio"] = math.nan if row["ratio"] is None else row["ratio"]
             rows.append(row)
     cols = ["metric", "engine_a", "engine_b", "max_diff", "stage", "tol", "ratio", "passed"]
-    return pd.DataFrame(rows, columns=cols)
+    df = pd.DataFrame(rows, columns=cols)
+    df["passed"] = df["passed"].astype(object)
+    return df
 
 
 # ----------------------------------------------------------------------------------------------

@@ -43,31 +43,58 @@ def assert_engines_agree(result, metric: str, engines=None, tol: float = 0.0) ->
 
 
 def paper_claims(result) -> list[dict]:
-    """The paper's claims evaluated per engine: list of dicts (claim, paper, engine, value, passed)."""
+    """The paper's claims evaluated per engine: list of dicts (claim, paper, engine, stage, value, passed).
+
+    ``stage`` is the stage the value comes from (where the maximum occurs, or the stage whose end is
+    checked; "all" for an engine that did not complete).
+    """
     out = []
     for engine in result.engines:
         rows = _stage_rows(result, engine)
         whole = result.summary[(result.summary["engine"] == engine) & (result.summary["stage"].astype(str) == "all")]
         if not whole.empty and whole["status"].iloc[0] != "ok":
-            out.append(dict(claim="run completed", paper="ok", engine=engine, value=whole["status"].iloc[0], passed=False))
+            out.append(dict(claim="run completed", paper="ok", engine=engine, stage="all", value=whole["status"].iloc[0],
+                            passed=False))
             continue
-        att = float(rows["max_base_attitude_deg"].max())
-        out.append(dict(claim="max base attitude (deg)", paper=f"<= {PAPER_MAX_ATTITUDE_DEG}", engine=engine, value=att,
-                        passed=att <= PAPER_MAX_ATTITUDE_DEG))
+        att_col = rows["max_base_attitude_deg"].astype(float)
+        att = float(att_col.max())
+        att_stage = str(rows.loc[att_col.idxmax(), "stage"]) if att_col.notna().any() else "all"
+        out.append(dict(claim="max base attitude (deg)", paper=f"<= {PAPER_MAX_ATTITUDE_DEG}", engine=engine,
+                        stage=att_stage, value=att, passed=att <= PAPER_MAX_ATTITUDE_DEG))
         for _, r in rows.iterrows():
             rate = float(r["final_base_rate_deg_s"])
             out.append(dict(claim=f"base rate at end of stage {r['stage']} (deg/s)", paper=f"<= {PAPER_FINAL_RATE_DEG_S}",
-                            engine=engine, value=rate, passed=rate <= PAPER_FINAL_RATE_DEG_S))
-        drift = float(rows[["max_linear_momentum_drift_rel", "max_angular_momentum_drift_rel"]].max().max())
+                            engine=engine, stage=str(r["stage"]), value=rate, passed=rate <= PAPER_FINAL_RATE_DEG_S))
+        drifts = rows[["max_linear_momentum_drift_rel", "max_angular_momentum_drift_rel"]].astype(float).max(axis=1)
+        drift = float(drifts.max())
+        drift_stage = str(rows.loc[drifts.idxmax(), "stage"]) if drifts.notna().any() else "all"
         out.append(dict(claim="momentum conserved (max relative drift)", paper="conserved (< 1e-6)", engine=engine,
-                        value=drift, passed=drift < 1e-6))
+                        stage=drift_stage, value=drift, passed=drift < 1e-6))
     return out
 
 
 def assert_paper_claims(result, engines=None) -> None:
+    """Every paper claim holds for ``engines`` (default: all); the message names engine, stage, the
+    measured value and the paper's bound."""
     claims = [c for c in paper_claims(result) if engines is None or c["engine"] in engines]
     bad = [c for c in claims if not c["passed"]]
     if bad:
         raise AssertionError("paper claims fail: " + "; ".join(
-            f"{c['engine']}: {c['claim']} = {c['value']:.6g} (paper {c['paper']})" if isinstance(c["value"], float)
-            else f"{c['engine']}: {c['claim']} = {c['value']}" for c in bad))
+            f"{c['engine']} stage {c['stage']}: {c['claim']} = {c['value']:.6g} (paper {c['paper']})"
+            if isinstance(c["value"], float) else f"{c['engine']}: {c['claim']} = {c['value']} (paper {c['paper']})"
+            for c in bad))
+
+
+def assert_within_tolerances(result, tolerances=None) -> None:
+    """Every engine of ``result`` completed and is within ``tolerances`` of the reference.
+
+    ``tolerances``: a :class:`harness.compare.Tolerances`, a path, or None for the project's
+    ``scenarios/tolerances.toml``.  The message has one clause per violation (engine, stage, metric,
+    measured value, tolerance), as ``msr-harness check`` prints them.
+    """
+    from harness.compare import Tolerances, check, load_tolerances
+
+    tol = tolerances if isinstance(tolerances, Tolerances) else load_tolerances(tolerances)
+    violations = check(result, tol)
+    if violations:
+        raise AssertionError(f"{len(violations)} tolerance violation(s) of {tol.path}: " + "; ".join(map(str, violations)))

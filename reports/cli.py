@@ -32,12 +32,19 @@ def load_run(path):
         raise RunDirError(f"{path}: no such directory (not a run directory)")
     if not path.is_dir():
         raise RunDirError(f"{path}: not a directory (not a run directory)")
+    run_json = path / "run.json"
+    if run_json.is_file():
+        try:
+            json.loads(run_json.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            why = f"{exc.msg}, line {exc.lineno}" if isinstance(exc, json.JSONDecodeError) else "not UTF-8"
+            raise RunDirError(f"{run_json}: not valid JSON ({why}) (not a run directory)") from None
     try:
         result = read_result(path)
     except FileNotFoundError as exc:
         raise RunDirError(str(exc)) from None
-    except json.JSONDecodeError as exc:
-        raise RunDirError(f"{path / 'run.json'}: not valid JSON ({exc.msg}, line {exc.lineno}) (not a run directory)") from None
+    except KeyError as exc:
+        raise RunDirError(f"{path / 'summary.csv'}: missing column {exc} (not a run directory)") from None
     except Exception as exc:  # pandas parser errors, empty files, bad encodings
         raise RunDirError(f"{path}: unreadable run files: {type(exc).__name__}: {exc}".splitlines()[0]) from None
     missing = [c for c in ("engine", "stage", "status") if c not in result.summary.columns]

@@ -1,0 +1,248 @@
+"""The HTML report (reports/html.py, reports/plots.py) and ``msr-harness report``.
+
+Uses the run shared with tests/test_compare.py (paper mission with 2 s stages on reference,
+pinocchio and dart) and its run with a failing engine; the browser test renders the page in
+headless Chromium (skipped when /usr/bin/chromium is absent).
+"""
+from __future__ import annotations
+
+import base64
+import re
+import shutil
+import subprocess
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from harness.cli import main as cli_main
+from harness.results import read_result
+from harness.testing import paper_claims
+from reports.html import fmt_number, render_report
+from reports.plots import FIGURES
+from test_compare import flaky_run, shared_run  # noqa: F401  (session fixtures shared with test_compare)
+
+CHROMIUM = Path("/usr/bin/chromium")
+
+
+class Tables(HTMLParser):
+    """Cells of the tables with an id: {id: [[(text, class), ...] per row]}."""
+
+    def __init__(self):
+        super().__init__()
+        self.tables, self._id, self._row, self._cell = {}, None, None, None
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "table" and a.get("id"):
+            self._id = a["id"]
+            self.tables[self._id] = []
+        elif tag == "tr" and self._id:
+            self._row = []
+            self.tables[self._id].append(self._row)
+        elif tag in ("td", "th") and self._row is not None:
+            self._cell = ["", a.get("class", "")]
+        elif tag == "br" and self._cell is not None:
+            self._cell[0] += " "
+
+    def handle_endtag(self, tag):
+        if tag in ("td", "th") and self._cell is not None:
+            self._row.append((" ".join(self._cell[0].split()), self._cell[1]))
+            self._cell = None
+        elif tag == "table":
+            self._id, self._row = None, None
+
+    def handle_data(self, data):
+        if self._cell is not None:
+            self._cell[0] += data
+
+
+def tables(html: str) -> dict:
+    p = Tables()
+    p.feed(html)
+    return p.tables
+
+
+@pytest.fixture(scope="session")
+def page(shared_run) -> str:
+    return (shared_run.out_dir / "index.html").read_text()
+
+
+def test_run_writes_self_contained_report(shared_run, page):
+    assert (shared_run.out_dir / "index.html").is_file()
+    # plotly.js embedded exactly once, nothing fetched from the network
+    assert page.count("* plotly.js v") == 1
+    start = page.index("* plotly.js v")
+    rest = page[:start] + page[page.index("</script>", start):]  # the page without plotly.js itself
+    assert not re.search(r"<script[^>]+src=", rest) and "https://" not in rest and "http://" not in rest
+    assert not re.search(r"<link[^>]+href=", rest)
+    assert "report section failed" not in page
+    # one plot div per figure, each drawn by its own Plotly.newPlot call
+    for fid, _ in FIGURES:
+        assert f'id="plot-{fid}"' in page
+    assert page.count("Plotly.newPlot(") == len(FIGURES)
+
+
+def test_figures_overlay_every_engine_and_mark_stages(shared_run):
+    from reports import plots
+
+    for fid, make in FIGURES:
+        fig = make(shared_run)
+        names = {t["name"] for t in fig["data"]}
+        expected = {"pinocchio", "dart"} if fid == "differences" else {"reference", "pinocchio", "dart"}
+        assert names == expected, fid
+        starts = [s["x0"] for s in fig["layout"]["shapes"] if s["line"]["dash"] == "dash"]
+        events = [s["x0"] for s in fig["layout"]["shapes"] if s["line"]["dash"] == "dot"]
+        assert sorted(set(starts)) == [2.0, 4.0] and sorted(set(events)) == [2.0, 4.0], fid
+        hover = [a.get("hovertext", "") for a in fig["layout"]["annotations"] if "docking" in a["text"]]
+        assert any("dock m1.active.+x \u2194 m6.active.+x" in h for h in hover), fid
+    torques = plots.fig_torques(shared_run)
+    panels = {t["yaxis"] for t in torques["data"]}
+    assert len(panels) == 10  # one panel per module m1..m10
+    # the attitude curve is the time series itself (single precision in the page)
+    fig = plots.fig_attitude(shared_run)
+    tr = next(t for t in fig["data"] if t["name"] == "dart" and t["yaxis"] == "y")
+    y = np.frombuffer(base64.b64decode(tr["y"]["bdata"]), dtype=tr["y"]["dtype"])
+    ts = shared_run.timeseries
+    np.testing.assert_allclose(y, ts[ts["engine"] == "dart"]["base_attitude_deg"].to_numpy(), rtol=1e-6, atol=1e-9)
+
+
+def test_paper_claims_table_is_computed_from_the_run(shared_run, page):
+    t = tables(page)["claims-table"]
+    header = [c for c, _ in t[0]]
+    assert header == ["claim", "paper", "reference", "pinocchio", "dart"]
+    rows = {r[0][0]: r for r in t[1:]}
+    claims = paper_claims(shared_run)
+    assert len(rows) == len({c["claim"] for c in claims}) == 5
+    for c in claims:
+        cell = rows[c["claim"]][header.index(c["engine"])]
+        assert cell[0] == f"{fmt_number(c['value'], 4)} {'pass' if c['passed'] else 'FAIL'}"
+        assert cell[1] == ("pass" if c["passed"] else "fail")
+    # with 1.5 kg modules the base turns ~3.5 deg: the paper's 0.32 deg claim fails on every engine
+    assert all(not c["passed"] for c in claims if c["claim"].startswith("max base attitude"))
+    # a run with lighter modules would pass: the table follows the numbers, nothing is typed in
+    light = read_result(shared_run.out_dir)
+    light.summary.loc[light.summary["engine"] == "reference", "max_base_attitude_deg"] = 0.3
+    t2 = tables(render_report(light))["claims-table"]
+    ref_cell = {r[0][0]: r[2] for r in t2[1:]}["max base attitude (deg)"]
+    assert ref_cell == ("0.3 pass", "pass")
+    # the assumptions the claim depends on are beside it
+    assert "10 × 1.5 kg" in page and "800 kg" in page and "1.2 × 1.2 × 1.2 m" in page and "diag(192, 192, 192)" in page
+    assert "ASSUMPTION 1.5 kg per module" in page
+
+
+def test_agreement_tables(shared_run, page):
+    t = tables(page)
+    ref = {(r[0][0], r[1][0]): r for r in t["reference-table"][1:]}
+    cell = ref[("pinocchio", "attitude_error_deg")]
+    for k, s in enumerate("123", start=2):
+        v = float(shared_run.stage_row("pinocchio", s)["attitude_error_deg"])
+        assert cell[k] == (fmt_number(v), "pass")
+    assert cell[5][0] == "1e-06"
+    assert ("dart", "torque_error_rel") in ref and ("reference", "max_linear_momentum_drift_rel") in ref
+    matrix = t["agreement-matrix"]
+    assert [c for c, _ in matrix[0]][0] == "engines"
+    pairs = [r[0][0] for r in matrix[1:]]
+    assert pairs == ["reference – pinocchio", "reference – dart", "pinocchio – dart"]
+    classes = {c for r in matrix[1:] for _, c in r[1:]}
+    assert "pass" in classes and "none" in classes  # the rate column has no tolerance
+    assert "fail" not in classes
+
+
+def test_report_with_tightened_tolerances_shows_failures(shared_run, tmp_path):
+    from harness.compare import DEFAULT_TOLERANCES
+
+    p = tmp_path / "tight.toml"
+    p.write_text(DEFAULT_TOLERANCES.read_text().replace("[engines.dart.attitude_error_deg]\ntol = 0.05",
+                                                        "[engines.dart.attitude_error_deg]\ntol = 1e-9"))
+    t = tables(render_report(shared_run, tolerances=p))
+    ref = {(r[0][0], r[1][0]): r for r in t["reference-table"][1:]}
+    assert [c for _, c in ref[("dart", "attitude_error_deg")][2:5]] == ["fail"] * 3
+    row = next(r for r in t["agreement-matrix"][1:] if r[0][0] == "reference – dart")
+    assert row[1][1] == "fail"  # max_base_attitude_deg against 0 + 1e-9
+
+
+def test_failed_engine_shown_and_others_unaffected(flaky_run):
+    html = (flaky_run.out_dir / "index.html").read_text()
+    alert = html[html.index('id="failures"'):html.index("</section>", html.index('id="failures"'))]
+    assert "flaky" in alert and "failed" in alert and "simulated solver failure at t = 1.500 s" in alert
+    assert "completed stages: 1" in alert
+    assert "report section failed" not in html
+    # dart's figures are all there and the failed engine's completed stage is still plotted
+    from reports.plots import fig_attitude
+
+    fig = fig_attitude(flaky_run)
+    assert {t["name"] for t in fig["data"]} == {"dart", "flaky"}
+    engines = tables(html)["claims-table"][0]
+    assert [c for c, _ in engines] == ["claim", "paper", "dart", "flaky"]
+    row = next(r for r in tables(html)["claims-table"][1:] if r[0][0] == "run completed")
+    assert row[3] == ("failed FAIL", "fail")
+
+
+def test_report_command_regenerates_atomically(shared_run, tmp_path, capsys):
+    d = tmp_path / "run"
+    shutil.copytree(shared_run.out_dir, d)
+    (d / "index.html").unlink()
+    assert cli_main(["report", str(d)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"wrote {d / 'index.html'}")
+    html = (d / "index.html").read_text()
+    # same tables as the page written by the run itself
+    assert tables(html) == tables((shared_run.out_dir / "index.html").read_text())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no temporary directory left behind
+    assert sorted(p.name for p in d.iterdir()) == ["index.html", "run.json", "summary.csv", "timeseries.csv"]
+
+
+def test_report_command_not_a_run_directory(tmp_path, capsys):
+    assert cli_main(["report", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: {tmp_path / 'summary.csv'}: missing (not a run directory)"]
+    assert list(tmp_path.iterdir()) == []
+    for name in ("summary.csv", "timeseries.csv"):
+        (tmp_path / name).write_text("engine,stage,status\n")
+    (tmp_path / "run.json").write_text("{not json")
+    assert cli_main(["report", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: {tmp_path / 'run.json'}: not valid JSON")
+    assert not (tmp_path / "index.html").exists()
+
+
+# ------------------------------------------------------------------------------------------- browser
+
+
+def chromium(args: list[str], profile: Path, timeout: float = 120) -> subprocess.CompletedProcess:
+    """Headless Chromium with no network side traffic; console messages are logged to stderr."""
+    cmd = [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+           "--disable-background-networking", "--disable-component-update", "--disable-sync",
+           f"--user-data-dir={profile}", "--enable-logging=stderr", "--v=0", "--virtual-time-budget=10000", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="headless Chromium (/usr/bin/chromium) not installed")
+def test_report_renders_in_headless_chromium(shared_run, tmp_path):
+    url = (shared_run.out_dir / "index.html").resolve().as_uri()
+    png = tmp_path / "report.png"
+    # one browser run: screenshot and the DOM after the page's scripts ran
+    proc = chromium([f"--screenshot={png}", "--dump-dom", "--window-size=1400,3000", url], tmp_path / "profile")
+    console = [ln for ln in proc.stderr.splitlines() if "CONSOLE" in ln or "Uncaught" in ln]
+    assert not console, console  # any console message (errors print as INFO:CONSOLE ... "Uncaught ...")
+    html = proc.stdout
+    assert html.lstrip().startswith("<!DOCTYPE html>") or html.lstrip().startswith("<html"), html[:200]
+    # every figure div holds Plotly's rendered SVG with its traces
+    for fid, _ in FIGURES:
+        start = html.index(f'id="plot-{fid}"')
+        end = html.find('class="figure"', start)
+        block = html[start:end if end > 0 else len(html)]
+        assert 'class="main-svg"' in block and "scatterlayer" in block, fid
+        assert block.count('class="trace scatter') >= 2, fid
+    assert png.is_file() and png.stat().st_size > 50_000
+    try:
+        from PIL import Image
+    except ImportError:
+        return
+    with Image.open(png) as im:
+        assert im.size == (1400, 3000)
+        colours = im.convert("RGB").getcolors(maxcolors=1 << 20)
+    non_white = sum(n for n, c in colours if c != (255, 255, 255))
+    assert len(colours) > 100 and non_white > 0.05 * 1400 * 3000
