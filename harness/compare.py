@@ -100,9 +100,21 @@ class Tolerances:
         return list(self.engines.get(engine, {}))
 
 
-def load_tolerances(path=None) -> Tolerances:
-    """Read and validate a tolerance file (default: ``scenarios/tolerances.toml`` of the project)."""
-    path = Path(path) if path is not None else DEFAULT_TOLERANCES
+def default_tolerances_path(result=None) -> Path:
+    """The tolerance file to use when none is given: the project's ``scenarios/tolerances.toml``
+    (found beside the package in a source or editable install), else ``tolerances.toml`` beside the
+    run's scenario file, else ``scenarios/tolerances.toml`` in the working directory."""
+    candidates = [DEFAULT_TOLERANCES]
+    scenario = (getattr(result, "info", None) or {}).get("scenario", {}).get("path") if result is not None else None
+    if scenario:
+        candidates.append(Path(scenario).parent / "tolerances.toml")
+    candidates.append(Path.cwd() / "scenarios" / "tolerances.toml")
+    return next((p for p in candidates if p.is_file()), DEFAULT_TOLERANCES)
+
+
+def load_tolerances(path=None, result=None) -> Tolerances:
+    """Read and validate a tolerance file (default: :func:`default_tolerances_path`)."""
+    path = Path(path) if path is not None else default_tolerances_path(result)
     if not path.is_file():
         raise ToleranceError(path, "file", "not found" if not path.exists() else "not a file")
     try:

@@ -50,12 +50,12 @@ def paper_claims(result) -> list[dict]:
     """
     out = []
     for engine in result.engines:
-        rows = _stage_rows(result, engine)
         whole = result.summary[(result.summary["engine"] == engine) & (result.summary["stage"].astype(str) == "all")]
-        if not whole.empty and whole["status"].iloc[0] != "ok":
+        if not whole.empty and whole["status"].iloc[0] != "ok":  # before the stage rows: it may have none
             out.append(dict(claim="run completed", paper="ok", engine=engine, stage="all", value=whole["status"].iloc[0],
                             passed=False))
             continue
+        rows = _stage_rows(result, engine)
         att_col = rows["max_base_attitude_deg"].astype(float)
         att = float(att_col.max())
         att_stage = str(rows.loc[att_col.idxmax(), "stage"]) if att_col.notna().any() else "all"

@@ -55,10 +55,10 @@ def load_run(path):
     return result
 
 
-def _tolerances(arg):
+def _tolerances(arg, result=None):
     from harness.compare import load_tolerances
 
-    return load_tolerances(arg)
+    return load_tolerances(arg, result=result)
 
 
 def cmd_report(args) -> int:
@@ -68,7 +68,7 @@ def cmd_report(args) -> int:
 
     try:
         result = load_run(args.dir)
-        tol = _tolerances(args.tolerances) if args.tolerances else None
+        tol = _tolerances(args.tolerances, result) if args.tolerances else None
     except (RunDirError, ToleranceError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -83,7 +83,7 @@ def cmd_check(args) -> int:
 
     try:
         result = load_run(args.dir)
-        tol = _tolerances(args.tolerances)
+        tol = _tolerances(args.tolerances, result)
     except (RunDirError, ToleranceError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -140,11 +140,11 @@ def assumptions_context(result) -> dict:
     return dict(params=values, texts=sc.get("assumptions") or {})
 
 
-def _load_tolerances(tolerances):
+def _load_tolerances(tolerances, result):
     if isinstance(tolerances, compare.Tolerances):
         return tolerances, None
     try:
-        return compare.load_tolerances(tolerances), None
+        return compare.load_tolerances(tolerances, result=result), None
     except compare.ToleranceError as exc:
         return None, str(exc)
 
@@ -252,7 +252,7 @@ def render_report(result, tolerances=None) -> str:
             return default
 
     info = result.info
-    tol, tol_error = _load_tolerances(tolerances)
+    tol, tol_error = _load_tolerances(tolerances, result)
     engines, failures = section("engines", lambda: engines_context(result), ([], []))
     tol_ctx = section("tolerances", lambda: tolerances_context(result, tol), {}) if tol else {}
     if tol_error:

@@ -50,7 +50,8 @@ _FLAKY: dict = {}  # one run per session, also when tests/test_report.py imports
 
 @pytest.fixture(scope="session")
 def flaky_run(tmp_path_factory):
-    """A run of dart and an engine that fails at t = 1.5 s (stage 2), no reference."""
+    """A run of dart, an engine that fails at t = 1.5 s (stage 2) and one that cannot be imported
+    (no rows at all), no reference."""
     from adapters import base
     from harness.api import run_scenario
 
@@ -64,7 +65,8 @@ def flaky_run(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.syspath_prepend(str(d))
         mp.setitem(base.ENGINES, "flaky", "msr_test_flaky_engine:FlakyEngine")
-        result = run_scenario(mission, engines="dart,flaky", out_dir=d / "run")
+        mp.setitem(base.ENGINES, "broken", "msr_test_no_such_module:Engine")
+        result = run_scenario(mission, engines="dart,flaky,broken", out_dir=d / "run")
     sys.modules.pop("msr_test_flaky_engine", None)
     _FLAKY[key] = result
     return result
@@ -209,10 +211,12 @@ def test_engine_without_tolerances_is_a_violation(shared_run, tmp_path):
 def test_failed_engine_is_a_violation(flaky_run, capsys):
     status = dict(zip(flaky_run.summary[flaky_run.summary["stage"] == "all"]["engine"],
                       flaky_run.summary[flaky_run.summary["stage"] == "all"]["status"]))
-    assert status == {"dart": "ok", "flaky": "failed"}
+    assert status == {"dart": "ok", "flaky": "failed", "broken": "failed"}
     assert cli_main(["check", str(flaky_run.out_dir)]) == 1
     lines = capsys.readouterr().out.strip().splitlines()
     assert "flaky: status failed (expected ok): simulated solver failure at t = 1.500 s" in lines
+    assert ("broken: status failed (expected ok): engine broken is not available: "
+            "No module named 'msr_test_no_such_module'") in lines
     # without a reference in the run, dart's errors are not measured: violations, not silent passes
     assert "dart stage 1: attitude_error_deg = nan deg > tolerance 0.05 deg (no reference in this run)" in lines
 
@@ -275,3 +279,21 @@ def test_agreement_matrix_flags_tightened_pair(shared_run, tmp_path):
     assert got == {("reference", "pinocchio"): True, ("reference", "dart"): False, ("pinocchio", "dart"): False}
     bad = m[m["engine_b"] == "dart"]
     assert (bad["ratio"] > 1).all() and all(math.isfinite(x) for x in bad["ratio"])
+
+
+def test_default_tolerances_found_beside_the_scenario(tmp_path, monkeypatch):
+    """A non-editable install has no scenarios/ beside the package: the file next to the run's
+    scenario (or ./scenarios/tolerances.toml) is used instead."""
+    import harness.compare as compare
+
+    monkeypatch.setattr(compare, "DEFAULT_TOLERANCES", tmp_path / "site-packages" / "scenarios" / "tolerances.toml")
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "tolerances.toml").write_text(GOOD)
+    result = RunResult(None, None, None, {"scenario": {"path": str(tmp_path / "mine" / "mission.toml")}})
+    assert compare.load_tolerances(result=result).path == tmp_path / "mine" / "tolerances.toml"
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ToleranceError, match="tolerances.toml: file: not found"):
+        compare.load_tolerances()
+    (tmp_path / "scenarios").mkdir()
+    (tmp_path / "scenarios" / "tolerances.toml").write_text(GOOD)
+    assert compare.load_tolerances().path == tmp_path / "scenarios" / "tolerances.toml"

@@ -166,18 +166,24 @@ def test_report_with_tightened_tolerances_shows_failures(shared_run, tmp_path):
 def test_failed_engine_shown_and_others_unaffected(flaky_run):
     html = (flaky_run.out_dir / "index.html").read_text()
     alert = html[html.index('id="failures"'):html.index("</section>", html.index('id="failures"'))]
-    assert "flaky" in alert and "failed" in alert and "simulated solver failure at t = 1.500 s" in alert
-    assert "completed stages: 1" in alert
+    assert "2 engines did not complete" in alert
+    assert "flaky" in alert and "simulated solver failure at t = 1.500 s" in alert and "completed stages: 1" in alert
+    assert "broken" in alert and "engine broken is not available: No module named" in alert
     assert "report section failed" not in html
     # dart's figures are all there and the failed engine's completed stage is still plotted
     from reports.plots import fig_attitude
 
     fig = fig_attitude(flaky_run)
     assert {t["name"] for t in fig["data"]} == {"dart", "flaky"}
-    engines = tables(html)["claims-table"][0]
-    assert [c for c, _ in engines] == ["claim", "paper", "dart", "flaky"]
-    row = next(r for r in tables(html)["claims-table"][1:] if r[0][0] == "run completed")
-    assert row[3] == ("failed FAIL", "fail")
+    ts = flaky_run.timeseries
+    assert set(ts[ts["engine"] == "flaky"]["stage"]) == {1, 2}  # stage 1 complete, stage 2 up to the failure
+    claims = tables(html)["claims-table"]
+    assert [c for c, _ in claims[0]] == ["claim", "paper", "dart", "flaky", "broken"]
+    rows = {r[0][0]: r for r in claims[1:]}
+    assert rows["run completed"][3:] == [("failed FAIL", "fail"), ("failed FAIL", "fail")]
+    assert rows["max base attitude (deg)"][2][1] == "fail" and rows["base rate at end of stage 3 (deg/s)"][2][1] == "pass"
+    engines = {r[0][0]: r for r in tables(html)["engines-table"][1:]}
+    assert engines["dart"][1] == ("ok", "pass") and engines["broken"][1] == ("failed", "fail")
 
 
 def test_report_command_regenerates_atomically(shared_run, tmp_path, capsys):
