@@ -12,6 +12,7 @@ Nightly config (TOML; relative paths are relative to the config file's directory
     timeout_s = 3600                       # wall-time limit per engine run (s)
     label = "nightly"                      # free text stored with the run
     tolerances = "tolerances.toml"         # optional; default: scenarios/tolerances.toml when present
+    report = true                          # write each scenario's index.html (false: data files only)
     [nightly.timeouts]                     # optional per-engine limits (s)
     rw = 7200
     [nightly.engine_options.pinocchio]     # optional options passed to an engine's constructor
@@ -58,12 +59,13 @@ class NightlyConfig:
     engine_options: dict = field(default_factory=dict)
     label: str = ""
     tolerances: Path | None = None
+    report: bool = True
 
     def as_dict(self) -> dict:
         return {"path": str(self.path), "scenarios": [str(p) for p in self.scenarios], "engines": self.engines,
                 "dt": self.dt, "output_root": str(self.output_root), "timeouts_s": self.timeouts,
                 "engine_options": self.engine_options, "label": self.label,
-                "tolerances": str(self.tolerances) if self.tolerances else None}
+                "tolerances": str(self.tolerances) if self.tolerances else None, "report": self.report}
 
 
 def _resolve(base: Path, p: str) -> Path:
@@ -89,7 +91,7 @@ def load_config(path) -> NightlyConfig:
     if not isinstance(n, dict):
         raise ConfigError(path, "nightly", "missing [nightly] table")
     known = {"scenarios", "engines", "dt", "output_root", "history", "timeout_s", "timeouts", "engine_options",
-             "label", "tolerances"}
+             "label", "tolerances", "report"}
     for k in n:
         if k not in known:
             raise ConfigError(path, f"nightly.{k}", "unknown field")
@@ -163,11 +165,15 @@ def load_config(path) -> NightlyConfig:
     if tol is not None and not isinstance(tol, str):
         fail("tolerances", "expected a path")
     tol_path = _resolve(base, tol) if tol else None
+    report = n.get("report", True)
+    if not isinstance(report, bool):
+        fail("report", f"expected true or false, got {report!r}")
     if tol_path is not None and not tol_path.is_file():
         fail("tolerances", f"{tol_path}: no such file")
     return NightlyConfig(path=path.resolve(), scenarios=scenarios, engines=list(engines), dt=float(dt) if dt else None,
                          output_root=_resolve(base, out), history=_history_location(base, hist), timeouts=timeouts,
-                         engine_options=opts, label=label, tolerances=tol_path)
+                         engine_options=opts, label=label, tolerances=tol_path,
+                         report=report)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -279,9 +285,10 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
             files = {"summary.csv": csv_bytes(summary), "timeseries.csv": csv_bytes(ts),
                      "run.json": json.dumps(info, indent=2, default=str).encode()}
             try:
-                from reports.html import render_report
+                if config.report:
+                    from reports.html import render_report
 
-                files["index.html"] = render_report(result, config.tolerances).encode()
+                    files["index.html"] = render_report(result, config.tolerances).encode()
             except ImportError:
                 pass
             except Exception as exc:  # the data must not be lost to a report bug

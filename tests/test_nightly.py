@@ -31,10 +31,12 @@ def short1(tmp_path_factory):
     return p
 
 
-def write_config(tmp_path, scenario, engines, history="out/history.sqlite", extra=""):
+def write_config(tmp_path, scenario, engines, history="out/history.sqlite", extra="", report=False):
+    """A nightly config; the index.html pages (reports.html, ~2 s each) only where a test reads them."""
     cfg = tmp_path / "nightly.toml"
     cfg.write_text(f"[nightly]\nscenarios = [{str(scenario)!r}]\nengines = {json.dumps(engines)}\n"
-                   f"output_root = 'out'\nhistory = {history!r}\ntimeout_s = 120\n{extra}")
+                   f"output_root = 'out'\nhistory = {history!r}\ntimeout_s = 120\n"
+                   f"report = {str(report).lower()}\n{extra}")
     return cfg
 
 
@@ -42,10 +44,11 @@ def quiet(*_a, **_k):
     pass
 
 
-def test_crashes_hangs_and_nan_keep_the_other_engines(tmp_path, short1):
+def test_killed_and_hung_engines_keep_the_other_engines(tmp_path, short1):
     pidfile = tmp_path / "victim.pid"
     # (segfaults, exit() and NaN inside an engine: tests/test_isolation.py)
     cfg = write_config(tmp_path, short1, ["pinocchio", "victim=fake_engines:HangEngine", "hang=fake_engines:HangEngine"],
+        report=True,
         extra=f"[nightly.timeouts]\nhang = 4\n[nightly.engine_options.victim]\npidfile = {str(pidfile)!r}\n")
 
     def kill_victim():  # kill that engine's process from outside while it runs
@@ -63,8 +66,9 @@ def test_crashes_hangs_and_nan_keep_the_other_engines(tmp_path, short1):
     out = tmp_path / "out"
     assert res.report_dir.parent == out and not list(out.glob(STAGING_PREFIX + "*"))
     d = res.report_dir / "paper_mission"
-    for name in ("summary.csv", "timeseries.csv", "run.json"):
+    for name in ("summary.csv", "timeseries.csv", "run.json", "index.html"):
         assert (d / name).is_file()
+    assert "victim" in (d / "index.html").read_text()  # the page lists the crashed engine
     summary = pd.read_csv(d / "summary.csv", dtype={"stage": str})
     whole = summary[summary["stage"] == "all"].set_index("engine")
     assert dict(whole["status"]) == {"pinocchio": "ok", "victim": "crashed", "hang": "timeout"}

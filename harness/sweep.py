@@ -1,0 +1,460 @@
+"""``msr-harness sweep``: a grid of scenario variants run on Dask, and where the paper's claims fail.
+
+Parameters (``--param NAME=START:STOP:N`` for N evenly spaced values, or ``NAME=V1,V2,...``):
+
+* ``modules.mass``: every module's mass (kg), split between its halves by volume as usual;
+* ``modules.m<k>.mass``: one module's mass;
+* ``platform.mass``: the platform's mass (its inertia follows when it is the uniform box of
+  ``platform.size``; an explicit ``platform.inertia`` stays as written);
+* ``platform.inertia_scale``: the platform inertia (explicit or box) times this factor;
+* ``stages.duration`` / ``stages.accel_time``: every stage's duration / acceleration time;
+* ``dt``: the engine time step;
+* any other numeric field by its dotted TOML path (``module.sphere_radius``, ``stages[0].duration``,
+  ``scenario.output_rate_hz``).
+
+Each grid point rewrites the parsed TOML, writes it to a temporary scenario file and loads it (so a
+variant is validated like any scenario: a bad value is that point's ``failed`` status and one-line
+message), then runs every engine with :func:`harness.runner.run_engine` on a Dask worker: a
+``distributed.LocalCluster`` of 2 worker processes by default, an existing scheduler with
+``--scheduler ADDRESS``.  The default horizon is the scenario as written; ``--stages N`` keeps only
+its first N stages (shorter, for quick looks).
+
+Outputs in ``--out DIR``: ``sweep.csv`` (one row per grid point and engine: parameters, status, the
+claim metrics, per-stage values), ``limits.csv`` (for each swept parameter, where each claim
+changes from holding to failing, linearly interpolated between the two grid points around the
+crossing), ``sweep.json`` and ``index.html`` (one plot per swept parameter).
+
+Claims (the paper's): max base attitude over the mission <= 0.32 deg; the base rate at the end of
+every stage <= 0.05 deg/s (``harness.testing``).
+
+Default engine: ``pinocchio``.  Measured on the paper mission at dt = 1 ms (``reference`` is the
+momentum-map DOP853 truth): Pinocchio's RKMK4 takes less CPU time than the reference's DOP853 and
+agrees with it on the max base attitude far below the resolution of a sweep (see the README's
+"Nightly runs" section for the numbers); ``rw`` is several times slower.
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import re
+import tempfile
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from harness.scenario import ScenarioError
+
+DEFAULT_ENGINE = "pinocchio"
+CLAIM_ATTITUDE_DEG = 0.32
+CLAIM_RATE_DEG_S = 0.05
+CLAIMS = {
+    "max_base_attitude_deg": ("max base attitude <= 0.32 deg", CLAIM_ATTITUDE_DEG),
+    "max_final_base_rate_deg_s": ("final base rate <= 0.05 deg/s at every stage end", CLAIM_RATE_DEG_S),
+}
+SPECIAL = ("modules.mass", "platform.mass", "platform.inertia_scale", "stages.duration", "stages.accel_time", "dt")
+
+
+class SweepError(ScenarioError):
+    """A bad sweep parameter: ``SCENARIO: --param NAME: what is wrong`` (exit code 2)."""
+
+
+# ---------------------------------------------------------------------------------------------- TOML
+
+
+def _key(k: str) -> str:
+    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else json.dumps(k, ensure_ascii=False)
+
+
+def _value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + "}"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dumps_toml(data: dict) -> str:
+    """TOML text of a parsed document: top-level tables as [headers], everything below inline."""
+    lines = [f"{_key(k)} = {_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for k, v in data.items():
+        if isinstance(v, dict):
+            lines.append(f"\n[{_key(k)}]")
+            lines += [f"{_key(kk)} = {_value(vv)}" for kk, vv in v.items()]
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------- params
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    values: tuple[float, ...]
+
+
+def parse_param(spec: str, source="--param") -> Param:
+    """``NAME=START:STOP:N`` (N values, both ends included) or ``NAME=V1,V2,...``."""
+    if "=" not in spec:
+        raise SweepError(source, spec, "expected NAME=START:STOP:N or NAME=V1,V2,...")
+    name, rng = (s.strip() for s in spec.split("=", 1))
+    if not name:
+        raise SweepError(source, spec, "missing parameter name")
+    try:
+        if ":" in rng:
+            parts = rng.split(":")
+            if len(parts) != 3:
+                raise ValueError
+            a, b, n = float(parts[0]), float(parts[1]), int(parts[2])
+            if n < 1 or (n == 1 and a != b):
+                raise SweepError(source, name, f"N must be >= 2 for a range (or 1 with START = STOP), got {n}")
+            values = tuple(float(x) for x in np.linspace(a, b, n))
+        else:
+            values = tuple(float(x) for x in rng.split(",") if x.strip())
+    except ValueError:
+        raise SweepError(source, name, f"cannot read {rng!r} (expected START:STOP:N or V1,V2,...)") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise SweepError(source, name, f"expected finite values, got {rng!r}")
+    if len(set(values)) != len(values):
+        raise SweepError(source, name, "values repeat")
+    return Param(name, values)
+
+
+def _path_get(data, path: str, scenario_path):
+    """Parent container and key of a dotted path with optional [i] indices, e.g. stages[0].duration."""
+    node = data
+    tokens = re.findall(r"[^.\[\]]+|\[\d+\]", path)
+    if not tokens:
+        raise SweepError(scenario_path, f"--param {path}", "empty path")
+    for i, tok in enumerate(tokens):
+        last = i == len(tokens) - 1
+        if tok.startswith("["):
+            idx = int(tok[1:-1])
+            if not isinstance(node, list) or idx >= len(node):
+                raise SweepError(scenario_path, f"--param {path}", f"no element {idx}")
+            if last:
+                return node, idx
+            node = node[idx]
+        else:
+            if not isinstance(node, dict) or tok not in node:
+                raise SweepError(scenario_path, f"--param {path}", f"no field {tok!r} in the scenario "
+                                 f"(special parameters: {', '.join(SPECIAL)})")
+            if last:
+                return node, tok
+            node = node[tok]
+    raise AssertionError
+
+
+def apply_params(data: dict, params: dict, scenario_path) -> tuple[dict, float | None]:
+    """A copy of the parsed scenario with ``params`` (name -> value) applied; returns (data, dt)."""
+    import copy
+
+    from harness.module import box_properties
+
+    d = copy.deepcopy(data)
+    dt = None
+    order = sorted(params, key=lambda n: n == "platform.inertia_scale")  # scale the inertia after the mass
+
+    def fail(name, msg):
+        raise SweepError(scenario_path, f"--param {name}", msg)
+
+    for name in order:
+        v = float(params[name])
+        if name == "dt":
+            dt = v
+            if not v > 0:
+                fail(name, f"must be positive, got {v:g}")
+        elif name == "modules.mass":
+            d.setdefault("module", {})["mass"] = v
+            for k, t in d.get("modules", {}).items():
+                if isinstance(t, dict):
+                    for half in ("active", "passive"):
+                        if isinstance(t.get(half), dict) and "mass" in t[half]:
+                            fail(name, f"modules.{k}.{half}.mass is set explicitly; sweep it by its path instead")
+                    if "mass" in t:
+                        t["mass"] = v
+            for half in ("active", "passive"):
+                if isinstance(d.get("module", {}).get(half), dict) and "mass" in d["module"][half]:
+                    fail(name, f"module.{half}.mass is set explicitly; sweep it by its path instead")
+        elif re.fullmatch(r"modules\.m\d+\.mass", name):
+            k = name.split(".")[1]
+            count = d.get("modules", {}).get("count", 0)
+            if not 1 <= int(k[1:]) <= count:
+                fail(name, f"unknown module {k[1:]} (modules are 1..{count})")
+            d["modules"].setdefault(k, {})["mass"] = v
+        elif name == "platform.mass":
+            d.setdefault("platform", {})["mass"] = v
+        elif name == "platform.inertia_scale":
+            p = d.get("platform", {})
+            if not v > 0:
+                fail(name, f"must be positive, got {v:g}")
+            if "inertia" in p:
+                inertia = np.asarray(p["inertia"], dtype=float)
+            else:
+                try:
+                    inertia = box_properties(float(p.get("mass", 800.0)), np.asarray(p["size"], dtype=float)).inertia
+                except (KeyError, TypeError, ValueError):
+                    fail(name, "the platform needs a size or an inertia to scale")
+            p["inertia"] = (inertia * v).tolist()
+        elif name in ("stages.duration", "stages.accel_time"):
+            key = name.split(".")[1]
+            stages = d.get("stages")
+            if not isinstance(stages, list):
+                fail(name, "the scenario has no [[stages]]")
+            for s in stages:
+                s[key] = v
+        else:
+            parent, key = _path_get(d, name, scenario_path)
+            old = parent[key]
+            if isinstance(old, bool) or not isinstance(old, (int, float)):
+                fail(name, f"{name} is not a number in the scenario (it is {old!r})")
+            parent[key] = int(v) if isinstance(old, int) and float(v).is_integer() else v
+    return d, dt
+
+
+def grid(params: list[Param]) -> list[dict]:
+    names = [p.name for p in params]
+    if len(set(names)) != len(names):
+        raise SweepError("--param", names[0], "a parameter is given twice")
+    return [dict(zip(names, combo)) for combo in itertools.product(*(p.values for p in params))]
+
+
+# ---------------------------------------------------------------------------------------------- worker
+
+
+def run_point(task: dict) -> list[dict]:
+    """One grid point on every engine (runs on a Dask worker).  Never raises for a bad variant."""
+    from harness.api import timeseries_frame
+    from harness.runner import run_engine
+    from harness.scenario import load_scenario
+    from harness.summary import summarize
+
+    base = {"point": task["index"], **{f"param:{k}": v for k, v in task["params"].items()}}
+    out = []
+    with tempfile.TemporaryDirectory(prefix="msr-sweep-") as tmp:
+        path = Path(tmp) / "scenario.toml"
+        path.write_text(task["toml"])
+        try:
+            scenario = load_scenario(path)
+        except (ScenarioError, ValueError) as exc:
+            msg = str(exc).replace(str(path), "variant").splitlines()[0]
+            return [dict(base, engine=e, status="failed", message=msg) for e in task["engines"]]
+        dt = task["dt"] or scenario.dt
+        for engine in task["engines"]:
+            t0 = time.perf_counter()
+            c0 = time.process_time()
+            run = run_engine(scenario, engine, dt=dt)
+            cpu = time.process_time() - c0
+            summary = summarize(timeseries_frame([run]), [run])
+            row = dict(base, engine=engine, status=run.status, message=run.message, dt=dt,
+                       scenario_hash=scenario.raw_hash, total_mass_kg=scenario.total_mass,
+                       wall_time_s=time.perf_counter() - t0, cpu_time_s=cpu, steps=run.steps, worker_pid=os.getpid())
+            stages = summary[summary["stage"] != "all"]
+            whole = summary[summary["stage"] == "all"]
+            if len(stages):
+                row["max_base_attitude_deg"] = float(stages["max_base_attitude_deg"].max())
+                row["max_final_base_rate_deg_s"] = float(stages["final_base_rate_deg_s"].max())
+                row["max_momentum_drift_rel"] = float(stages[["max_linear_momentum_drift_rel",
+                                                              "max_angular_momentum_drift_rel"]].max().max())
+                row["peak_abs_torque_Nm"] = float(whole["peak_abs_torque_Nm"].iloc[0]) if len(whole) else math.nan
+                for r in stages.itertuples(index=False):
+                    row[f"stage{r.stage}_max_base_attitude_deg"] = float(r.max_base_attitude_deg)
+                    row[f"stage{r.stage}_final_base_rate_deg_s"] = float(r.final_base_rate_deg_s)
+            complete = run.status == "ok"
+            for metric, (_, limit) in CLAIMS.items():
+                v = row.get(metric, math.nan)
+                row[f"holds:{metric}"] = bool(complete and math.isfinite(v) and v <= limit)
+            out.append(row)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- limits
+
+
+def crossings(x, y, limit: float) -> list[dict]:
+    """Where y(x) (sorted by x) crosses ``limit``: the interpolated x and the direction."""
+    order = np.argsort(x)
+    x, y = np.asarray(x, float)[order], np.asarray(y, float)[order]
+    out = []
+    for i in range(len(x) - 1):
+        a, b = y[i], y[i + 1]
+        if not (math.isfinite(a) and math.isfinite(b)):
+            continue
+        ha, hb = a <= limit, b <= limit
+        if ha != hb:
+            xc = x[i] + (limit - a) * (x[i + 1] - x[i]) / (b - a) if b != a else x[i]
+            out.append(dict(boundary=float(xc), x_below=float(x[i]), x_above=float(x[i + 1]), y_below=float(a),
+                            y_above=float(b), holds="below" if ha else "above"))
+    return out
+
+
+def claim_limits(df: pd.DataFrame, params: list[Param]) -> pd.DataFrame:
+    """For each swept parameter, engine and setting of the other parameters: where each claim changes."""
+    rows = []
+    ok = df[df["status"] == "ok"]
+    for p in params:
+        col = f"param:{p.name}"
+        others = [f"param:{q.name}" for q in params if q.name != p.name]
+        groups = ok.groupby(["engine"] + others, sort=True) if len(ok) else []
+        for key, g in groups:
+            key = key if isinstance(key, tuple) else (key,)
+            engine = key[0]
+            fixed = ", ".join(f"{c[6:]}={v:g}" for c, v in zip(others, key[1:]))
+            for metric, (claim, limit) in CLAIMS.items():
+                if metric not in g.columns:
+                    continue
+                x, y = g[col].to_numpy(float), g[metric].to_numpy(float)
+                cr = crossings(x, y, limit)
+                base = dict(parameter=p.name, fixed=fixed, engine=engine, claim=claim, metric=metric, limit=limit,
+                            swept_min=float(x.min()), swept_max=float(x.max()))
+                if not cr:
+                    holds = bool(np.all(y[np.isfinite(y)] <= limit))
+                    rows.append(dict(base, boundary=math.nan, holds="everywhere" if holds else "nowhere",
+                                     x_below=math.nan, x_above=math.nan, y_below=math.nan, y_above=math.nan,
+                                     text=f"{claim} {'holds' if holds else 'fails'} over the whole range "
+                                          f"{p.name} = {x.min():g} .. {x.max():g}" + (f" ({fixed})" if fixed else "")))
+                for c in cr:
+                    side = "<=" if c["holds"] == "below" else ">="
+                    rows.append(dict(base, **c, text=(
+                        f"{claim} holds for {p.name} {side} {c['boundary']:.6g} (interpolated between "
+                        f"{c['x_below']:g}: {c['y_below']:.6g} and {c['x_above']:g}: {c['y_above']:.6g})"
+                        + (f" ({fixed})" if fixed else ""))))
+    cols = ["parameter", "fixed", "engine", "claim", "metric", "limit", "holds", "boundary", "x_below", "x_above",
+            "y_below", "y_above", "swept_min", "swept_max", "text"]
+    return pd.DataFrame(rows, columns=cols)
+
+
+# ---------------------------------------------------------------------------------------------- driver
+
+
+@dataclass
+class SweepResult:
+    table: pd.DataFrame
+    limits: pd.DataFrame
+    params: list
+    info: dict
+    out_dir: Path | None
+
+
+def run_sweep(scenario_path, params: list[Param], engines=None, scheduler: str | None = None, n_workers: int = 2,
+              stages: int | None = None, out_dir=None, log=print) -> SweepResult:
+    """Run the grid on Dask; write sweep.csv, limits.csv, sweep.json and index.html into ``out_dir``."""
+    from harness.scenario import load_scenario
+
+    scenario_path = Path(scenario_path)
+    load_scenario(scenario_path)  # the scenario as written must be valid (one-line error otherwise)
+    data = tomllib.loads(scenario_path.read_text())
+    engines = list(engines or [DEFAULT_ENGINE])
+    from adapters.base import ENGINES
+
+    for e in engines:
+        if e not in ENGINES:
+            raise SweepError(scenario_path, "--engines", f"unknown engine {e!r} (known: {', '.join(ENGINES)})")
+    if stages is not None:
+        if not 1 <= stages <= len(data["stages"]):
+            raise SweepError(scenario_path, "--stages", f"must be between 1 and {len(data['stages'])}, got {stages}")
+        data["stages"] = data["stages"][:stages]
+    points = grid(params)
+    tasks = []
+    for i, pt in enumerate(points):
+        d, dt = apply_params(data, pt, scenario_path)
+        tasks.append(dict(index=i, params=pt, toml=dumps_toml(d), dt=dt, engines=engines))
+    from dask.distributed import Client, LocalCluster
+
+    t0 = time.perf_counter()
+    cluster = None
+    if scheduler:
+        client = Client(scheduler, timeout="30s")
+        where = f"scheduler {scheduler}"
+    else:
+        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=40)
+        client = Client(cluster)
+        where = f"local Dask cluster ({n_workers} worker processes)"
+    log(f"sweep: {len(points)} point(s) x {len(engines)} engine(s) on {where}")
+    try:
+        futures = client.map(run_point, tasks, pure=False)
+        rows = []
+        for batch in client.gather(futures):
+            rows.extend(batch)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    wall = time.perf_counter() - t0
+    table = pd.DataFrame(rows).sort_values(["point", "engine"]).reset_index(drop=True)
+    first = ["point"] + [f"param:{p.name}" for p in params] + ["engine", "status", "message"]
+    table = table[first + [c for c in table.columns if c not in first]]
+    limits = claim_limits(table, params)
+    info = {"scenario": str(scenario_path), "params": {p.name: list(p.values) for p in params}, "engines": engines,
+            "stages": stages, "scheduler": scheduler or "local", "n_workers": None if scheduler else n_workers,
+            "points": len(points), "wall_time_s": wall,
+            "claims": {m: {"claim": c, "limit": lim} for m, (c, lim) in CLAIMS.items()},
+            "limits": limits.drop(columns=[]).to_dict("records")}
+    out_dir = Path(out_dir) if out_dir else None
+    if out_dir is not None:
+        from harness.results import csv_bytes, write_files_atomically
+        from reports.sweep_html import render_sweep
+
+        files = {"sweep.csv": csv_bytes(table), "limits.csv": csv_bytes(limits),
+                 "sweep.json": json.dumps(info, indent=2, default=str).encode(),
+                 "index.html": render_sweep(table, limits, params, info).encode()}
+        write_files_atomically(out_dir, files)
+    return SweepResult(table, limits, params, info, out_dir)
+
+
+def cmd_sweep(args) -> int:
+    from harness.cli import CLIError
+
+    if not args.param:
+        raise CLIError("--param: give at least one parameter (e.g. --param modules.mass=0.1:3:8)")
+    params = [parse_param(s) for s in args.param]
+    engines = [e.strip() for e in args.engines.split(",") if e.strip()] if args.engines else None
+    if args.workers < 1:
+        raise CLIError(f"--workers: must be >= 1, got {args.workers}")
+    res = run_sweep(args.scenario, params, engines=engines, scheduler=args.scheduler, n_workers=args.workers,
+                    stages=args.stages, out_dir=args.out)
+    t = res.table
+    show = [c for c in t.columns if c.startswith("param:")] + ["engine", "status", "max_base_attitude_deg",
+                                                               "max_final_base_rate_deg_s", "wall_time_s"]
+    show = [c for c in show if c in t.columns]
+    print(t[show].to_string(index=False, float_format=lambda v: f"{v:.6g}"))
+    for line in res.limits["text"]:
+        print(line)
+    bad = t[t["status"] != "ok"]
+    for r in bad.itertuples(index=False):
+        print(f"point {r.point} {r.engine}: {r.status}: {r.message}")
+    if args.out:
+        print(f"wrote {args.out}/sweep.csv, limits.csv, sweep.json, index.html ({res.info['wall_time_s']:.1f} s)")
+    return 0 if bad.empty else 1
+
+
+def register(subparsers) -> None:
+    s = subparsers.add_parser("sweep", help="run a grid of scenario variants on Dask; report where the paper's claims fail")
+    s.add_argument("scenario")
+    s.add_argument("--param", action="append", default=[], metavar="NAME=START:STOP:N",
+                   help="swept parameter (repeatable): modules.mass, modules.m<k>.mass, platform.mass, "
+                        "platform.inertia_scale, stages.duration, stages.accel_time, dt, or a dotted TOML path")
+    s.add_argument("--engines", default=None, help=f"comma list (default: {DEFAULT_ENGINE})")
+    s.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (default: a local cluster)")
+    s.add_argument("--workers", type=int, default=2, help="worker processes of the local cluster (default 2)")
+    s.add_argument("--stages", type=int, default=None, help="keep only the first N stages (default: all, as written)")
+    s.add_argument("--out", default=None, help="output directory for sweep.csv, limits.csv, sweep.json, index.html")
+    s.set_defaults(func=cmd_sweep)
