@@ -72,7 +72,8 @@ def run_scenario(path, engines=None, dt=None, out_dir=None, output_rate_hz=None,
                 from reports.html import render_report
 
                 extra["index.html"] = render_report(result).encode()
-            except ImportError:
-                pass
+            except Exception as exc:  # the CSVs are the result: a broken report must not lose them
+                note = f"index.html not written: {type(exc).__name__}: {exc}".splitlines()[0]
+                result.info.setdefault("notes", []).append(note)
         write_result(result, extra)
     return result

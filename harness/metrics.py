@@ -54,6 +54,10 @@ def sample_row(tree: MultibodyTree, bs: BodyStates, R0: np.ndarray) -> dict:
         "base_qz": qt[3],
     }
     for k, axis in enumerate("xyz"):
+        row[f"base_{axis}_m"] = float(bs.com[0][k])  # the base body's centre of mass (paper Fig. 26)
+    for k, axis in enumerate("xyz"):
+        row[f"base_v{axis}_m_s"] = float(bs.v[0][k])
+    for k, axis in enumerate("xyz"):
         row[f"com_{axis}_m"] = s["com"][k]
     for k, axis in enumerate("xyz"):
         row[f"com_v{axis}_m_s"] = s["com_velocity"][k]

@@ -11,7 +11,7 @@ SUMMARY_COLUMNS = [
     "max_base_attitude_deg", "final_base_attitude_deg", "final_base_rate_deg_s", "max_base_rate_deg_s",
     "max_com_drift_m", "max_linear_momentum_drift", "max_angular_momentum_drift",
     "max_linear_momentum_drift_rel", "max_angular_momentum_drift_rel", "peak_abs_torque_Nm",
-    "attitude_error_deg", "final_attitude_error_deg", "torque_error_Nm", "torque_error_rel",
+    "attitude_error_deg", "final_attitude_error_deg", "rate_error_deg_s", "torque_error_Nm", "torque_error_rel",
 ]
 
 
@@ -21,13 +21,13 @@ def tau_columns(df: pd.DataFrame) -> list[str]:
 
 def _errors_vs_reference(ts: pd.DataFrame, ref: pd.DataFrame | None):
     if ref is None or ref.empty or ts.empty:
-        return np.nan, np.nan, np.nan, np.nan
+        return np.nan, np.nan, np.nan, np.nan, np.nan
     key = ["stage", "t", "side"]
     a = ts.assign(t=ts["t"].round(9))
     b = ref.assign(t=ref["t"].round(9))
     merged = a.merge(b, on=key, suffixes=("", "_ref"))
     if merged.empty:
-        return np.nan, np.nan, np.nan, np.nan
+        return np.nan, np.nan, np.nan, np.nan, np.nan
     qa = merged[["base_qw", "base_qx", "base_qy", "base_qz"]].to_numpy()
     qb = merged[["base_qw_ref", "base_qx_ref", "base_qy_ref", "base_qz_ref"]].to_numpy()
     att = orientation_difference_deg(qa, qb)
@@ -36,7 +36,10 @@ def _errors_vs_reference(ts: pd.DataFrame, ref: pd.DataFrame | None):
     d = np.abs(merged[taus].to_numpy() - merged[[c + "_ref" for c in taus]].to_numpy())
     ref_peak = np.nanmax(np.abs(merged[[c + "_ref" for c in taus]].to_numpy())) if taus else np.nan
     tau_err = float(np.nanmax(d)) if d.size and np.any(np.isfinite(d)) else np.nan
-    return float(att.max()), float(att[merged.index.get_loc(last)]), tau_err, (tau_err / ref_peak if ref_peak else np.nan)
+    w = [f"base_w{a}_deg_s" for a in "xyz"]
+    rate_err = float(np.max(np.linalg.norm(merged[w].to_numpy() - merged[[c + "_ref" for c in w]].to_numpy(), axis=1)))
+    return (float(att.max()), float(att[merged.index.get_loc(last)]), tau_err,
+            (tau_err / ref_peak if ref_peak else np.nan), rate_err)
 
 
 def _stats(ts: pd.DataFrame) -> dict:
@@ -65,7 +68,6 @@ def summarize(timeseries: pd.DataFrame, runs: list) -> pd.DataFrame:
     rows = []
     for run in runs:
         ts_e = timeseries[timeseries["engine"] == run.engine] if not timeseries.empty else timeseries
-        n_stages = max(len(run.stage_steps), int(ts_e["stage"].max()) if len(ts_e) else 0)
         stages = sorted(ts_e["stage"].unique()) if len(ts_e) else []
         for s in stages:
             part = ts_e[ts_e["stage"] == s]
@@ -82,7 +84,8 @@ def summarize(timeseries: pd.DataFrame, runs: list) -> pd.DataFrame:
             }
             row.update(_stats(part))
             e = _errors_vs_reference(part, ref_s)
-            row.update(attitude_error_deg=e[0], final_attitude_error_deg=e[1], torque_error_Nm=e[2], torque_error_rel=e[3])
+            row.update(attitude_error_deg=e[0], final_attitude_error_deg=e[1], torque_error_Nm=e[2], torque_error_rel=e[3],
+                       rate_error_deg_s=e[4])
             rows.append(row)
         row = {
             "engine": run.engine,
@@ -96,9 +99,9 @@ def summarize(timeseries: pd.DataFrame, runs: list) -> pd.DataFrame:
         if len(ts_e):
             row.update(_stats(ts_e))
             e = _errors_vs_reference(ts_e, ref)
-            row.update(attitude_error_deg=e[0], final_attitude_error_deg=e[1], torque_error_Nm=e[2], torque_error_rel=e[3])
+            row.update(attitude_error_deg=e[0], final_attitude_error_deg=e[1], torque_error_Nm=e[2], torque_error_rel=e[3],
+                       rate_error_deg_s=e[4])
         rows.append(row)
-        del n_stages
     df = pd.DataFrame(rows)
     cols = SUMMARY_COLUMNS + sorted([c for c in df.columns if c not in SUMMARY_COLUMNS], key=lambda c: (len(c), c))
     for c in cols:
