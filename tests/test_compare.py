@@ -92,8 +92,8 @@ def test_project_tolerance_file():
         assert tol.get(engine, "torque_error_rel").tol == 1e-6
         assert not tol.get(engine, "attitude_error_deg").provisional
     for engine in ("dart", "pybullet"):
-        assert all(tol.get(engine, m).provisional for m in REQUIRED)
-        assert "PROVISIONAL" in tol.get(engine, "attitude_error_deg").reason
+        assert not any(tol.get(engine, m).provisional for m in REQUIRED)
+        assert "order 1" in tol.get(engine, "attitude_error_deg").reason  # set by a measured dt-convergence
 
 
 GOOD = """
@@ -180,7 +180,7 @@ def test_check_fails_when_tolerance_tightened_below_measured_error(shared_run, t
     tight_tau = 0.5 * min(dart_tau)
     text = DEFAULT_TOLERANCES.read_text()
     text = text.replace("[engines.pinocchio.attitude_error_deg]\ntol = 1e-6", f"[engines.pinocchio.attitude_error_deg]\ntol = {tight_att!r}")
-    text = text.replace("[engines.dart.torque_error_rel]\ntol = 0.05", f"[engines.dart.torque_error_rel]\ntol = {tight_tau!r}")
+    text = text.replace("[engines.dart.torque_error_rel]\ntol = 5e-3", f"[engines.dart.torque_error_rel]\ntol = {tight_tau!r}")
     p = tmp_path / "tight.toml"
     p.write_text(text)
     tol = load_tolerances(p)
@@ -259,7 +259,7 @@ def test_agreement_matrix(shared_run):
     assert math.isnan(row["tol"]) and row["passed"] is None and row["max_diff"] > 0
     # peak torque: the reference's stage peak times the relative torque tolerance
     row = m[(m["metric"] == "peak_abs_torque_Nm") & (m["engine_a"] == "reference") & (m["engine_b"] == "dart")].iloc[0]
-    assert row["tol"] == pytest.approx(0.05 * stage_value(shared_run, "reference", row["stage"], "peak_abs_torque_Nm"))
+    assert row["tol"] == pytest.approx(5e-3 * stage_value(shared_run, "reference", row["stage"], "peak_abs_torque_Nm"))
 
 
 def test_agreement_matrix_flags_tightened_pair(shared_run, tmp_path):
