@@ -12,6 +12,10 @@ Parameters (``--param NAME=START:STOP:N`` for N evenly spaced values, or ``NAME=
 * any other numeric field by its dotted TOML path (``module.sphere_radius``, ``stages[0].duration``,
   ``scenario.output_rate_hz``).
 
+Engines: registered names or ``name=module:Class`` specs (see :mod:`harness.isolation`).  An engine
+that takes its Dask worker process down (a segfault) makes that point's rows ``crashed`` once the
+scheduler gives up on the task (``distributed.scheduler.allowed-failures``); the other points stand.
+
 Each grid point rewrites the parsed TOML, writes it to a temporary scenario file and loads it (so a
 variant is validated like any scenario: a bad value is that point's ``failed`` status and one-line
 message), then runs every engine with :func:`harness.runner.run_engine` on a Dask worker: a
@@ -239,6 +243,12 @@ def grid(params: list[Param]) -> list[dict]:
 # ---------------------------------------------------------------------------------------------- worker
 
 
+def _name(spec: str) -> str:
+    from harness.isolation import parse_engine_spec
+
+    return parse_engine_spec(spec)[0]
+
+
 def run_point(task: dict) -> list[dict]:
     """One grid point on every engine (runs on a Dask worker).  Never raises for a bad variant."""
     from harness.api import timeseries_frame
@@ -255,9 +265,14 @@ def run_point(task: dict) -> list[dict]:
             scenario = load_scenario(path)
         except (ScenarioError, ValueError) as exc:
             msg = str(exc).replace(str(path), "variant").splitlines()[0]
-            return [dict(base, engine=e, status="failed", message=msg) for e in task["engines"]]
+            return [dict(base, engine=_name(e), status="failed", message=msg) for e in task["engines"]]
         dt = task["dt"] or scenario.dt
-        for engine in task["engines"]:
+        for spec in task["engines"]:
+            from harness.isolation import parse_engine_spec, register_engine
+
+            engine, target = parse_engine_spec(spec)
+            if target:
+                register_engine(engine, target)
             t0 = time.perf_counter()
             c0 = time.process_time()
             run = run_engine(scenario, engine, dt=dt)
@@ -363,10 +378,16 @@ def run_sweep(scenario_path, params: list[Param], engines=None, scheduler: str |
     data = tomllib.loads(scenario_path.read_text())
     engines = list(engines or [DEFAULT_ENGINE])
     from adapters.base import ENGINES
+    from harness.isolation import parse_engine_spec
 
     for e in engines:
-        if e not in ENGINES:
-            raise SweepError(scenario_path, "--engines", f"unknown engine {e!r} (known: {', '.join(ENGINES)})")
+        try:
+            name, target = parse_engine_spec(e)
+        except ValueError as exc:
+            raise SweepError(scenario_path, "--engines", str(exc)) from None
+        if target is None and name not in ENGINES:
+            raise SweepError(scenario_path, "--engines", f"unknown engine {e!r} (known: {', '.join(ENGINES)}; "
+                                                         "or name=module:Class)")
     if stages is not None:
         if not 1 <= stages <= len(data["stages"]):
             raise SweepError(scenario_path, "--stages", f"must be between 1 and {len(data['stages'])}, got {stages}")
@@ -384,7 +405,10 @@ def run_sweep(scenario_path, params: list[Param], engines=None, scheduler: str |
         client = Client(scheduler, timeout="30s")
         where = f"scheduler {scheduler}"
     else:
-        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None,
+        # loopback only; no dashboard; the scheduler's HTTP endpoint on a free port (its default 8787
+        # may be taken by another cluster)
+        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
                                silence_logs=40)
         client = Client(cluster)
         where = f"local Dask cluster ({n_workers} worker processes)"
@@ -392,8 +416,13 @@ def run_sweep(scenario_path, params: list[Param], engines=None, scheduler: str |
     try:
         futures = client.map(run_point, tasks, pure=False)
         rows = []
-        for batch in client.gather(futures):
-            rows.extend(batch)
+        for fut, task in zip(futures, tasks):
+            try:
+                rows.extend(fut.result())
+            except Exception as exc:  # e.g. KilledWorker: an engine took its worker process down (segfault)
+                msg = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
+                rows.extend({"point": task["index"], **{f"param:{k}": v for k, v in task["params"].items()},
+                             "engine": _name(e), "status": "crashed", "message": msg} for e in task["engines"])
     finally:
         client.close()
         if cluster is not None:

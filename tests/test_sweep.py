@@ -123,8 +123,8 @@ def test_module_mass_sweep_on_a_local_dask_cluster(short1, tmp_path, capsys):
 def test_sweep_cli_on_an_existing_scheduler(short1, tmp_path, capsys):
     from dask.distributed import LocalCluster
 
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=40) as cluster:
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+                      scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}, silence_logs=40) as cluster:
         code = main(["sweep", str(short1), "--param", "platform.inertia_scale=0.5,1", "--stages", "1",
                      "--scheduler", cluster.scheduler_address, "--out", str(tmp_path / "s")])
     text = capsys.readouterr().out
@@ -155,3 +155,15 @@ def test_bad_variant_is_a_failed_point_not_a_crash():
                         "engines": ["pinocchio"]})
     assert row["status"] == "failed" and "longer than half the motion" in row["message"]
     assert math.isnan(row.get("max_base_attitude_deg", math.nan))
+
+
+def test_engine_that_kills_its_worker_is_a_crashed_point(short1):
+    """A segfault takes the Dask worker down; the point is 'crashed' and the sweep still reports."""
+    import dask
+
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        res = run_sweep(short1, [Param("modules.mass", (0.1,))], engines=["crash=fake_engines:CrashEngine"],
+                        n_workers=1, log=lambda *_: None)
+    (row,) = res.table.to_dict("records")
+    assert row["engine"] == "crash" and row["status"] == "crashed" and "KilledWorker" in row["message"]
+    assert res.limits.empty
