@@ -527,5 +527,67 @@ def find_steps(history: "History | None" = None, since: str | None = None, toler
     return steps
 
 
+#: metrics listed first when steps are summarised (the paper's claims, then agreement and conservation)
+KEY_METRICS = ("max_base_attitude_deg", "final_base_rate_deg_s", "attitude_error_deg", "torque_error_rel",
+               "max_angular_momentum_drift_rel", "max_linear_momentum_drift_rel", "peak_abs_torque_Nm", "wall_time_s")
+
+
+@dataclass
+class StepGroup:
+    """The steps of one engine on one scenario in one run (they share the two runs and what changed)."""
+
+    run_id: str
+    prev_run_id: str
+    started_at: str
+    scenario: str
+    engine: str
+    steps: list
+    changes: list
+
+    @property
+    def kinds(self) -> list[str]:
+        return sorted({s.kind for s in self.steps})
+
+    @property
+    def failing(self) -> bool:
+        return any(s.kind in ("tolerance", "status", "nondeterminism") or (s.kind == "noise" and s.metric not in TIMING)
+                   for s in self.steps)
+
+    def headline(self) -> list[str]:
+        """Status, checksum and the whole-mission ('all') metric steps first; per-stage ones counted."""
+        first = [s for s in self.steps if s.stage == "all"]
+        rest = len(self.steps) - len(first)
+        lines = []
+        for s in first:
+            if s.kind == "status":
+                lines.append(f"status {s.before} -> {s.after}" + (f": {s.reason}" if s.reason else ""))
+            elif s.kind in ("checksum", "nondeterminism"):
+                lines.append("timeseries checksum changed" + (" with no recorded input changed" if s.kind == "nondeterminism" else ""))
+            else:
+                lines.append(f"{s.metric}: {s.before:.9g} -> {s.after:.9g} ({s.delta:+.3g}; {s.kind}, threshold {s.threshold:.3g})")
+        if rest:
+            lines.append(f"and {rest} per-stage step(s)")
+        return lines
+
+
+def group_steps(steps) -> list[StepGroup]:
+    groups: dict = {}
+    for s in steps:
+        key = (s.run_id, s.scenario, s.engine)
+        g = groups.get(key)
+        if g is None:
+            g = groups[key] = StepGroup(s.run_id, s.prev_run_id, s.started_at, s.scenario, s.engine, [], [])
+        g.steps.append(s)
+        for c in s.changes:
+            if c not in g.changes:
+                g.changes.append(c)
+    order = {"status": 0, "checksum": 1, "nondeterminism": 1}
+    for g in groups.values():
+        g.steps.sort(key=lambda s: (s.stage != "all", order.get(s.kind, 2),
+                                    KEY_METRICS.index(s.metric) if s.metric in KEY_METRICS else len(KEY_METRICS),
+                                    s.metric, s.stage))
+    return list(groups.values())
+
+
 def history_url_from_env(default=None):
     return os.environ.get("MSR_HISTORY_URL", default)

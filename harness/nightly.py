@@ -38,9 +38,9 @@ from harness.scenario import ScenarioError
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "scenarios" / "nightly.toml"
 STAGING_PREFIX = ".staging-"
-#: steps that make the nightly's exit code 1 (timing noise and checksum changes that come with a
-#: changed input are reported but do not fail the run)
-FAILING_KINDS = ("tolerance", "status", "nondeterminism")
+#: a nightly exits 1 when an engine did not finish or one of its steps is failing
+#: (:attr:`harness.history.StepGroup.failing`: beyond tolerance, beyond noise except timing, status
+#: change, non-determinism; a checksum change that comes with a changed input is reported only)
 
 
 class ConfigError(ScenarioError):
@@ -237,7 +237,7 @@ class NightlyResult:
 def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print) -> NightlyResult:
     """Run every scenario on every engine (isolated), write the report dir and append the history."""
     from harness.api import timeseries_frame
-    from harness.history import History, ScenarioRecord, find_steps, new_run_id, timeseries_checksum
+    from harness.history import History, ScenarioRecord, find_steps, group_steps, new_run_id, timeseries_checksum
     from harness.isolation import run_scenario_isolated
     from harness.provenance import git_revision, machine, package_versions
     from harness.results import RunResult, csv_bytes
@@ -337,19 +337,16 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
         bad = r.summary[(r.summary["stage"] == "all") & (r.summary["status"] != "ok")]
         if len(bad):
             code = 1
-    for s in mine:
-        log(f"{'REGRESSION' if _failing(s) else 'change'}: {s.describe()}")
-        if _failing(s):
+    for g in group_steps(mine):
+        log(f"{'REGRESSION' if g.failing else 'change'}: {g.scenario} / {g.engine} since run {g.prev_run_id} "
+            f"[{'; '.join(g.changes) or 'no recorded input changed'}]")
+        for line in g.headline()[:8]:
+            log(f"    {line}")
+        if g.failing:
             code = 1
     log(f"wrote {final} and {len(records)} scenario(s) to the history {_redacted(url)}"
         + (f"; trend report {html_path}" if html_path else ""))
     return NightlyResult(run_id, final, results, mine, html_path, code)
-
-
-def _failing(step) -> bool:
-    if step.kind in FAILING_KINDS:
-        return True
-    return step.kind == "noise" and step.metric not in ("wall_time_s",)
 
 
 def _redacted(url: str) -> str:
@@ -406,13 +403,17 @@ def cmd_history(args) -> int:
     except Exception as exc:
         raise CLIError(f"{_redacted(url)}: cannot read the history: {type(exc).__name__}: {exc}".splitlines()[0]) from None
     steps = find_steps(frames=frames)
+    from harness.history import group_steps
     from reports.history_html import render_history
 
     _atomic_write(out, render_history(*frames, steps, title=f"msr-harness history ({_redacted(url)})").encode())
     runs = frames[0]
     print(f"wrote {out}: {len(runs)} run(s)" + (f" since {since}" if since else "") + f", {len(steps)} step(s)")
-    for s in steps:
-        print(f"  {s.started_at[:10]} {s.kind:<14s} {s.describe()}")
+    for g in group_steps(steps):
+        print(f"  {g.started_at[:19]} {g.scenario} / {g.engine} ({', '.join(g.kinds)}) in run {g.run_id} "
+              f"[{'; '.join(g.changes) or 'no recorded input changed'}]")
+        for line in g.headline()[:8]:
+            print(f"      {line}")
     return 0
 
 

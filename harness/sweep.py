@@ -343,12 +343,12 @@ def claim_limits(df: pd.DataFrame, params: list[Param]) -> pd.DataFrame:
                     holds = bool(np.all(y[np.isfinite(y)] <= limit))
                     rows.append(dict(base, boundary=math.nan, holds="everywhere" if holds else "nowhere",
                                      x_below=math.nan, x_above=math.nan, y_below=math.nan, y_above=math.nan,
-                                     text=f"{claim} {'holds' if holds else 'fails'} over the whole range "
+                                     text=f"{engine}: {claim} {'holds' if holds else 'fails'} over the whole range "
                                           f"{p.name} = {x.min():g} .. {x.max():g}" + (f" ({fixed})" if fixed else "")))
                 for c in cr:
                     side = "<=" if c["holds"] == "below" else ">="
                     rows.append(dict(base, **c, text=(
-                        f"{claim} holds for {p.name} {side} {c['boundary']:.6g} (interpolated between "
+                        f"{engine}: {claim} holds for {p.name} {side} {c['boundary']:.6g} (interpolated between "
                         f"{c['x_below']:g}: {c['y_below']:.6g} and {c['x_above']:g}: {c['y_above']:.6g})"
                         + (f" ({fixed})" if fixed else ""))))
     cols = ["parameter", "fixed", "engine", "claim", "metric", "limit", "holds", "boundary", "x_below", "x_above",

@@ -27,7 +27,7 @@ KIND_STYLE = {
 STATUS_STYLE = {"ok": ("circle", "#2ca02c"), "failed": ("square", "#d62728"), "diverged": ("diamond", "#9467bd"),
                 "crashed": ("x", "#000000"), "timeout": ("hourglass", "#ff7f0e")}
 #: metrics drawn (every metric is still checked for steps); peak torques per joint are in the tables
-PLOTTED = [c for c in SUMMARY_COLUMNS if c not in ("engine", "stage", "status", "message", "dt")]
+PLOTTED = [c for c in SUMMARY_COLUMNS if c not in ("engine", "stage", "status", "message", "dt", "steps")]
 
 CSS = """
 body { font-family: system-ui, sans-serif; margin: 1.5em auto; max-width: 1300px; color: #222; }
@@ -135,9 +135,9 @@ def metric_figure(values: pd.DataFrame, runs: pd.DataFrame, scenario: str, metri
                     args=[{"visible": [o == s for o in owner]}, {"title.text": f"{metric} (stage {s})"}]) for s in stages]
     layout = dict(LAYOUT, title=dict(text=f"{metric} (stage {stages[0]})", x=0.01), height=400,
                   margin=dict(l=70, r=20, t=60, b=50),
-                  yaxis=dict(LAYOUT["yaxis"], type="log" if log else "linear", exponentformat="e" if log else "none"))
+                  yaxis=dict(LAYOUT["yaxis"], type="log" if log else "linear", exponentformat="e"))
     if len(stages) > 1:
-        layout["updatemenus"] = [dict(buttons=buttons, direction="down", x=1.0, xanchor="right", y=1.18, yanchor="top")]
+        layout["updatemenus"] = [dict(buttons=buttons, direction="down", x=0.72, xanchor="right", y=1.2, yanchor="top")]
     return dict(data=data, layout=layout)
 
 
@@ -171,24 +171,42 @@ def status_figure(engines: pd.DataFrame, scenario: str, steps):
     return dict(data=data, layout=layout)
 
 
+def _folded(lines, keep: int = 6) -> str:
+    head = "<br>".join(_esc(x) for x in lines[:keep])
+    if len(lines) <= keep:
+        return head
+    return head + f"<details><summary>{len(lines) - keep} more</summary>" + "<br>".join(_esc(x) for x in lines[keep:]) + "</details>"
+
+
 def _steps_table(steps) -> str:
+    """One row per engine, scenario and run with steps: what moved (whole-mission first, per-stage
+    ones folded) and what changed between the two runs; then every step in a folded table."""
+    from harness.history import group_steps
+
     if not steps:
         return "<p>No steps detected: every metric stayed within its tolerance and its usual noise, and every " \
                "deterministic engine reproduced its timeseries checksum.</p>"
-    head = ("<tr><th>run start</th><th>run</th><th>scenario</th><th>engine</th><th>stage</th><th>metric</th>"
-            "<th>kind</th><th>previous</th><th>new</th><th>change from usual</th><th>threshold</th><th>why</th>"
+    head = ("<tr><th>run start</th><th>run</th><th>scenario</th><th>engine</th><th>kind</th><th>what moved</th>"
             "<th>what changed between the two runs</th></tr>")
     rows = []
+    for g in group_steps(steps):
+        changes = "<br>".join(_esc(c) for c in g.changes) if g.changes else '<span class="muted">no recorded input changed</span>'
+        cls = "tolerance" if g.failing else ("checksum" if set(g.kinds) <= {"checksum"} else "noise")
+        rows.append(f'<tr class="{cls}"><td>{_esc(g.started_at)}</td><td><code>{_esc(g.run_id)}</code><br>'
+                    f'<span class="muted">after {_esc(g.prev_run_id)}</span></td><td>{_esc(g.scenario)}</td>'
+                    f"<td>{_esc(g.engine)}</td><td>{_esc(', '.join(g.kinds))}</td>"
+                    f"<td>{_folded(g.headline())}</td><td>{changes}</td></tr>")
+    detail_head = ("<tr><th>run</th><th>scenario</th><th>engine</th><th>stage</th><th>metric</th><th>kind</th>"
+                   "<th>previous</th><th>new</th><th>change from usual</th><th>threshold</th><th>why</th></tr>")
+    detail = []
     for s in steps:
-        changes = "<br>".join(_esc(c) for c in s.changes) if s.changes else '<span class="muted">no recorded input changed</span>'
-        rows.append(
-            f'<tr class="{_esc(s.kind)}"><td>{_esc(s.started_at)}</td><td><code>{_esc(s.run_id)}</code><br>'
-            f'<span class="muted">after {_esc(s.prev_run_id)}</span></td><td>{_esc(s.scenario)}</td>'
-            f"<td>{_esc(s.engine)}</td><td>{_esc(s.stage)}</td><td>{_esc(s.metric)}</td><td>{_esc(s.kind)}</td>"
-            f'<td class="num">{_fmt(s.before, 9)}</td><td class="num">{_fmt(s.after, 9)}</td>'
-            f'<td class="num">{_fmt(s.delta, 3)}</td><td class="num">{_fmt(s.threshold, 3)}</td>'
-            f"<td>{_esc(s.reason)}</td><td>{changes}</td></tr>")
-    return f"<table>{head}{''.join(rows)}</table>"
+        detail.append(f'<tr class="{_esc(s.kind)}"><td><code>{_esc(s.run_id)}</code></td><td>{_esc(s.scenario)}</td>'
+                      f"<td>{_esc(s.engine)}</td><td>{_esc(s.stage)}</td><td>{_esc(s.metric)}</td><td>{_esc(s.kind)}</td>"
+                      f'<td class="num">{_fmt(s.before, 9)}</td><td class="num">{_fmt(s.after, 9)}</td>'
+                      f'<td class="num">{_fmt(s.delta, 3)}</td><td class="num">{_fmt(s.threshold, 3)}</td>'
+                      f"<td>{_esc(s.reason)}</td></tr>")
+    return (f"<table>{head}{''.join(rows)}</table>"
+            f"<details><summary>every step ({len(steps)})</summary><table>{detail_head}{''.join(detail)}</table></details>")
 
 
 def _runs_table(runs: pd.DataFrame, engines: pd.DataFrame) -> str:
