@@ -261,3 +261,13 @@ def test_find_steps_on_inserted_history(db_url):
     assert "beyond its tolerance 1e-06 (RK4 at 1 ms)" in tol.describe()
     nd = next(s for s in steps if s.kind == "nondeterminism")
     assert nd.changes == [] and "no recorded input changed" in nd.describe()
+    # grouped per run and engine, the checksum first, then the claim metric, per-stage steps counted
+    groups = {(g.run_id, g.engine): g for g in H.group_steps(steps)}
+    assert set(groups) == {("r3", "pinocchio"), ("r4", "pinocchio"), ("r5", "pinocchio")}
+    g3 = groups[("r3", "pinocchio")]
+    assert g3.failing and g3.changes == ["pin 4.1.0 -> 4.2.0"] and g3.kinds == ["checksum", "tolerance"]
+    lines = g3.headline()
+    assert lines[0] == "timeseries checksum changed"
+    assert lines[1].startswith("max_base_attitude_deg: 3.532131 -> 3.532136 (+5e-06; tolerance")
+    assert lines[-1] == "and 4 per-stage step(s)"  # attitude and attitude error on stages 1 and 2
+    assert groups[("r5", "pinocchio")].headline() == ["status ok -> failed: EngineError: x"]
