@@ -36,7 +36,15 @@ from pathlib import Path
 
 from harness.scenario import ScenarioError
 
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "scenarios" / "nightly.toml"
+_PACKAGE_CONFIG = Path(__file__).resolve().parent.parent / "scenarios" / "nightly.toml"
+
+
+def default_config() -> Path:
+    """scenarios/nightly.toml of the source tree, else of the current directory (non-editable installs)."""
+    return _PACKAGE_CONFIG if _PACKAGE_CONFIG.is_file() else Path("scenarios") / "nightly.toml"
+
+
+DEFAULT_CONFIG = _PACKAGE_CONFIG
 STAGING_PREFIX = ".staging-"
 #: a nightly exits 1 when an engine did not finish or one of its steps is failing
 #: (:attr:`harness.history.StepGroup.failing`: beyond tolerance, beyond noise except timing, status
@@ -362,7 +370,7 @@ def cmd_nightly(args) -> int:
     from harness.history import HistoryError
     from harness.cli import CLIError
 
-    config = load_config(args.config or DEFAULT_CONFIG)
+    config = load_config(args.config or default_config())
     if args.engines:
         from adapters.base import resolve_engines
 
@@ -384,7 +392,7 @@ def cmd_history(args) -> int:
     url = args.db or os.environ.get("MSR_HISTORY_URL")
     out = Path(args.out) if args.out else None
     if url is None or out is None:
-        cfg = load_config(args.config or DEFAULT_CONFIG)
+        cfg = load_config(args.config or default_config())
         url = url or cfg.history
         out = out or cfg.output_root / "history.html"
     since = None
@@ -420,7 +428,7 @@ def cmd_history(args) -> int:
 def register(subparsers) -> None:
     n = subparsers.add_parser("nightly", help="run the configured scenarios and engines (each engine isolated), "
                                               "write the day's report and append the history database")
-    n.add_argument("--config", default=None, help=f"nightly TOML config (default: {DEFAULT_CONFIG})")
+    n.add_argument("--config", default=None, help="nightly TOML config (default: scenarios/nightly.toml)")
     n.add_argument("--engines", default=None, help="override the config's engines (comma list, 'core' or 'all')")
     n.add_argument("--out", default=None, help="override the config's output_root")
     n.add_argument("--history", default=None, help="override the history database (file path or postgresql:// URL)")
