@@ -7,15 +7,18 @@ because absolute times vary between machines.
 Measurements (one row each in ``bench.csv``; ``measure`` says which):
 
 * ``mission``: the paper mission through the harness (:func:`harness.runner.run_engine`: sampling at
-  100 Hz, metrics, torques, docking events with state transfer); error versus ``reference`` from
-  :func:`harness.summary.summarize`;
-* ``mission_stepping``: the same stage trees, motions and step grids, pure ``engine.step`` loops (one
-  ``load`` per stage, not timed in ``wall_s``); ``harness_share`` on the ``mission`` row is
-  ``1 - (stepping + loads) / run_engine``, the harness's own overhead;
+  100 Hz, metrics, torques, docking events with state transfer), run on a subclass of the engine
+  whose ``load``/``step``/``state``/``body_states``/``joint_torques`` are timed: ``step_s``,
+  ``engine_sampling_s`` (the engine's state, body states and torques the harness asks for at every
+  sample), ``harness_s`` (the rest: metrics, sampling logic, state transfer, feasibility and tree
+  building) and ``harness_share = harness_s / wall_s``; error versus ``reference`` from
+  :func:`harness.summary.summarize`.  ``mission_stepping``: the ``engine.step`` calls of that run
+  alone (the engine's cost per step on the paper mission);
 * ``scaling``: generated serial chains and branched trees (:mod:`harness.generate`) of N modules,
   every joint turning 120 deg, timed ``engine.step`` loops, several repeats (min and median in
-  ``bench_summary.csv``); the scaling exponent per engine is the log-log slope of the median cost
-  per step against N;
+  ``bench_summary.csv``); the scaling exponent per engine is the log-log slope of the minimum (over
+  repeats) cost per step against N (``scaling_exponent_median`` uses the medians; ``*_last_pair`` the
+  two largest N only, the asymptotic growth);
 * ``accuracy``: a sweep of time steps on one short case (the paper mission's stage-1 tree and joint
   angles in 1 s): error in final base attitude and in peak torque versus the reference, against wall
   time (work-precision); the observed convergence order next to the integrator's nominal order.
@@ -58,7 +61,8 @@ from harness.tree import MultibodyTree, TreeState
 CSV_COLUMNS = [
     "engine", "options", "label", "measure", "case", "kind", "n_modules", "n_bodies", "dt", "accuracy_option",
     "repeat", "steps", "sim_s", "wall_s", "load_s", "us_per_step", "wall_per_sim_s", "ratio_to_pinocchio",
-    "attitude_error_deg", "max_attitude_error_deg", "torque_error_rel", "peak_torque_error_rel", "harness_share",
+    "attitude_error_deg", "max_attitude_error_deg", "torque_error_rel", "peak_torque_error_rel",
+    "step_s", "engine_sampling_s", "harness_s", "harness_share",
     "nominal_order", "stepping", "status", "message",
 ]
 SUMMARY_COLUMNS = ["label", "engine", "options", "quantity", "case", "kind", "n_modules", "dt", "value", "detail"]
@@ -175,8 +179,13 @@ class Case:
 def generated_case(kind: str, n: int, horizon: float, duration: float = 1.0, accel_time: float = 0.2) -> Case:
     from harness.generate import generate
 
+    from dataclasses import replace
+
     g = generate(kind, n, motion_deg=120.0, duration=duration, accel_time=accel_time)
-    return Case(g.name, kind, n, g.tree, g.state, g.motion, min(horizon, duration))
+    t_end = g.motion.start + min(horizon, duration)
+    # the motion ends with the horizon, so no engine (the reference integrates whole smooth pieces)
+    # works past it
+    return Case(g.name, kind, n, g.tree, g.state, replace(g.motion, end=t_end), t_end)
 
 
 def paper_stage_case(scenario, duration: float, accel_time: float) -> Case:
@@ -360,6 +369,72 @@ def agreement(err: dict, attitude_scale_deg: float) -> str:
 
 
 # ----------------------------------------------------------------------------------------------
+# the harness's run loop with the engine's calls timed
+
+
+SAMPLING_METHODS = ("state", "body_states", "joint_torques")
+_TIMED_METHODS = ("load", "step") + SAMPLING_METHODS
+
+
+def _timed_subclass(cls, times: dict):
+    """A subclass of an engine class whose load/step/state/body_states/joint_torques add their wall
+    time to ``times[method] = [seconds, calls]`` (outermost call only: a body_states that calls state
+    counts once)."""
+    depth = [0]
+
+    def wrap(method):
+        inner = getattr(cls, method)
+
+        def timed(self, *args, **kwargs):
+            if depth[0]:
+                return inner(self, *args, **kwargs)
+            depth[0] += 1
+            if method == "load":
+                times["stepping"] = getattr(self, "stepping", "step")
+            t = time.perf_counter()
+            try:
+                return inner(self, *args, **kwargs)
+            finally:
+                times[method][0] += time.perf_counter() - t
+                times[method][1] += 1
+                depth[0] -= 1
+
+        timed.__name__ = method
+        return timed
+
+    return type(f"Timed{cls.__name__}", (cls,), {m: wrap(m) for m in _TIMED_METHODS})
+
+
+def timed_run_engine(scenario, spec: EngineSpec, dt: float):
+    """:func:`harness.runner.run_engine` on a timed subclass of the engine: (EngineRun, times).
+
+    The subclass is registered under a private name for the duration of the run (the runner builds
+    its engine from the registry) and the run is renamed back to the engine's name."""
+    import adapters.base as base
+    from harness.runner import EngineRun, run_engine
+
+    times = {m: [0.0, 0] for m in _TIMED_METHODS}
+    try:
+        cls = engine_class(spec.name)
+    except EngineError as exc:
+        return EngineRun(engine=spec.name, dt=dt, status="unavailable", message=str(exc)), times
+    timed = _timed_subclass(cls, times)
+    key = f"_bench_timed_{spec.name}"
+    setattr(sys.modules[__name__], timed.__name__, timed)
+    base.ENGINES[key] = f"{__name__}:{timed.__name__}"
+    try:
+        run = run_engine(scenario, key, dt=dt, engine_options=spec.kwargs)
+    finally:
+        base.ENGINES.pop(key, None)
+        delattr(sys.modules[__name__], timed.__name__)
+    run.engine = spec.name
+    run.message = run.message.replace(key, spec.name)
+    for r in run.rows:
+        r["engine"] = spec.name
+    return run, times
+
+
+# ----------------------------------------------------------------------------------------------
 # the bench
 
 
@@ -415,7 +490,8 @@ class Bench:
                    steps=steps, sim_s=sim_s, wall_s=wall, load_s=load,
                    us_per_step=wall / steps * 1e6 if steps and np.isfinite(wall) else np.nan,
                    wall_per_sim_s=wall / sim_s if sim_s and np.isfinite(wall) else np.nan,
-                   ratio_to_pinocchio=np.nan, harness_share=harness_share, nominal_order=nominal,
+                   ratio_to_pinocchio=np.nan, step_s=wall if measure != "mission" else np.nan,
+                   engine_sampling_s=np.nan, harness_s=np.nan, harness_share=harness_share, nominal_order=nominal,
                    stepping=stepping, status=status, message=message)
         for k in ("attitude_error_deg", "max_attitude_error_deg", "torque_error_rel", "peak_torque_error_rel"):
             row[k] = err.get(k, np.nan)
@@ -523,10 +599,11 @@ class Bench:
             scenario = load_scenario(path)
             name = scenario.name if s.mission_stage_duration is None else f"{scenario.name}_{s.mission_stage_duration:g}s_stages"
             dt = scenario.dt
-            self.log(f"mission {name}: {scenario.duration:g} s at dt {dt * 1e3:g} ms (run_engine, then pure stepping)")
+            self.log(f"mission {name}: {scenario.duration:g} s at dt {dt * 1e3:g} ms (run_engine, engine calls timed inside it)")
             ref_run = None
+            n_bodies = max((len(t.bodies) for t in self._stage_trees(scenario)), default=0)
             for spec in self.specs:
-                run = run_engine(scenario, spec.name, dt=dt, engine_options=spec.kwargs)
+                run, times = timed_run_engine(scenario, spec, dt)
                 err = {}
                 if spec.name == "reference" and not spec.options:
                     ref_run = run
@@ -537,19 +614,19 @@ class Bench:
                     bad = agreement(err, max((r["base_attitude_deg"] for r in ref_run.rows), default=np.nan))
                     if bad:
                         status, message = "disagrees", bad
-                n_bodies = max((len(t.bodies) for t in self._stage_trees(scenario)), default=0)
-                stepping = self._stepping(scenario, spec, dt)
+                stepping = times.get("stepping", "")
+                step_s, load_s = times["step"][0], times["load"][0]
+                sampling_s = sum(times[m][0] for m in SAMPLING_METHODS)
                 row = self._row(spec, "mission", name, "paper", len(scenario.modules), n_bodies, dt, 1, scenario.duration,
-                                run.steps, run.wall_time_s, np.nan, status, message, run.nominal_order,
-                                stepping["stepping"], err)
+                                run.steps, run.wall_time_s, load_s, status, message, run.nominal_order, stepping, err)
                 row_step = self._row(spec, "mission_stepping", name, "paper", len(scenario.modules), n_bodies, dt, 1,
-                                     scenario.duration, stepping["steps"], stepping["wall_s"], stepping["load_s"],
-                                     stepping["status"], stepping["message"], run.nominal_order, stepping["stepping"])
-                if run.status == "ok" and stepping["status"] == "ok" and run.wall_time_s > 0:
-                    row["harness_share"] = 1.0 - (stepping["wall_s"] + stepping["load_s"]) / run.wall_time_s
-                    row_step["harness_share"] = row["harness_share"]
-                    if stepping["steps"] != run.steps:
-                        row_step["message"] = f"{stepping['steps']} steps vs run_engine's {run.steps}"
+                                     scenario.duration, times["step"][1], step_s, load_s, run.status,
+                                     "engine.step calls inside run_engine", run.nominal_order, stepping)
+                if run.wall_time_s > 0 and times["step"][1]:
+                    harness_s = run.wall_time_s - step_s - load_s - sampling_s
+                    for r in (row, row_step):
+                        r.update(step_s=step_s, engine_sampling_s=sampling_s, harness_s=harness_s,
+                                 harness_share=harness_s / run.wall_time_s)
                 self._print_row(row)
                 self._print_row(row_step)
             self.info["mission"] = {"scenario": str(s.scenario), "name": name, "duration_s": scenario.duration, "dt": dt}
@@ -563,43 +640,6 @@ class Bench:
 
             self._trees = (scenario, stage_trees(scenario))
         return self._trees[1]
-
-    def _stepping(self, scenario, spec: EngineSpec, dt: float) -> dict:
-        """Pure stepping of the mission's stage trees on the runner's grids (loads timed apart)."""
-        from harness.mission import stage_motion_profiles
-
-        out = dict(status="ok", message="", steps=0, wall_s=0.0, load_s=0.0, stepping="")
-        out_dt = 1.0 / scenario.output_rate_hz
-        engine = None
-        try:
-            engine = engine_class(spec.name)(dt=dt, **spec.kwargs)
-            out["stepping"] = getattr(engine, "stepping", "step")
-            adaptive = out["stepping"] == "adaptive"
-            for k, tree in enumerate(self._stage_trees(scenario)):
-                t_start = scenario.stage_start(k)
-                t_end = t_start + scenario.stages[k].duration
-                motion = stage_motion_profiles(scenario, k, tree, t_start)
-                state = TreeState.at_rest(tree.n_joints)
-                t = time.perf_counter()
-                engine.load(tree, state, t_start)
-                out["load_s"] += time.perf_counter() - t
-                grid = time_grid(t_start, t_end, dt, out_dt, motion.breakpoints, adaptive)
-                t_prev = t_start
-                t = time.perf_counter()
-                for t1 in grid:
-                    engine.step(t_prev, float(t1), motion)
-                    t_prev = float(t1)
-                out["wall_s"] += time.perf_counter() - t
-                out["steps"] += len(grid)
-        except Exception as exc:
-            out.update(status="failed", message=_one_line(exc), wall_s=np.nan)
-        finally:
-            if engine is not None:
-                try:
-                    engine.close()
-                except Exception:
-                    pass
-        return out
 
     @staticmethod
     def _mission_errors(ref_run, run) -> dict:
@@ -718,14 +758,19 @@ def summarize_bench(df: pd.DataFrame, refs: dict | None = None) -> pd.DataFrame:
         add(label, "us_per_step_median", float(g["us_per_step"].median()), case, kind, n, detail=f"{len(g)} repeat(s)")
         add(label, "ratio_to_pinocchio_median", float(g["ratio_to_pinocchio"].median()), case, kind, n)
     for (label, kind), g in sc.groupby(["label", "kind"], sort=False):
-        med = g.groupby("n_modules")["us_per_step"].median()
-        if len(med) >= 2:
-            p = scaling_exponent(med.index, med.values)
-            detail = f"log-log fit over N = {', '.join(str(int(v)) for v in med.index)}"
-            if len(med) >= 3:
-                p_last = scaling_exponent(med.index[-2:], med.values[-2:])
-                detail += f"; last pair N = {int(med.index[-2])}->{int(med.index[-1])}: {p_last:.2f}"
-            add(label, "scaling_exponent", p, kind=kind, detail=detail)
+        # the minimum over repeats: the cost least disturbed by other processes on a shared machine
+        for quantity, cost in (("scaling_exponent", g.groupby("n_modules")["us_per_step"].min()),
+                               ("scaling_exponent_median", g.groupby("n_modules")["us_per_step"].median())):
+            if len(cost) < 2:
+                continue
+            p = scaling_exponent(cost.index, cost.values)
+            detail = f"log-log fit over N = {', '.join(str(int(v)) for v in cost.index)}"
+            if len(cost) >= 3:
+                p_last = scaling_exponent(cost.index[-2:], cost.values[-2:])
+                detail += f"; last pair N = {int(cost.index[-2])}->{int(cost.index[-1])}: {p_last:.2f}"
+                add(label, quantity.replace("exponent", "exponent_last_pair"), p_last, kind=kind,
+                    detail=f"N = {int(cost.index[-2])}->{int(cost.index[-1])}")
+            add(label, quantity, p, kind=kind, detail=detail)
     acc = good[good["measure"] == "accuracy"]
     ref_scales = refs or {}
     for label, g in acc.groupby("label", sort=False):
@@ -747,7 +792,9 @@ def summarize_bench(df: pd.DataFrame, refs: dict | None = None) -> pd.DataFrame:
 
 
 def stdout_table(df: pd.DataFrame, summary: pd.DataFrame) -> str:
-    """One line per engine: mission, cost at the smallest and largest N, exponents, orders, ratios."""
+    """One line per engine: mission (wall, ratio, harness share), chain cost per step (minimum over
+    repeats) and median ratio to Pinocchio at the smallest and largest N, scaling exponents (fit over
+    all N / the last pair of N), observed and nominal order."""
     labels = list(dict.fromkeys(df["label"]))
     sc = df[df["measure"] == "scaling"]
     ns = sorted(sc["n_modules"].unique()) if len(sc) else []
@@ -761,7 +808,7 @@ def stdout_table(df: pd.DataFrame, summary: pd.DataFrame) -> str:
 
     head = f"{'engine':<24s} {'mission s':>9s} {'x pin':>6s} {'harness':>7s}"
     if lo is not None:
-        head += f" {'chain' + str(lo) + ' us':>11s} {'x pin':>6s} {'chain' + str(hi) + ' us':>12s} {'x pin':>6s} {'p chain':>7s} {'p tree':>7s}"
+        head += f" {'chain' + str(lo) + ' us':>11s} {'x pin':>6s} {'chain' + str(hi) + ' us':>12s} {'x pin':>6s} {'p chain/last':>12s} {'p tree/last':>12s}"
     head += f" {'order':>6s} {'nominal':>7s}"
     lines = [head, "-" * len(head)]
     mi = df[df["measure"] == "mission"]
@@ -772,9 +819,11 @@ def stdout_table(df: pd.DataFrame, summary: pd.DataFrame) -> str:
                f"{_num(100 * m['harness_share'].iloc[0] if len(m) else np.nan, 6, '.0f')}%"
         if lo is not None:
             for n in (lo, hi):
-                line += f" {_num(q(label, 'us_per_step_median', kind='chain', n_modules=n), 11 if n == lo else 12, '.0f')}"
+                line += f" {_num(q(label, 'us_per_step_min', kind='chain', n_modules=n), 11 if n == lo else 12, '.0f')}"
                 line += f" {_num(q(label, 'ratio_to_pinocchio_median', kind='chain', n_modules=n), 6, '.2f')}"
-            line += f" {_num(q(label, 'scaling_exponent', kind='chain'), 7, '.2f')} {_num(q(label, 'scaling_exponent', kind='tree'), 7, '.2f')}"
+            for kind in ("chain", "tree"):
+                fit, last = q(label, "scaling_exponent", kind=kind), q(label, "scaling_exponent_last_pair", kind=kind)
+                line += f" {_num(fit, 5, '.2f')}/{_num(last, 4, '.1f')}"
         line += f" {_num(q(label, 'observed_order_attitude'), 6, '.2f')} {_num(q(label, 'nominal_order'), 7, '.0f')}"
         lines.append(line)
     flagged = df[~df["status"].isin(["ok"])]

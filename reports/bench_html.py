@@ -93,15 +93,17 @@ def fig_scaling(df: pd.DataFrame, summary: pd.DataFrame, styles: dict) -> go.Fig
             p = _q(summary, label, "scaling_exponent", kind=kind)
             st = styles[label]
             fig.add_trace(go.Scatter(
-                x=med.index, y=med.values, mode="lines+markers", name=f"{label} (N^{_fmt(p, '.2f')})",
+                x=lo.index, y=lo.values, mode="lines+markers", name=f"{label} (N^{_fmt(p, '.2f')})",
                 legendgroup=label, showlegend=True, line=dict(color=st["color"]), marker=dict(symbol=st["symbol"], size=8),
-                error_y=dict(type="data", symmetric=False, array=(hi - med).values, arrayminus=(med - lo).values,
+                error_y=dict(type="data", symmetric=False, array=(hi - lo).values, arrayminus=np.zeros(len(lo)),
                              thickness=1),
-                hovertemplate=f"{label}<br>N = %{{x}}<br>median %{{y:.0f}} us/step<extra>{kind}</extra>"), row=1, col=c)
+                customdata=np.stack([med.values, hi.values], axis=1),
+                hovertemplate=(f"{label}<br>N = %{{x}}<br>min %{{y:.0f}} us/step<br>median %{{customdata[0]:.0f}}, "
+                               f"max %{{customdata[1]:.0f}}<extra>{kind}</extra>")), row=1, col=c)
         # guides: N and N^2 through Pinocchio's (or the first engine's) smallest-N point
         base = part[part["label"] == "pinocchio"]
         base = base if len(base) else part
-        g = base.groupby("n_modules")["us_per_step"].median()
+        g = base.groupby("n_modules")["us_per_step"].min()
         if len(g):
             n0, y0 = float(g.index[0]), float(g.iloc[0])
             ns = np.array(sorted(part["n_modules"].unique()), dtype=float)
@@ -110,7 +112,7 @@ def fig_scaling(df: pd.DataFrame, summary: pd.DataFrame, styles: dict) -> go.Fig
                                          legendgroup=f"guide{power}", showlegend=(c == 1),
                                          line=dict(color="#999", dash=dash, width=1), hoverinfo="skip"), row=1, col=c)
         fig.update_xaxes(type="log", title_text="modules N", row=1, col=c)
-    fig.update_yaxes(type="log", title_text="us per step (median, bars: min-max)", row=1, col=1)
+    fig.update_yaxes(type="log", title_text="us per step (minimum over repeats; bar up to the maximum)", row=1, col=1)
     fig.update_yaxes(type="log", row=1, col=len(kinds))
     dt = sc["dt"].iloc[0]
     fig.update_layout(title=f"Cost per step against module count (dt {dt * 1e3:g} ms; exponent: log-log fit)",
@@ -183,7 +185,8 @@ def engine_table(df: pd.DataFrame, summary: pd.DataFrame) -> str:
     headers = ["engine", "mission wall (s)", "x pin", "harness share"]
     for n in (ns[:1] + ns[-1:] if len(ns) > 1 else ns):
         headers += [f"chain N={n} us/step", "x pin", f"tree N={n} us/step", "x pin"]
-    headers += ["exponent chain", "exponent tree", "observed order", "nominal order", "status"]
+    headers += ["exponent chain (fit / last pair)", "exponent tree (fit / last pair)", "observed order", "nominal order",
+                "status"]
     rows = []
     mi = df[df["measure"] == "mission"]
     for label in labels:
@@ -194,11 +197,14 @@ def engine_table(df: pd.DataFrame, summary: pd.DataFrame) -> str:
                 _fmt(100 * m["harness_share"].iloc[0] if len(m) else np.nan, ".0f", "%")]
         for n in (ns[:1] + ns[-1:] if len(ns) > 1 else ns):
             for kind in ("chain", "tree"):
-                row += [_fmt(_q(summary, label, "us_per_step_median", kind=kind, n_modules=n), ".0f"),
+                row += [_fmt(_q(summary, label, "us_per_step_min", kind=kind, n_modules=n), ".0f"),
                         _fmt(_q(summary, label, "ratio_to_pinocchio_median", kind=kind, n_modules=n), ".2f")]
         for kind in ("chain", "tree"):
-            p = _q(summary, label, "scaling_exponent", kind=kind)
-            row.append(f'<span class="warn">{_fmt(p, ".2f")}</span>' if _finite(p) and p > 2 else _fmt(p, ".2f"))
+            cells = []
+            for quantity in ("scaling_exponent", "scaling_exponent_last_pair"):
+                p = _q(summary, label, quantity, kind=kind)
+                cells.append(f'<span class="warn">{_fmt(p, ".2f")}</span>' if _finite(p) and p > 2 else _fmt(p, ".2f"))
+            row.append(" / ".join(cells))
         row += [_fmt(_q(summary, label, "observed_order_attitude"), ".2f"), _fmt(_q(summary, label, "nominal_order"), ".0f")]
         st = df[df["label"] == label]["status"]
         bad = st[st != "ok"]
@@ -268,7 +274,9 @@ def render_bench_html(df: pd.DataFrame, summary: pd.DataFrame, info: dict) -> st
         engine_table(df, summary) if len(df) else "<p>No measurements.</p>",
         "<p class='note'>Harness share: the part of <code>run_engine</code>'s wall time not spent in engine "
         "<code>load</code>/<code>step</code> (sampling, metrics, torques at the samples, docking transfer, feasibility). "
-        "Exponent: log-log slope of the median cost per step against N; above 2 in red.</p>",
+        "Cost per step: minimum over the repeats; <i>x pin</i>: median over the repeats of the ratio to Pinocchio "
+        "measured in the same repeat. Exponent: log-log slope of the cost per step against N over all N, and between "
+        "the two largest N (the asymptotic growth); above 2 in red.</p>",
     ]
     for title, fig in (("Mission", fig_mission(df, styles)),
                        ("Scaling with module count", fig_scaling(df, summary, styles)),

@@ -75,9 +75,16 @@ def test_quick_writes_csv_summary_json_html(quick):
     # harness share of the mission: between 0 and 1
     mi = good[good["measure"] == "mission"]
     assert ((mi["harness_share"] > 0) & (mi["harness_share"] < 1)).all()
-    # mission_stepping takes exactly the steps run_engine took
+    # mission_stepping counts exactly the steps run_engine took; the timed parts add up to the total
     steps = good.pivot_table(index="label", columns="measure", values="steps", aggfunc="first")
     assert (steps["mission"] == steps["mission_stepping"]).all()
+    parts = mi["step_s"] + mi["engine_sampling_s"] + mi["harness_s"] + mi["load_s"]
+    np.testing.assert_allclose(parts, mi["wall_s"], rtol=1e-9)
+    assert (mi["step_s"] > 0).all() and (mi["engine_sampling_s"] > 0).all()
+    # the timed engine classes were registered for the runs only
+    from adapters.base import ENGINES
+
+    assert not any(k.startswith("_bench_timed") for k in ENGINES)
 
 
 def test_quick_summary_orders_and_exponents(quick):
