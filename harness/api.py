@@ -27,18 +27,9 @@ def timeseries_frame(runs) -> pd.DataFrame:
     return df[first + rest + q + tau]
 
 
-def run_scenario(path, engines=None, dt=None, out_dir=None, output_rate_hz=None, progress=None,
-                 write=True, report=True, engine_options=None) -> RunResult:
-    scenario = load_scenario(path)
-    names, notes = resolve_engines(engines)
-    dt = float(dt or scenario.dt)
-    runs = []
-    for name in names:
-        runs.append(run_engine(scenario, name, dt=dt, output_rate_hz=output_rate_hz, progress=progress,
-                               engine_options=(engine_options or {}).get(name)))
-    ts = timeseries_frame(runs)
-    summary = summarize(ts, runs)
-    info = {
+def run_info(scenario, runs, names, dt, output_rate_hz=None, notes=(), settings=None) -> dict:
+    """The run.json provenance of a run (scenario, settings, versions, machine, per-engine status)."""
+    return {
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "scenario": {"path": str(scenario.path), "name": scenario.name, "hash": scenario.raw_hash,
                      "assumptions": scenario.assumptions,
@@ -50,8 +41,9 @@ def run_scenario(path, engines=None, dt=None, out_dir=None, output_rate_hz=None,
                      "stages": [s.name for s in scenario.stages],
                      "stage_starts_s": [scenario.stage_start(k) for k in range(len(scenario.stages))],
                      "duration_s": scenario.duration},
-        "settings": {"engines": names, "dt": dt, "output_rate_hz": output_rate_hz or scenario.output_rate_hz},
-        "notes": notes,
+        "settings": {"engines": list(names), "dt": dt, "output_rate_hz": output_rate_hz or scenario.output_rate_hz,
+                     **(settings or {})},
+        "notes": list(notes),
         "git_revision": git_revision(),
         "packages": package_versions(),
         "machine": machine(),
@@ -62,6 +54,32 @@ def run_scenario(path, engines=None, dt=None, out_dir=None, output_rate_hz=None,
             for r in runs
         },
     }
+
+
+def run_scenario(path, engines=None, dt=None, out_dir=None, output_rate_hz=None, progress=None,
+                 write=True, report=True, engine_options=None, isolate=False, timeout=None) -> RunResult:
+    """Run a scenario on engines; ``isolate`` runs each engine in its own child process (a crash or a
+    hang of one engine, with wall-time limit ``timeout`` s, then only costs that engine's rows)."""
+    scenario = load_scenario(path)
+    names, notes = resolve_engines(engines)
+    dt = float(dt or scenario.dt)
+    runs = []
+    for name in names:
+        options = (engine_options or {}).get(name)
+        if isolate:
+            from harness.isolation import run_isolated
+
+            runs.append(run_isolated(path, name, dt=dt, timeout=timeout, engine_options=options,
+                                     output_rate_hz=output_rate_hz))
+            if progress is not None:
+                progress(name, len(scenario.stages), len(scenario.stages), 1.0)
+        else:
+            runs.append(run_engine(scenario, name, dt=dt, output_rate_hz=output_rate_hz, progress=progress,
+                                   engine_options=options))
+    ts = timeseries_frame(runs)
+    summary = summarize(ts, runs)
+    settings = {"isolation": "one child process per engine", "timeout_s": timeout} if isolate else {}
+    info = run_info(scenario, runs, names, dt, output_rate_hz, notes, settings)
     if out_dir is None and write:
         out_dir = Path(tempfile.mkdtemp(prefix="msr-run-"))
     result = RunResult(summary, ts, Path(out_dir) if out_dir else None, info)

@@ -81,8 +81,10 @@ def cmd_run(args) -> int:
     if args.dt is not None and not args.dt > 0:
         raise CLIError(f"--dt: must be positive, got {args.dt:g}")
     out = Path(args.out)
+    if args.timeout is not None and not args.timeout > 0:
+        raise CLIError(f"--timeout: must be positive, got {args.timeout:g}")
     result = run_scenario(args.scenario, engines=args.engines, dt=args.dt, out_dir=out,
-                          progress=_progress_printer(sys.stderr))
+                          progress=_progress_printer(sys.stderr), isolate=not args.in_process, timeout=args.timeout)
     df = result.summary
     for note in result.info.get("notes", []):
         print(f"note: {note}")
@@ -112,6 +114,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--engines", default="all", help="comma list (reference,rw,pinocchio,dart,pybullet,exudyn,mujoco,drake), 'core' or 'all'")
     r.add_argument("--dt", type=float, default=None, help="engine time step (s); default: the scenario's")
     r.add_argument("--out", default="out", help="output directory")
+    r.add_argument("--in-process", action="store_true",
+                   help="run every engine in this process (default: one child process per engine, so a crash "
+                        "inside an engine's C++ code only costs that engine's rows)")
+    r.add_argument("--timeout", type=float, default=None, help="wall-time limit per engine (s), isolated runs only")
     r.set_defaults(func=cmd_run)
     for register in _extra_commands():
         register(sub)

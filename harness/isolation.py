@@ -22,7 +22,6 @@ Protocol with the child (all files in a private temporary directory):
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import faulthandler
 import json
 import os
@@ -197,7 +196,6 @@ def run_scenario_isolated(path, engines, dt=None, timeouts=None, engine_options=
     ``timeouts`` maps engine name (or ``"default"``) to seconds.  ``scenario``: the already loaded
     scenario of ``path`` (saves loading it again).
     """
-    from harness.provenance import git_revision, machine, package_versions
     from harness.scenario import load_scenario
 
     scenario = scenario if scenario is not None else load_scenario(path)
@@ -217,31 +215,10 @@ def run_scenario_isolated(path, engines, dt=None, timeouts=None, engine_options=
         runs.append(run)
         if on_engine_done is not None:
             on_engine_done(run)
-    info = {
-        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "scenario": {"path": str(scenario.path), "name": scenario.name, "hash": scenario.raw_hash,
-                     "assumptions": scenario.assumptions,
-                     "module_mass_kg": {m: s.mass for m, s in scenario.modules.items()},
-                     "module_edge_m": scenario.edge,
-                     "platform_mass_kg": scenario.platform.mass,
-                     "platform_size_m": list(scenario.platform.size),
-                     "platform_inertia_kg_m2": scenario.platform.props.inertia.tolist(),
-                     "stages": [s.name for s in scenario.stages],
-                     "stage_starts_s": [scenario.stage_start(k) for k in range(len(scenario.stages))],
-                     "duration_s": scenario.duration},
-        "settings": {"engines": names, "dt": dt, "output_rate_hz": output_rate_hz or scenario.output_rate_hz,
-                     "isolation": "one child process per engine", "timeouts_s": timeouts},
-        "notes": [],
-        "git_revision": git_revision(),
-        "packages": package_versions(),
-        "machine": machine(),
-        "engines": {
-            r.engine: {"status": r.status, "message": r.message, "versions": r.versions, "wall_time_s": r.wall_time_s,
-                       "steps": r.steps, "nominal_order": r.nominal_order, "torque_semantics": r.torque_semantics,
-                       "events": r.events}
-            for r in runs
-        },
-    }
+    from harness.api import run_info
+
+    settings = {"isolation": "one child process per engine", "timeouts_s": timeouts}
+    info = run_info(scenario, runs, names, dt, output_rate_hz, (), settings)
     return scenario, runs, info
 
 
