@@ -930,11 +930,20 @@ def cmd_bench(args) -> int:
     over = dict(ns=args.ns, dts=tuple(d * 1e-3 for d in args.dts_ms) if args.dts_ms else None, repeats=args.repeats,
                 budget_s=args.budget, measures=tuple(args.measures.split(",")) if args.measures else None,
                 scenario=args.scenario, kinds=tuple(args.kinds.split(",")) if args.kinds else None)
+    from harness.cli import CLIError
+    from harness.generate import KINDS
+
     for m in over["measures"] or ():
         if m not in ("mission", "scaling", "accuracy"):
-            from harness.cli import CLIError
-
             raise CLIError(f"--measures: unknown measure {m!r} (mission, scaling, accuracy)")
+    for k in over["kinds"] or ():
+        if k not in KINDS:
+            raise CLIError(f"--kinds: unknown kind {k!r} ({', '.join(KINDS)})")
+    if args.repeats is not None and args.repeats < 1:
+        raise CLIError(f"--repeats: must be at least 1, got {args.repeats}")
+    if args.budget is not None and not args.budget > 0:
+        raise CLIError(f"--budget: must be positive, got {args.budget:g}")
+    engine_specs(args.engines, args.quick)  # unknown engines or malformed options: one line, exit 2
     t0 = time.perf_counter()
     df, summary, info = run_bench(args.engines, quick=args.quick, out_dir=out, **over)
     print()

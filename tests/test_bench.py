@@ -165,3 +165,15 @@ def test_engine_specs_parse_options():
                                         "drake:plant=discrete,accuracy=1e-06"]
     assert specs[3].kwargs == {"plant": "discrete", "accuracy": 1e-6}
     assert any("reference" in n for n in notes)
+
+
+@pytest.mark.parametrize("args", [["--kinds", "ring"], ["--repeats", "0"], ["--engines", "bogus"],
+                                  ["--engines", "mujoco:integrator"], ["--measures", "speed"], ["--budget", "-1"]])
+def test_bad_arguments_one_line_exit_2_no_output(tmp_path, capsys, args):
+    from harness.cli import main
+
+    out = tmp_path / "bench"
+    assert main(["bench", "--quick", *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "\n" not in err
+    assert not out.exists()
