@@ -57,28 +57,36 @@ def run_info(scenario, runs, names, dt, output_rate_hz=None, notes=(), settings=
 
 
 def run_scenario(path, engines=None, dt=None, out_dir=None, output_rate_hz=None, progress=None,
-                 write=True, report=True, engine_options=None, isolate=False, timeout=None) -> RunResult:
-    """Run a scenario on engines; ``isolate`` runs each engine in its own child process (a crash or a
-    hang of one engine, with wall-time limit ``timeout`` s, then only costs that engine's rows)."""
+                 write=True, report=True, engine_options=None, isolate=False, timeout=None, jobs=1) -> RunResult:
+    """Run a scenario on engines.
+
+    ``isolate`` runs each engine in its own child process (a crash or a hang of one engine, with
+    wall-time limit ``timeout`` s, then only costs that engine's rows); ``jobs`` child processes run
+    at a time (each engine's wall time is then measured while others run on the other cores).
+    """
     scenario = load_scenario(path)
     names, notes = resolve_engines(engines)
     dt = float(dt or scenario.dt)
-    runs = []
-    for name in names:
-        options = (engine_options or {}).get(name)
-        if isolate:
-            from harness.isolation import run_isolated
+    if isolate:
+        from concurrent.futures import ThreadPoolExecutor
 
-            runs.append(run_isolated(path, name, dt=dt, timeout=timeout, engine_options=options,
-                                     output_rate_hz=output_rate_hz))
+        from harness.isolation import run_isolated
+
+        def one(name):
+            run = run_isolated(path, name, dt=dt, timeout=timeout, engine_options=(engine_options or {}).get(name),
+                               output_rate_hz=output_rate_hz)
             if progress is not None:
                 progress(name, len(scenario.stages), len(scenario.stages), 1.0)
-        else:
-            runs.append(run_engine(scenario, name, dt=dt, output_rate_hz=output_rate_hz, progress=progress,
-                                   engine_options=options))
+            return run
+
+        with ThreadPoolExecutor(max_workers=max(1, int(jobs))) as pool:
+            runs = list(pool.map(one, names))
+    else:
+        runs = [run_engine(scenario, name, dt=dt, output_rate_hz=output_rate_hz, progress=progress,
+                           engine_options=(engine_options or {}).get(name)) for name in names]
     ts = timeseries_frame(runs)
     summary = summarize(ts, runs)
-    settings = {"isolation": "one child process per engine", "timeout_s": timeout} if isolate else {}
+    settings = {"isolation": "one child process per engine", "timeout_s": timeout, "jobs": jobs} if isolate else {}
     info = run_info(scenario, runs, names, dt, output_rate_hz, notes, settings)
     if out_dir is None and write:
         out_dir = Path(tempfile.mkdtemp(prefix="msr-run-"))

@@ -81,10 +81,13 @@ def cmd_run(args) -> int:
     if args.dt is not None and not args.dt > 0:
         raise CLIError(f"--dt: must be positive, got {args.dt:g}")
     out = Path(args.out)
+    if args.jobs < 1:
+        raise CLIError(f"--jobs: must be at least 1, got {args.jobs}")
     if args.timeout is not None and not args.timeout > 0:
         raise CLIError(f"--timeout: must be positive, got {args.timeout:g}")
     result = run_scenario(args.scenario, engines=args.engines, dt=args.dt, out_dir=out,
-                          progress=_progress_printer(sys.stderr), isolate=not args.in_process, timeout=args.timeout)
+                          progress=_progress_printer(sys.stderr), isolate=not args.in_process, timeout=args.timeout,
+                          jobs=args.jobs)
     df = result.summary
     for note in result.info.get("notes", []):
         print(f"note: {note}")
@@ -118,6 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run every engine in this process (default: one child process per engine, so a crash "
                         "inside an engine's C++ code only costs that engine's rows)")
     r.add_argument("--timeout", type=float, default=None, help="wall-time limit per engine (s), isolated runs only")
+    r.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                   help="engines run at a time in isolated runs (default: the number of CPUs)")
     r.set_defaults(func=cmd_run)
     for register in _extra_commands():
         register(sub)
