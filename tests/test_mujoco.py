@@ -1,7 +1,7 @@
 """MuJoCo adapter: model, coordinates, gravity, prescribed motion against the reference solution."""
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -259,23 +259,7 @@ def test_control_callback_is_cleared(stage1, rk4_run):
     assert eng.data is None
 
 
-@dataclass(frozen=True)
-class SineMotion(JointMotion):
-    """q = q0 + a (1 - cos(w t)) per joint: a smooth motion whose acceleration varies within its piece."""
-
-    amp: np.ndarray = None
-    omega: np.ndarray = None
-
-    def evaluate(self, t, piece_time=None):
-        a, w = self.amp, self.omega
-        return self.q0 + a * (1 - np.cos(w * t)), a * w * np.sin(w * t), a * w * w * np.cos(w * t)
-
-
-def sine_motion(tree):
-    amp, omega = np.zeros(tree.n_joints), np.ones(tree.n_joints)
-    amp[tree.joint_index("m3")], omega[tree.joint_index("m3")] = 1.0, 10.0
-    amp[tree.joint_index("m7")], omega[tree.joint_index("m7")] = -0.5, 7.0
-    return SineMotion(tuple(tree.joint_names), np.zeros(tree.n_joints), {}, 0.0, 0.2, amp, omega)
+from smooth_motion import sine_motion  # noqa: E402
 
 
 def test_rk4_stage_times_for_a_smooth_profile(stage1):
