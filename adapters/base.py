@@ -69,6 +69,11 @@ class Engine(ABC):
         pass
 
     @classmethod
+    def available(cls) -> bool:
+        """Whether the engine's library is installed (adapters whose module imports without it say so)."""
+        return True
+
+    @classmethod
     def versions(cls) -> dict:
         return {}
 
@@ -93,15 +98,17 @@ def engine_class(name: str) -> type[Engine]:
         raise EngineError(f"unknown engine {name!r} (known: {', '.join(ENGINES)})")
     module, cls = ENGINES[name].split(":")
     try:
-        return getattr(importlib.import_module(module), cls)
+        engine = getattr(importlib.import_module(module), cls)
     except ImportError as exc:
         raise EngineError(f"engine {name} is not available: {exc}") from None
+    if not engine.available():
+        raise EngineError(f"engine {name} is not installed (pip install 'msr-harness[extra-engines]')")
+    return engine
 
 
 def is_available(name: str) -> bool:
     try:
-        engine_class(name)
-        return True
+        return engine_class(name).available()
     except EngineError:
         return False
 

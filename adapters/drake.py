@@ -192,6 +192,10 @@ class DrakeEngine(Engine):
     #: time offset that selects the left/right profile piece at a breakpoint in joint_torques
     _SIDE_EPS = 1e-9
 
+    @classmethod
+    def available(cls) -> bool:
+        return pydrake is not None
+
     def __init__(self, dt: float = 1e-3, plant: str = "continuous", accuracy: float = 1e-10,
                  max_step: float = 0.1, **options):
         super().__init__(dt, **options)

@@ -115,6 +115,10 @@ class MujocoEngine(Engine):
     #: time offset that selects the left/right profile piece at a breakpoint in joint_torques
     _SIDE_EPS = 1e-9
 
+    @classmethod
+    def available(cls) -> bool:
+        return _mj is not None
+
     def __init__(self, dt: float = 1e-3, integrator: str = "rk4", **options):
         super().__init__(dt, **options)
         integrator = str(integrator).lower()
