@@ -546,3 +546,18 @@ def test_private_client_and_no_files_in_cwd(stage1, tmp_path, monkeypatch):
         b.close()
     for cid in cids:
         assert not p.isConnected(physicsClientId=cid)
+
+
+def test_link_limit_is_a_clear_error():
+    from adapters.base import EngineError
+    from adapters.pybullet import MAX_LINKS, PyBulletEngine
+    from harness.probe import serial_chain
+
+    ok = serial_chain(MAX_LINKS)
+    eng = PyBulletEngine(dt=1e-3)
+    eng.load(ok, TreeState.at_rest(ok.n_joints), 0.0)
+    assert eng.state().q.shape == (MAX_LINKS,)
+    eng.close()
+    big = serial_chain(MAX_LINKS + 1)
+    with pytest.raises(EngineError, match="at most 127 joints"):
+        PyBulletEngine(dt=1e-3).load(big, TreeState.at_rest(big.n_joints), 0.0)
