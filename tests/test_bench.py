@@ -79,7 +79,7 @@ def test_quick_writes_csv_summary_json_html(quick):
     steps = good.pivot_table(index="label", columns="measure", values="steps", aggfunc="first")
     assert (steps["mission"] == steps["mission_stepping"]).all()
     parts = mi["step_s"] + mi["engine_sampling_s"] + mi["harness_s"] + mi["load_s"]
-    np.testing.assert_allclose(parts, mi["wall_s"], rtol=1e-9)
+    np.testing.assert_allclose(parts, mi["wall_s"], rtol=1e-8)  # bench.csv writes 9 significant digits
     assert (mi["step_s"] > 0).all() and (mi["engine_sampling_s"] > 0).all()
     # the timed engine classes were registered for the runs only
     from adapters.base import ENGINES
