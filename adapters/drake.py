@@ -326,7 +326,9 @@ class DrakeEngine(Engine):
 
     def _step_discrete(self, t0: float, t1: float, motion: JointMotion) -> None:
         h = t1 - t0
-        if abs(h - self._time_step) > 1e-12 * h:  # a discrete plant has one fixed period
+        # a discrete plant has one fixed period; t1 - t0 of equal steps differs by round-off (~1e-12 h
+        # at t ~ 10 s), which must not rebuild the plant
+        if abs(h - self._time_step) > 1e-9 * h:
             state = self.state()
             self._build(self.tree, h)
             self.set_state(state, t0)

@@ -119,7 +119,7 @@ except ImportError as exc:  # pragma: no cover - reported through the registry
     raise ImportError(f"pybullet is not installed ({exc})") from None
 
 CONTROLS = ("velocity", "torque")
-MAX_LINKS = 127  # PyBullet's per-multibody link limit (see load)
+MAX_LINKS = 121  # PyBullet keeps 128 positions per multibody, 7 of them for a free base (see load)
 
 
 def _conj(q_wxyz) -> np.ndarray:
@@ -206,8 +206,8 @@ class PyBulletEngine(Engine):
     def load(self, tree: MultibodyTree, state: TreeState, t: float = 0.0) -> None:
         self.close()
         if tree.n_joints > MAX_LINKS:
-            # measured: a 127-joint chain loads, 128 and more load "successfully" but every state
-            # query then fails (GetBasePositionAndOrientation failed)
+            # measured: PyBullet's state holds 128 positions per multibody, 7 for the free base; with
+            # 122..127 joints the extra joint states read 0, from 128 every state query fails
             raise EngineError(f"pybullet: a multibody holds at most {MAX_LINKS} joints in this build; the tree has {tree.n_joints}")
         try:
             cid = p.connect(p.DIRECT)

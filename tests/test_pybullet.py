@@ -555,9 +555,11 @@ def test_link_limit_is_a_clear_error():
 
     ok = serial_chain(MAX_LINKS)
     eng = PyBulletEngine(dt=1e-3)
-    eng.load(ok, TreeState.at_rest(ok.n_joints), 0.0)
-    assert eng.state().q.shape == (MAX_LINKS,)
+    st = TreeState.at_rest(ok.n_joints)
+    st.q = np.full(ok.n_joints, 0.01)
+    eng.load(ok, st, 0.0)
+    assert np.allclose(eng.state().q, 0.01, atol=1e-12)  # every joint state is really there
     eng.close()
     big = serial_chain(MAX_LINKS + 1)
-    with pytest.raises(EngineError, match="at most 127 joints"):
+    with pytest.raises(EngineError, match=f"at most {MAX_LINKS} joints"):
         PyBulletEngine(dt=1e-3).load(big, TreeState.at_rest(big.n_joints), 0.0)
