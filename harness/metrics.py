@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.conventions import matrix_to_quat, roll_pitch_yaw, rotation_angle
+from harness.conventions import cross, matrix_to_quat, roll_pitch_yaw, rotation_angle
 from harness.tree import BodyStates, MultibodyTree
 
 
@@ -25,9 +25,10 @@ def system_quantities(tree: MultibodyTree, bs: BodyStates) -> dict:
     P = (m[:, None] * bs.v).sum(0)
     r = bs.com - c
     Jw = np.einsum("iab,ib->ia", Iw, bs.w)
-    L = (Jw + m[:, None] * np.cross(r, bs.v)).sum(0)
+    rxv = cross(r, bs.v)
+    L = (Jw + m[:, None] * rxv).sum(0)
     lin_scale = float(np.sum(m * np.linalg.norm(bs.v, axis=1)))
-    ang_scale = float(np.sum(np.linalg.norm(Jw, axis=1) + m * np.linalg.norm(np.cross(r, bs.v), axis=1)))
+    ang_scale = float(np.sum(np.linalg.norm(Jw, axis=1) + m * np.linalg.norm(rxv, axis=1)))
     ke = float(0.5 * np.sum(m * np.einsum("ia,ia->i", bs.v, bs.v)) + 0.5 * np.sum(np.einsum("ia,ia->i", bs.w, Jw)))
     return dict(mass=M, com=c, com_velocity=vc, P=P, L=L, lin_scale=lin_scale, ang_scale=ang_scale, kinetic_energy=ke)
 

@@ -194,13 +194,13 @@ def _run_stages(scenario, engine, run: EngineRun, dt: float, out_dt: float, prog
         motion = stage_motion_profiles(scenario, k, tree, t_start)
         samples = sample_times(t_start, t_end, out_dt, motion.breakpoints)
         grid = time_grid(t_start, t_end, dt, out_dt, motion.breakpoints, adaptive)
-        sample_keys = np.array(list(samples))
+        sample_at = {round(t, 9): t for t in samples}  # step end time -> sample key
         fixed = {m: a for m, a in angles.items() if m not in {j.module for j in tree.joints}}
 
         def record(t):
             nonlocal R0
-            key = sample_keys[np.argmin(np.abs(sample_keys - t))]
-            if abs(key - t) > 1e-9:
+            key = sample_at.get(round(t, 9))
+            if key is None:
                 return
             bs = engine.body_states()
             if not bs.is_finite():
