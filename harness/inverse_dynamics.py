@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from harness.conventions import cross, cross3
 from harness.conventions import cross3 as _cross3
 
 from harness.conventions import skew
@@ -16,7 +17,7 @@ from harness.kinematics import body_poses
 from harness.tree import MultibodyTree, TreeState
 
 
-def _newton_euler(tree, R, p, w0, v0, alpha0, a0, qd, qdd, g):
+def _newton_euler_recursive(tree, R, p, w0, v0, alpha0, a0, qd, qdd, g):
     """Residual base wrench (about the base origin) and joint torques for given base accelerations.
 
     v0, a0: velocity and acceleration of the base frame origin; w0, alpha0 its angular ones.
@@ -57,17 +58,57 @@ def _newton_euler(tree, R, p, w0, v0, alpha0, a0, qd, qdd, g):
     return F[0], Nm[0], tau
 
 
+def _newton_euler(tree, R, p, w0, v0, alpha0, a0, qd, qdd, g):
+    """The same Newton-Euler sums as :func:`_newton_euler_recursive`, vectorised over bodies.
+
+    Every sum over a body's ancestors (forward pass) or a joint's subtree (backward pass) is one
+    product with the support mask S[j, i] (joint j on body i's path to the base).
+    """
+    from harness.kinematics import _cached, support
+
+    S = _cached(tree, "support_float", lambda: support(tree).astype(float))
+    parents, axes_local, coms, inertias, masses = _cached(tree, "ne_constants", lambda: (
+        np.array([j.parent for j in tree.joints], dtype=int),
+        np.array([j.axis for j in tree.joints]).reshape(-1, 3),
+        np.array([b.com for b in tree.bodies]),
+        np.array([b.inertia for b in tree.bodies]),
+        np.array([b.mass for b in tree.bodies]),
+    ))
+    u = np.einsum("jab,jb->ja", R[parents], axes_local)
+    u_qd = u * qd[:, None]
+    w = w0 + S.T @ u_qd
+    wp = w[parents]
+    alpha = alpha0 + S.T @ (u * qdd[:, None] + cross(wp, u_qd))
+    r = p[1:] - p[parents]
+    ap = alpha[parents]
+    t = cross(ap, r) + cross(wp, cross(wp, r))
+    ao = a0 + S.T @ t
+    rc = np.einsum("iab,ib->ia", R, coms)
+    ac = ao + cross(alpha, rc) + cross(w, cross(w, rc))
+    Iw = np.einsum("iab,ibc,idc->iad", R, inertias, R)
+    f = masses[:, None] * (ac - g)
+    n = np.einsum("iab,ib->ia", Iw, alpha) + cross(w, np.einsum("iab,ib->ia", Iw, w))
+    c = p + rc
+    moment_origin = n + cross(c, f)  # about the world origin
+    sub_f = S @ f
+    sub_m = S @ moment_origin - cross(p[1:], sub_f)  # about each joint's anchor (child origin)
+    tau = np.einsum("ja,ja->j", u, sub_m)
+    F0 = f.sum(0)
+    N0 = moment_origin.sum(0) - cross3(p[0], F0)
+    return F0, N0, tau
+
+
 def base_locked_inertia(tree: MultibodyTree, R: np.ndarray, p: np.ndarray) -> np.ndarray:
     """6x6 inertia of the whole (locked) system for base accelerations [a_origin; alpha] about p[0]."""
+    m = np.array([b.mass for b in tree.bodies])
+    c = p + np.einsum("iab,ib->ia", R, np.array([b.com for b in tree.bodies])) - p[0]
+    Iw = np.einsum("iab,ibc,idc->iad", R, np.array([b.inertia for b in tree.bodies]), R)
+    S = skew(c)
     M = np.zeros((6, 6))
-    for i, b in enumerate(tree.bodies):
-        c = p[i] + R[i] @ b.com - p[0]
-        I = R[i] @ b.inertia @ R[i].T
-        S = skew(c)
-        M[:3, :3] += b.mass * np.eye(3)
-        M[:3, 3:] += -b.mass * S
-        M[3:, :3] += b.mass * S
-        M[3:, 3:] += I - b.mass * S @ S
+    M[:3, :3] = m.sum() * np.eye(3)
+    M[:3, 3:] = -np.einsum("i,iab->ab", m, S)
+    M[3:, :3] = -M[:3, 3:]
+    M[3:, 3:] = Iw.sum(0) - np.einsum("i,iab,ibc->ac", m, S, S)
     return M
 
 
