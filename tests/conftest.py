@@ -46,3 +46,34 @@ def trees(paper):
     from harness.mission import stage_trees
 
     return stage_trees(paper)
+
+
+# --- a short stage-1 motion and its reference solution (MuJoCo and Drake adapter tests) ------------
+SAMPLES = (0.1, 0.25, 0.5, 0.75, 1.0)  # includes the breakpoints 0.25 and 0.75
+
+
+@pytest.fixture(scope="module")
+def stage1(scenario):
+    """Stage-1 tree and state at rest, and its motion shortened to 1 s with 0.25 s ramps."""
+    from harness.mission import initial_tree, stage_motion_profiles
+    from harness.motion import JointMotion, Trapezoid
+
+    tree, state = initial_tree(scenario)
+    full = stage_motion_profiles(scenario, 0, tree, 0.0)
+    profiles = {k: Trapezoid(0.0, 1.0, 0.25, p.delta) for k, p in full.profiles.items()}
+    return tree, state, JointMotion(full.joint_names, full.q0, profiles)
+
+
+@pytest.fixture(scope="module")
+def reference(stage1):
+    from harness.reference import ReferenceEngine
+
+    tree, state, motion = stage1
+    ref = ReferenceEngine(rtol=1e-12, atol=1e-14)
+    ref.load(tree, state, 0.0)
+    out, t0 = {}, 0.0
+    for t1 in SAMPLES:
+        ref.step(t0, t1, motion)
+        out[t1] = ref.state()
+        t0 = t1
+    return out

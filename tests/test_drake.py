@@ -13,34 +13,11 @@ from adapters.drake import DrakeEngine  # noqa: E402
 from harness import kinematics as K  # noqa: E402
 from harness.conventions import rotation_angle  # noqa: E402
 from harness.inverse_dynamics import joint_torques as ne_joint_torques  # noqa: E402
-from harness.mission import initial_tree, stage_motion_profiles  # noqa: E402
 from harness.motion import JointMotion, Trapezoid  # noqa: E402
 from harness.reference import ReferenceEngine  # noqa: E402
 from harness.tree import TreeState  # noqa: E402
 
-SAMPLES = (0.1, 0.25, 0.5, 0.75, 1.0)  # includes the breakpoints 0.25 and 0.75
-
-
-@pytest.fixture(scope="module")
-def stage1(scenario):
-    """Stage-1 tree and state at rest, and its motion shortened to 1 s with 0.25 s ramps."""
-    tree, state = initial_tree(scenario)
-    full = stage_motion_profiles(scenario, 0, tree, 0.0)
-    profiles = {k: Trapezoid(0.0, 1.0, 0.25, p.delta) for k, p in full.profiles.items()}
-    return tree, state, JointMotion(full.joint_names, full.q0, profiles)
-
-
-@pytest.fixture(scope="module")
-def reference(stage1):
-    tree, state, motion = stage1
-    ref = ReferenceEngine(rtol=1e-12, atol=1e-14)
-    ref.load(tree, state, 0.0)
-    out, t0 = {}, 0.0
-    for t1 in SAMPLES:
-        ref.step(t0, t1, motion)
-        out[t1] = ref.state()
-        t0 = t1
-    return out
+from conftest import SAMPLES  # noqa: E402  (stage1 and reference fixtures: tests/conftest.py)
 
 
 def random_state(tree, seed) -> TreeState:

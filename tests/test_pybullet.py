@@ -13,7 +13,7 @@ p = pytest.importorskip("pybullet")
 
 from adapters.base import EngineError, engine_class  # noqa: E402
 from adapters.pybullet import PyBulletEngine  # noqa: E402
-from harness.conventions import matrix_to_quat, quat_multiply, quat_to_matrix, quat_wxyz, quat_xyzw, rotation_angle  # noqa: E402
+from harness.conventions import quat_multiply, quat_to_matrix, quat_wxyz, quat_xyzw, rotation_angle  # noqa: E402
 from harness.kinematics import body_poses, body_states, mass_matrix, momentum_matrix  # noqa: E402
 from harness.mission import initial_tree, stage_motion_profiles  # noqa: E402
 from harness.motion import JointMotion, Trapezoid  # noqa: E402
