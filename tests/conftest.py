@@ -77,3 +77,38 @@ def reference(stage1):
         out[t1] = ref.state()
         t0 = t1
     return out
+
+
+# --- shared by the adapter tests -------------------------------------------------------------------
+def random_state(tree, seed, base_position=None):
+    """A random state (w >= 0 quaternion, as adapters report it), optionally at a given base position."""
+    import numpy as np
+
+    from harness.tree import TreeState
+
+    rng = np.random.default_rng(seed)
+    qt = rng.normal(size=4)
+    qt *= np.sign(qt[0])  # adapters report the quaternion with w >= 0
+    return TreeState(
+        np.asarray(base_position if base_position is not None else rng.normal(size=3), float),
+        qt / np.linalg.norm(qt),
+        rng.normal(size=3),
+        rng.normal(size=3),
+        rng.uniform(-np.pi, np.pi, tree.n_joints),
+        rng.normal(size=tree.n_joints),
+    )
+
+
+def assert_state_round_trip_and_body_frames(engine, tree, state) -> None:
+    """load -> state() is exact, and the engine's body states equal the canonical kinematics."""
+    import numpy as np
+
+    from harness import kinematics as K
+
+    engine.load(tree, state, 0.0)
+    back = engine.state()
+    for a, b in zip(back.__dict__.values(), state.__dict__.values()):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-13)
+    mine, ref = engine.body_states(), K.body_states(tree, state)
+    for name in ("R", "origin", "com", "v", "w"):
+        np.testing.assert_allclose(getattr(mine, name), getattr(ref, name), rtol=0, atol=1e-12, err_msg=name)

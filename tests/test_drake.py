@@ -17,15 +17,7 @@ from harness.motion import JointMotion, Trapezoid  # noqa: E402
 from harness.reference import ReferenceEngine  # noqa: E402
 from harness.tree import TreeState  # noqa: E402
 
-from conftest import SAMPLES  # noqa: E402  (stage1 and reference fixtures: tests/conftest.py)
-
-
-def random_state(tree, seed) -> TreeState:
-    rng = np.random.default_rng(seed)
-    qt = rng.normal(size=4)
-    qt *= np.sign(qt[0])  # adapters report the quaternion with w >= 0
-    return TreeState(rng.normal(size=3), qt / np.linalg.norm(qt), rng.normal(size=3), rng.normal(size=3),
-                     rng.uniform(-np.pi, np.pi, tree.n_joints), rng.normal(size=tree.n_joints))
+from conftest import SAMPLES, assert_state_round_trip_and_body_frames, random_state  # noqa: E402  (stage1 and reference fixtures: tests/conftest.py)
 
 
 def run(tree, state, motion, grid, **options):
@@ -55,16 +47,11 @@ def rk3_run(stage1):
 @pytest.mark.parametrize("stage", [0, 1, 2])
 def test_state_round_trip_and_body_frames(trees, stage):
     tree = trees[stage]
-    st = random_state(tree, seed=10 + stage)
     eng = DrakeEngine()
-    eng.load(tree, st, 0.0)
-    back = eng.state()
-    for a, b in zip(back.__dict__.values(), st.__dict__.values()):
-        np.testing.assert_allclose(a, b, rtol=0, atol=1e-13)
-    mine, ref = eng.body_states(), K.body_states(tree, st)
-    for name in ("R", "origin", "com", "v", "w"):
-        np.testing.assert_allclose(getattr(mine, name), getattr(ref, name), rtol=0, atol=1e-12, err_msg=name)
-    eng.close()
+    try:
+        assert_state_round_trip_and_body_frames(eng, tree, random_state(tree, seed=10 + stage))
+    finally:
+        eng.close()
 
 
 def test_floating_base_coordinates(stage1):
