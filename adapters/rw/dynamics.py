@@ -78,13 +78,13 @@ def joint_rotations(model: RWModel, q: np.ndarray) -> np.ndarray:
 
 
 def orientations(model: RWModel, R0: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Eq. (1): A^i = A^{L(i)} A^{L(i) i}; one 3x3 product per body along the (regular) labelling."""
-    A = joint_rotations(model, q)
+    """Eq. (1): A^i = A^{L(i)} A^{L(i) i}, the products along every path composed by pointer jumping
+    (``model.jump_rounds``: ceil(log2(depth)) batched 3x3 products instead of one per body)."""
     R = np.empty((model.n_bodies, 3, 3))
     R[0] = R0
-    par = model.parents
-    for i in range(1, model.n_bodies):
-        np.dot(R[par[i]], A[i - 1], out=R[i])
+    R[1:] = joint_rotations(model, q)
+    for idx, anc in model.jump_rounds:
+        R[idx] = R[anc] @ R[idx]
     return R
 
 
@@ -286,46 +286,95 @@ def mixed_dynamics(model: RWModel, kin: RWKinematics, qdd, gravity=None, torques
 
 @dataclass
 class RWConfiguration:
-    """Terms of eq. (1-28) that depend on the joint motion only, in base-frame coordinates."""
+    """Eq. (28)'s base rows for one joint state (q, q', q''), collected in powers of the base angular
+    velocity W (base coordinates): [F; N](W) = c + L W + [W x (W x E); W x (K W) - q_c |W|^2] - gravity
+    terms.  Each RK4 stage then costs a few 3-vector operations (:func:`base_acceleration`)."""
 
     R: np.ndarray  # (N,3,3) A^{0i}, orientation relative to the base
     rho: np.ndarray  # (N,3) CoM positions from H1
-    J: np.ndarray  # (N,3,3) inertias
-    Om: np.ndarray  # (N,3) sum_k path[k,i] p_k qd_k: the joints' share of omega_i
-    sigma_q: np.ndarray  # (N,3) path^T (Om_L(k) x p_k qd_k): the joints' share of sigma
-    U: np.ndarray  # (N,3) path^T (p qdd): the q'' share of omega'_i
-    dv_q: np.ndarray  # (N,3) the q'' share of r''_i
-    JU: np.ndarray  # (N,3) J_i U_i
+    c: np.ndarray  # (6,) [F; N] at W = 0, no gravity
+    L: np.ndarray  # (6,3) the part linear in W
+    E: np.ndarray  # (3,) sum_k e_k: first mass moment about H1 (= M cm)
+    K: np.ndarray  # (3,3) sum_k (J_k - Q_k)
+    q_c: np.ndarray  # (3,) sum_k axial(Q_k)
     cm: np.ndarray  # (3,) system CoM from H1
     chol: tuple  # Cholesky factor of the system inertia about its CoM (6 floats)
 
 
 def configuration(model: RWModel, q, qd, qdd) -> RWConfiguration:
+    """The joint-only terms of the base rows of eq. (28) at one instant, in base coordinates.
+
+    With omega_k = Om_k + W and sigma_k = sigma_q,k + W x Om_k (Om: the joints' share of omega_k),
+    the base rows' residual wrench about H1 is F = sum_i m_i (dv_q,i + w_i - g) and
+    N = sum_i rho_i x m_i (dv_q,i + w_i - g) + J_i (U_i + sigma_i) + omega_i x J_i omega_i, with
+    w_i = sum_k path[k, i] (sigma_k x d_ki + omega_k x (omega_k x d_ki)) (eq. 24).  Summing over i first,
+    per hinge k: e_k = sum_i path[k,i] m_i d_ki (= A^k e'_k, e'_k constant) and
+    Q_k = sum_i path[k,i] m_i rho_i d_ki^T give sum_i m_i w_i = sum_k sigma_k x e_k + omega_k x (omega_k x e_k)
+    and sum_i m_i rho_i x w_i = sum_k (tr Q_k - Q_k^T) sigma_k + (Q_k omega_k) x omega_k - q_k |omega_k|^2
+    (q_k = sum_i path[k,i] m_i rho_i x d_ki, the axial vector of Q_k); every term is then at most
+    quadratic in W and is collected into :class:`RWConfiguration`."""
     N = model.n_bodies
     path = model.path
     R = orientations(model, _I3, np.asarray(q, dtype=float))
-    rho = rotate_blocks(model, R)
-    own = R @ model.own_vectors
-    arm = rho + own[:, :, 0]
+    # hinge positions from H1 (arm) and world hinge axes: a_k = a_L(k) + A^L(k) o'_k summed along the
+    # paths; CoMs rho_i = a_i + A^i com_i (eq. 14 without the N x N path-vector product)
+    X = np.empty((N, 6))
+    X[:, :3] = (R[model.parent_idx] @ model.joint_origin[:, :, None])[:, :, 0]
+    X[0, :3] = 0.0
+    own = R @ model.own_vectors  # columns: A^i c_ii (CoM -> inboard hinge), A^i p'_i
     p = own[:, :, 1]
-    screw = np.empty((N, 6))
-    screw[:, :3] = p
-    screw[:, 3:] = cross(arm, p)
-    u = p * model.pad(np.asarray(qd, dtype=float))[:, None]
-    Om = path.T @ u
-    zeta = cross(Om[model.parent_idx], u)
-    zeta[0] = 0.0
-    sigma_q = path.T @ zeta
-    UV = path.T @ (screw * model.pad(np.asarray(qdd, dtype=float))[:, None])
-    U = UV[:, :3]
-    dv_q = cross(U, rho) + UV[:, 3:]
+    np.multiply(p, model.pad(np.asarray(qd, dtype=float))[:, None], out=X[:, 3:])
+    AO = path.T @ X
+    arm, Om = AO[:, :3], AO[:, 3:]  # Om_i = sum_k path[k,i] p_k qd_k
+    rho = arm - own[:, :, 0]
+    # zeta_k = Om_L(k) x p_k qd_k (eq. 10) and the q'' twists p_k qdd_k, [arm_k x p_k qdd_k]
+    Y = np.empty((N, 9))
+    Y[:, :3] = cross(Om[model.parent_idx], X[:, 3:])
+    Y[0, :3] = 0.0
+    pq = p * model.pad(np.asarray(qdd, dtype=float))[:, None]
+    Y[:, 3:6] = pq
+    Y[:, 6:] = cross(arm, pq)
+    SU = path.T @ Y
+    sq, U = SU[:, :3], SU[:, 3:6]
+    dv_q = cross(U, rho) + SU[:, 6:]
+    m = model.mass
+    mcol = m[:, None]
     J = R @ model.inertia @ R.transpose(0, 2, 1)
-    JU = (J @ U[:, :, None])[:, :, 0]
+    # per-hinge mass moments
+    e = (R @ model.mass_moments[:, :, None])[:, :, 0]
+    Qp = (rho.T @ model.mass_path_vectors).reshape(3, N, 3).transpose(1, 0, 2)  # sum_i m_i rho_i d'_ki^T
+    Q = Qp @ R.transpose(0, 2, 1)
+    qk = np.stack([Q[:, 1, 2] - Q[:, 2, 1], Q[:, 2, 0] - Q[:, 0, 2], Q[:, 0, 1] - Q[:, 1, 0]], axis=1)
+    K = J - Q
+    trQ = Q[:, 0, 0] + Q[:, 1, 1] + Q[:, 2, 2]
+    Gb = J - Q.transpose(0, 2, 1)  # the sigma map of the moment rows: tr Q I - Q^T + J
+    Gb[:, 0, 0] += trQ
+    Gb[:, 1, 1] += trQ
+    Gb[:, 2, 2] += trQ
+    KOm = (K @ Om[:, :, None])[:, :, 0]
+    Om2 = np.einsum("ia,ia->i", Om, Om)
+    # W = 0: F_q + sum_k sigma_q,k x e_k + Om_k x (Om_k x e_k);
+    #        N_q + sum_k Gb_k sigma_q,k + Om_k x K_k Om_k - q_k |Om_k|^2
+    c = np.empty(6)
+    Fw = cross(sq, e) + cross(Om, cross(Om, e))
+    c[:3] = (mcol * dv_q).sum(axis=0) + Fw.sum(axis=0)
+    Nw = cross(rho, mcol * dv_q) + (J @ U[:, :, None])[:, :, 0] + (Gb @ sq[:, :, None])[:, :, 0] + cross(Om, KOm) - qk * Om2[:, None]
+    c[3:] = Nw.sum(axis=0)
+    # linear in W (sum_k X_k Y_k as one product of stacked blocks):
+    #   force rows: 2 [sum_k e_k x Om_k] x W;  moment rows: sum_k (-Gb_k [Om_k x] + [Om_k x] K_k - [K_k Om_k x] - 2 q_k Om_k^T)
+    So = skew_rows(Om)
+    Lm = -(Gb.transpose(1, 0, 2).reshape(3, 3 * N) @ So.reshape(3 * N, 3))
+    Lm += So.transpose(1, 0, 2).reshape(3, 3 * N) @ K.reshape(3 * N, 3)
+    Lm -= skew(KOm.sum(axis=0)) + 2.0 * qk.T @ Om
+    L = np.empty((6, 3))
+    L[:3] = 2.0 * skew(cross(e, Om).sum(axis=0))
+    L[3:] = Lm
     Mtot = model.total_mass
-    cm = model.mass @ rho / Mtot
-    Pc = (model.mass[:, None] * rho).T @ rho - Mtot * np.outer(cm, cm)
+    E = e.sum(axis=0)
+    cm = m @ rho / Mtot
+    Pc = (mcol * rho).T @ rho - Mtot * np.outer(cm, cm)
     Jc = J.sum(axis=0) + (Pc[0, 0] + Pc[1, 1] + Pc[2, 2]) * _I3 - Pc
-    return RWConfiguration(R, rho, J, Om, sigma_q, U, dv_q, JU, cm, _cholesky3(Jc))
+    return RWConfiguration(R, rho, c, L, E, K.sum(axis=0), qk.sum(axis=0), cm, _cholesky3(Jc))
 
 
 def _cholesky3(A: np.ndarray) -> tuple:
@@ -340,34 +389,71 @@ def _cholesky3(A: np.ndarray) -> tuple:
 
 
 def _chol_solve3(L: tuple, b: np.ndarray) -> np.ndarray:
+    return np.array(_chol_solve3_floats(L, *b.tolist()))
+
+
+def _chol_solve3_floats(L: tuple, b0: float, b1: float, b2: float) -> tuple:
     l00, l10, l20, l11, l21, l22 = L
-    b0, b1, b2 = b.tolist()
     y0 = b0 / l00
     y1 = (b1 - l10 * y0) / l11
     y2 = (b2 - l20 * y0 - l21 * y1) / l22
     x2 = y2 / l22
     x1 = (y1 - l21 * x2) / l11
     x0 = (y0 - l10 * x1 - l20 * x2) / l00
-    return np.array([x0, x1, x2])
+    return x0, x1, x2
 
 
 def base_acceleration(model: RWModel, cfg: RWConfiguration, R0: np.ndarray, w0, gravity=None) -> np.ndarray:
-    """[v0', w0'] (world) of the mixed dynamics: the 6 unactuated rows of eq. (28), as in
-    :func:`mixed_dynamics` but from a cached :class:`RWConfiguration`."""
-    w0b = R0.T @ np.asarray(w0, dtype=float)
-    omega = cfg.Om + w0b
-    # sigma = path^T (omega_L(k) x omega_rk) with omega_L = w0 + Om_L: sigma_q + w0 x Om
-    sigma = cfg.sigma_q + cfg.Om @ skew_rows(w0b[None, :])[0].T
-    So = skew_rows(omega)
-    w = rotate_blocks(model, (skew_rows(sigma) + So @ So) @ cfg.R)
-    m = model.mass[:, None]
-    f = m * (cfg.dv_q + w)
+    """[v0', w0'] (world) of the mixed dynamics: the 6 unactuated rows of eq. (28) from a cached
+    :class:`RWConfiguration` (same result as :func:`mixed_dynamics`), in Python floats."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R0.tolist()
+    wx, wy, wz = w0.tolist() if isinstance(w0, np.ndarray) else (float(v) for v in w0)
+    # W = R0^T w0
+    W0 = r00 * wx + r10 * wy + r20 * wz
+    W1 = r01 * wx + r11 * wy + r21 * wz
+    W2 = r02 * wx + r12 * wy + r22 * wz
+    g = cfg.c + cfg.L @ np.array([W0, W1, W2])
+    F0, F1, F2, N0, N1, N2 = g.tolist()
+    E0, E1, E2 = cfg.E.tolist()
+    (k00, k01, k02), (k10, k11, k12), (k20, k21, k22) = cfg.K.tolist()
+    q0, q1, q2 = cfg.q_c.tolist()
+    ww = W0 * W0 + W1 * W1 + W2 * W2
+    we = W0 * E0 + W1 * E1 + W2 * E2
+    # W x (W x E) = W (W.E) - E |W|^2
+    F0 += W0 * we - E0 * ww
+    F1 += W1 * we - E1 * ww
+    F2 += W2 * we - E2 * ww
+    # W x K W - q_c |W|^2
+    a0 = k00 * W0 + k01 * W1 + k02 * W2
+    a1 = k10 * W0 + k11 * W1 + k12 * W2
+    a2 = k20 * W0 + k21 * W1 + k22 * W2
+    N0 += W1 * a2 - W2 * a1 - q0 * ww
+    N1 += W2 * a0 - W0 * a2 - q1 * ww
+    N2 += W0 * a1 - W1 * a0 - q2 * ww
+    Mtot = model.total_mass
     if gravity is not None:
-        f -= m * (R0.T @ np.asarray(gravity, dtype=float))
-    # moments about H1: rho x f + J (U + sigma) + omega x J omega
-    mu = cross(cfg.rho, f) + cfg.JU + (cfg.J @ sigma[:, :, None])[:, :, 0] + cross(omega, (cfg.J @ omega[:, :, None])[:, :, 0])
-    Fb = f.sum(axis=0)
-    Nb = mu.sum(axis=0)
-    aw = _chol_solve3(cfg.chol, cross3(cfg.cm, Fb) - Nb)
-    av = cross3(cfg.cm, aw) - Fb / model.total_mass
-    return (np.array([av, aw]) @ R0.T).reshape(6)
+        gx, gy, gz = (float(v) for v in gravity)
+        gb0 = r00 * gx + r10 * gy + r20 * gz
+        gb1 = r01 * gx + r11 * gy + r21 * gz
+        gb2 = r02 * gx + r12 * gy + r22 * gz
+        # -M g and -(M cm) x g (E = sum_k e_k = M cm)
+        F0 -= Mtot * gb0
+        F1 -= Mtot * gb1
+        F2 -= Mtot * gb2
+        N0 -= E1 * gb2 - E2 * gb1
+        N1 -= E2 * gb0 - E0 * gb2
+        N2 -= E0 * gb1 - E1 * gb0
+    c0, c1, c2 = cfg.cm.tolist()
+    # (J_H1 + M [c x]^2) w0' = c x F - N, v0' = c x w0' - F / M (base coordinates)
+    aw0, aw1, aw2 = _chol_solve3_floats(cfg.chol, c1 * F2 - c2 * F1 - N0, c2 * F0 - c0 * F2 - N1, c0 * F1 - c1 * F0 - N2)
+    av0 = c1 * aw2 - c2 * aw1 - F0 / Mtot
+    av1 = c2 * aw0 - c0 * aw2 - F1 / Mtot
+    av2 = c0 * aw1 - c1 * aw0 - F2 / Mtot
+    return np.array([
+        r00 * av0 + r01 * av1 + r02 * av2,
+        r10 * av0 + r11 * av1 + r12 * av2,
+        r20 * av0 + r21 * av1 + r22 * av2,
+        r00 * aw0 + r01 * aw1 + r02 * aw2,
+        r10 * aw0 + r11 * aw1 + r12 * aw2,
+        r20 * aw0 + r21 * aw1 + r22 * aw2,
+    ])

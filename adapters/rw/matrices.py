@@ -49,6 +49,10 @@ class RWModel:
     c_own: np.ndarray  # (N, 3): c[i, i], from each CoM to its inboard hinge, body frame
     own_vectors: np.ndarray  # (N, 3, 2): columns c_own[i] and axes[i] (both constant in body i's frame)
     parent_idx: np.ndarray  # (N,) parent with the base mapped to itself (for gathers; row 0 is masked)
+    jump_rounds: tuple  # pointer-jumping rounds ((bodies, ancestors), ...) composing eq. (1) in log2(depth) products
+    joint_origin: np.ndarray  # (N, 3): hinge j's position in its inboard body's frame (row 0: H1 = base origin)
+    mass_moments: np.ndarray  # (N, 3): e'_k = sum_i path[k, i] m_i d'_ki, body k's frame (constant)
+    mass_path_vectors: np.ndarray  # (N, 3N): [i, 3k + b] = m_i d'[k, i, b] (one BLAS call for sum_i m_i rho_i d_ki^T)
     total_mass: float
     mass: np.ndarray  # (N,)
     inertia: np.ndarray  # (N, 3, 3) about the CoM, body frame
@@ -97,6 +101,22 @@ def path_vectors(C: np.ndarray, T: np.ndarray) -> np.ndarray:
     return -np.einsum("kja,ji->kia", C, T)
 
 
+def jump_rounds(parent: np.ndarray) -> tuple:
+    """Pointer-jumping schedule for products along the paths (eq. 1): in round r every body whose
+    current ancestor is not yet inertial space takes X_i <- X_anc(i) X_i, anc(i) <- anc(anc(i)); after
+    ceil(log2(depth)) rounds every X_i is the product over its whole path.  Returns the rounds'
+    (bodies, ancestors) index arrays (the updates of a round are simultaneous)."""
+    anc = np.asarray(parent, dtype=int).copy()
+    rounds = []
+    while np.any(anc >= 0):
+        idx = np.flatnonzero(anc >= 0)
+        rounds.append((idx, anc[idx].copy()))
+        nxt = anc.copy()
+        nxt[idx] = anc[anc[idx]]
+        anc = nxt
+    return tuple(rounds)
+
+
 def build_model(tree: MultibodyTree) -> RWModel:
     L = np.asarray(tree.parents, dtype=int)
     N = len(L)
@@ -106,8 +126,11 @@ def build_model(tree: MultibodyTree) -> RWModel:
     C = weighted_body_joint_vectors(S, c)
     d = path_vectors(C, T)
     axes = np.zeros((N, 3))
+    origin = np.zeros((N, 3))
     for j, joint in enumerate(tree.joints, start=1):
         axes[j] = joint.axis
+        origin[j] = joint.origin
+    mass = np.array([b.mass for b in tree.bodies], dtype=float)
     return RWModel(
         tree=tree,
         L=L,
@@ -127,8 +150,12 @@ def build_model(tree: MultibodyTree) -> RWModel:
         c_own=c[np.arange(N), np.arange(N)].copy(),
         own_vectors=np.ascontiguousarray(np.stack([c[np.arange(N), np.arange(N)], axes], axis=2)),
         parent_idx=np.maximum(L - 1, 0),
+        jump_rounds=jump_rounds(L - 1),
+        joint_origin=origin,
+        mass_moments=np.einsum("kib,i->kb", d, mass),
+        mass_path_vectors=np.ascontiguousarray((mass[None, :, None] * d).transpose(1, 0, 2).reshape(N, 3 * N)),
         total_mass=float(sum(b.mass for b in tree.bodies)),
-        mass=np.array([b.mass for b in tree.bodies], dtype=float),
+        mass=mass,
         inertia=np.array([b.inertia for b in tree.bodies], dtype=float),
         com=np.array([b.com for b in tree.bodies], dtype=float),
     )
