@@ -74,7 +74,7 @@ QUICK_DTS = (4e-3, 2e-3, 1e-3)
 DRAKE_ACCURACIES = (1e-4, 1e-6, 1e-8, 1e-10)
 QUICK_DRAKE_ACCURACIES = (1e-6, 1e-10)
 # Option variants measured by the full bench besides each engine's default (when installed).
-VARIANTS = ("mujoco:integrator=euler", "drake:plant=discrete")
+VARIANTS = ("rw:kernel=numpy", "mujoco:integrator=euler", "drake:plant=discrete")
 
 AGREE_ATTITUDE_REL = 0.05  # of the reference's base attitude excursion
 AGREE_ATTITUDE_ABS_DEG = 1e-6  # floor, for cases whose base barely turns

@@ -483,3 +483,64 @@ def test_engine_applies_tree_gravity():
     assert np.allclose(s.base_position, st.base_position + 0.5 * st.base_linear_velocity + 0.125 * GRAVITY, rtol=0, atol=1e-12)
     assert np.allclose(s.base_linear_velocity, st.base_linear_velocity + 0.5 * GRAVITY, rtol=0, atol=1e-12)
     assert np.allclose(eng.joint_torques(0.5, held), 0.0, rtol=0, atol=1e-10)
+
+
+# ---------------------------------------------------------------------------------------------
+# The compiled kernel (the engine's default) against the matrix form
+
+
+def _packed(cfg):
+    return np.concatenate([cfg.c, cfg.L.ravel(), cfg.E, cfg.K.ravel(), cfg.q_c, cfg.cm, np.array(cfg.chol)])
+
+
+@pytest.mark.parametrize("which", ["stage0", "stage1", "stage2", "chain40"])
+def test_compiled_configuration_matches_matrix_form(which):
+    """The kernel's path sums by recursion along the labelling == the matrix form's path^T products,
+    for every packed term, and its RK4 stage rates == the matrix form's base acceleration (gravity on)."""
+    from adapters.rw import kernel
+    from adapters.rw.integrator import CompiledStepper, quat_to_rotation
+
+    tree = chain_tree(40, seed=3) if which == "chain40" else _stage_trees()[int(which[-1])]
+    model = build_model(tree)
+    stepper = CompiledStepper(model, GRAVITY)
+    rng = np.random.default_rng(17)
+    for _ in range(3):
+        q, qd, qdd = (rng.normal(size=tree.n_joints) for _ in range(3))
+        ref = _packed(dyn.configuration(model, q, qd, qdd))
+        out = np.empty(kernel.CFG_SIZE)
+        kernel.configuration(*stepper._args, q, qd, qdd, out)
+        for block in (kernel.CFG_C, kernel.CFG_L, kernel.CFG_E, kernel.CFG_K, kernel.CFG_QC, kernel.CFG_CM, kernel.CFG_CHOL):
+            # q_c is a sum of axial vectors that nearly cancel: its scale is that of the K block (kg m^2)
+            scale = np.abs(ref[kernel.CFG_K if block == kernel.CFG_QC else block]).max()
+            assert np.abs(out[block] - ref[block]).max() <= 1e-13 * scale, (block, np.abs(out[block] - ref[block]).max(), scale)
+        y = np.concatenate([rng.normal(size=3), rng.normal(size=4), rng.normal(size=3), rng.normal(size=3)])
+        y[3:7] /= np.linalg.norm(y[3:7])
+        acc = dyn.base_acceleration(model, dyn.configuration(model, q, qd, qdd), quat_to_rotation(y[3:7]), y[10:13], GRAVITY)
+        rates = kernel.rates(y, out, model.total_mass, GRAVITY, True)
+        assert np.allclose(rates[7:], acc, rtol=0, atol=1e-12 * np.abs(acc).max())
+        assert np.array_equal(rates[:3], y[7:10])
+
+
+def test_compiled_engine_matches_numpy_engine():
+    """Both kernels step the same trajectory (gravity, spinning base, through the 0.25 s breakpoint) to
+    round-off, and the compiled stepper computes two configurations per step (t0 reused) plus one more
+    where a breakpoint separates two steps' pieces."""
+    tree = dataclasses.replace(_stage_trees()[2], gravity=GRAVITY)
+    motion = short_motion(tree, 2)
+    st = TreeState.at_rest(tree.n_joints, position=[0.1, 0.2, -0.3])
+    st.base_linear_velocity = np.array([0.02, -0.01, 0.03])
+    st.base_angular_velocity = np.array([0.05, -0.04, 0.03])
+    engines = [RWEngine(dt=0.01, kernel=k) for k in ("compiled", "numpy")]
+    for eng in engines:
+        eng.load(tree, st.copy(), 0.0)
+    assert engines[0]._stepper is not None and engines[1]._stepper is None
+    for i in range(40):
+        for eng in engines:
+            eng.step(i * 0.01, (i + 1) * 0.01, motion)
+        a, b = (eng.state() for eng in engines)
+        for name in ("base_position", "base_quat", "base_linear_velocity", "base_angular_velocity", "q", "qd"):
+            assert np.allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-13), (i, name)
+    assert np.max(np.abs(engines[0].state().base_angular_velocity - st.base_angular_velocity)) > 1e-3
+    assert engines[0]._stepper.configurations == 1 + 2 * 40 + 1  # t = 0, two per step, the 0.25 s breakpoint
+    with pytest.raises(EngineError, match="unknown kernel"):
+        RWEngine(kernel="fortran")

@@ -13,6 +13,7 @@ the world-frame formulation, for checks.
 """
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,3 +121,64 @@ def rk4_step(model: RWModel, y: np.ndarray, t0: float, t1: float, motion, gravit
     out = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     out[3:7] /= np.linalg.norm(out[3:7])
     return out
+
+
+class CompiledStepper:
+    """RK4 steps through the compiled kernel (:mod:`adapters.rw.kernel`): the same configuration terms
+    and stages as :func:`rk4_step`, packed in flat arrays.
+
+    Configurations are cached by (stage time, profile piece) for the motion in use: a configuration
+    is a function of the prescribed motion at that time and piece only, and a step's t0 is the
+    previous step's t1 (reused unless a breakpoint separates the two steps' pieces)."""
+
+    def __init__(self, model: RWModel, gravity=None):
+        from adapters.rw import kernel
+
+        self._kernel = kernel
+        self.model = model
+        self._args = (
+            np.ascontiguousarray(model.parent, dtype=np.int64),
+            np.ascontiguousarray(model.axes),
+            np.ascontiguousarray(model.joint_origin),
+            np.ascontiguousarray(model.com),
+            np.ascontiguousarray(model.inertia),
+            np.ascontiguousarray(model.mass),
+            np.ascontiguousarray(model.mass_moments),
+            float(model.total_mass),
+        )
+        g = np.zeros(3) if gravity is None else np.asarray(gravity, dtype=float)
+        self._gravity = np.ascontiguousarray(g)
+        self._has_gravity = bool(np.any(g != 0.0))
+        self._motion = None
+        self._breakpoints: tuple = ()
+        self._items: dict = {}
+        self.configurations = 0  # configurations computed (cache misses)
+
+    def _config(self, motion, t: float, pt: float) -> tuple[np.ndarray, tuple]:
+        key = (t, bisect.bisect_right(self._breakpoints, pt))
+        hit = self._items.get(key)
+        if hit is not None:
+            return hit
+        joints = motion.evaluate(t, piece_time=pt)
+        cfg = np.empty(self._kernel.CFG_SIZE)
+        q, qd, qdd = (np.ascontiguousarray(x, dtype=float) for x in joints)
+        self._kernel.configuration(*self._args, q, qd, qdd, cfg)
+        self.configurations += 1
+        if len(self._items) >= 4:
+            self._items.pop(next(iter(self._items)))
+        self._items[key] = (cfg, joints)
+        return cfg, joints
+
+    def step(self, y: np.ndarray, t0: float, t1: float, motion) -> tuple[np.ndarray, tuple]:
+        """(base state at t1, the motion's (q, q', q'') at t1 on the step's piece)."""
+        if motion is not self._motion:
+            self._motion = motion
+            self._breakpoints = tuple(motion.breakpoints)
+            self._items = {}
+        h = t1 - t0
+        pt = motion.piece_time(t0, t1)
+        c0, _ = self._config(motion, t0, pt)
+        cm, _ = self._config(motion, t0 + 0.5 * h, pt)
+        c1, joints1 = self._config(motion, t1, pt)
+        y1 = self._kernel.rk4_step(y, h, c0, cm, c1, self._args[-1], self._gravity, self._has_gravity)
+        return y1, joints1

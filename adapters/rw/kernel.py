@@ -1,0 +1,342 @@
+"""Compiled (Numba) form of the R-W integrator's hot path: :func:`adapters.rw.dynamics.configuration`,
+:func:`adapters.rw.dynamics.base_acceleration` and one RK4 step, with the same collected terms.
+
+The matrix form sums over paths with the path matrix (``path^T x``: hinge k contributes to every body
+whose path contains it).  Here the same sums are accumulated along the regular labelling (a body's
+inboard body has a smaller number), which is what T encodes: ``(path^T x)_i = (path^T x)_L(i) + x_i``.
+Sums over the bodies outboard of a hinge (``e_k``, ``Q_k``) are accumulated the other way, from the
+highest body number down.  Every quantity is the one of :mod:`adapters.rw.dynamics`; the tests check
+both forms against each other to round-off.
+
+A configuration is packed in a flat array (see ``CFG_*``); functions are compiled on first use and
+cached on disk by Numba (``cache=True``).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# layout of a packed configuration
+CFG_C = slice(0, 6)  # [F; N] at W = 0, no gravity
+CFG_L = slice(6, 24)  # (6, 3) linear in W, row-major
+CFG_E = slice(24, 27)  # first mass moment about H1 (M cm)
+CFG_K = slice(27, 36)  # (3, 3) sum_k (J_k - Q_k)
+CFG_QC = slice(36, 39)  # sum_k axial(Q_k)
+CFG_CM = slice(39, 42)  # system CoM from H1
+CFG_CHOL = slice(42, 48)  # Cholesky factor (l00, l10, l20, l11, l21, l22) of the inertia about the CoM
+CFG_SIZE = 48
+
+
+@njit(cache=True)
+def _mat3(A, B, out):
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = A[a, 0] * B[0, b] + A[a, 1] * B[1, b] + A[a, 2] * B[2, b]
+
+
+@njit(cache=True)
+def _matvec3(A, x, out):
+    for a in range(3):
+        out[a] = A[a, 0] * x[0] + A[a, 1] * x[1] + A[a, 2] * x[2]
+
+
+@njit(cache=True)
+def _cross(a, b, out):
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@njit(cache=True)
+def configuration(parents, axes, origin, com, inertia, mass, moments, total_mass, q, qd, qdd, out):
+    """Packed :class:`adapters.rw.dynamics.RWConfiguration` of (q, q', q'') into ``out`` (CFG_SIZE,).
+
+    ``parents``: inboard body of each body (-1 for the base); ``axes``/``origin``: hinge axis and position
+    in the inboard body's frame (row 0 unused); ``com``/``inertia``/``mass``: body data (body frame);
+    ``moments``: e'_k = sum_i path[k, i] m_i d'_ki (body k's frame)."""
+    N = parents.shape[0]
+    R = np.empty((N, 3, 3))
+    arm = np.zeros((N, 3))  # hinge positions from H1
+    delta = np.zeros((N, 3))  # hinge k from its inboard body's hinge, A^L(k) o'_k
+    Om = np.zeros((N, 3))  # joints' share of omega
+    sq = np.zeros((N, 3))  # joints' share of sigma
+    U = np.zeros((N, 3))  # q'' share of omega'
+    V = np.zeros((N, 3))  # sum_k path[k,i] arm_k x p_k qdd_k
+    A = np.empty((3, 3))
+    p = np.empty(3)
+    u = np.empty(3)
+    pq = np.empty(3)
+    tmp = np.empty(3)
+    for a in range(3):
+        for b in range(3):
+            R[0, a, b] = 1.0 if a == b else 0.0
+    for i in range(1, N):
+        par = parents[i]
+        x, y, z = axes[i, 0], axes[i, 1], axes[i, 2]
+        s = math.sin(q[i - 1])
+        c1 = 1.0 - math.cos(q[i - 1])
+        # Rodrigues: I + s K + (1 - cos) K^2, K = [axis x], K^2 = axis axis^T - I
+        A[0, 0] = 1.0 + c1 * (x * x - 1.0)
+        A[0, 1] = -s * z + c1 * x * y
+        A[0, 2] = s * y + c1 * x * z
+        A[1, 0] = s * z + c1 * x * y
+        A[1, 1] = 1.0 + c1 * (y * y - 1.0)
+        A[1, 2] = -s * x + c1 * y * z
+        A[2, 0] = -s * y + c1 * x * z
+        A[2, 1] = s * x + c1 * y * z
+        A[2, 2] = 1.0 + c1 * (z * z - 1.0)
+        _mat3(R[par], A, R[i])
+        _matvec3(R[par], origin[i], delta[i])
+        _matvec3(R[par], axes[i], p)
+        for a in range(3):
+            arm[i, a] = arm[par, a] + delta[i, a]
+            u[a] = p[a] * qd[i - 1]
+            pq[a] = p[a] * qdd[i - 1]
+        _cross(Om[par], u, tmp)
+        for a in range(3):
+            Om[i, a] = Om[par, a] + u[a]
+            sq[i, a] = sq[par, a] + tmp[a]
+            U[i, a] = U[par, a] + pq[a]
+        _cross(arm[i], pq, tmp)
+        for a in range(3):
+            V[i, a] = V[par, a] + tmp[a]
+    rho = np.empty((N, 3))
+    dcom = np.empty((N, 3))
+    e = np.empty((N, 3))
+    J = np.empty((N, 3, 3))
+    RI = np.empty((3, 3))
+    S = np.empty((N, 3))  # first mass moment of the bodies outboard of (and including) body i
+    Q = np.empty((N, 3, 3))
+    for i in range(N):
+        _matvec3(R[i], com[i], dcom[i])
+        _matvec3(R[i], moments[i], e[i])
+        _mat3(R[i], inertia[i], RI)
+        for a in range(3):
+            rho[i, a] = arm[i, a] + dcom[i, a]
+            S[i, a] = mass[i] * rho[i, a]
+            for b in range(3):
+                J[i, a, b] = RI[a, 0] * R[i, b, 0] + RI[a, 1] * R[i, b, 1] + RI[a, 2] * R[i, b, 2]
+                Q[i, a, b] = S[i, a] * dcom[i, b]
+    # Q_k = sum_i path[k,i] m_i rho_i d_ki^T = m_k rho_k dcom_k^T + sum_{j: L(j) = k} S_j delta_j^T
+    for i in range(N - 1, 0, -1):
+        par = parents[i]
+        for a in range(3):
+            for b in range(3):
+                Q[par, a, b] += S[i, a] * delta[i, b]
+            S[par, a] += S[i, a]
+    for k in range(CFG_SIZE):
+        out[k] = 0.0
+    dv = np.empty(3)
+    w1 = np.empty(3)
+    w2 = np.empty(3)
+    Gb = np.empty((3, 3))
+    Kk = np.empty((3, 3))
+    KO = np.empty(3)
+    qk = np.empty(3)
+    for i in range(N):
+        m = mass[i]
+        # dv_q = U x rho + V
+        _cross(U[i], rho[i], dv)
+        for a in range(3):
+            dv[a] += V[i, a]
+        # force rows: m dv_q + sigma_q x e + Om x (Om x e)
+        _cross(sq[i], e[i], w1)
+        _cross(Om[i], e[i], tmp)
+        _cross(Om[i], tmp, w2)
+        for a in range(3):
+            out[a] += m * dv[a] + w1[a] + w2[a]
+        # moment rows: rho x m dv_q + J U + Gb sigma_q + Om x K Om - q |Om|^2
+        trQ = Q[i, 0, 0] + Q[i, 1, 1] + Q[i, 2, 2]
+        for a in range(3):
+            for b in range(3):
+                Kk[a, b] = J[i, a, b] - Q[i, a, b]
+                Gb[a, b] = J[i, a, b] - Q[i, b, a] + (trQ if a == b else 0.0)
+        qk[0] = Q[i, 1, 2] - Q[i, 2, 1]
+        qk[1] = Q[i, 2, 0] - Q[i, 0, 2]
+        qk[2] = Q[i, 0, 1] - Q[i, 1, 0]
+        _matvec3(Kk, Om[i], KO)
+        om2 = Om[i, 0] * Om[i, 0] + Om[i, 1] * Om[i, 1] + Om[i, 2] * Om[i, 2]
+        _cross(rho[i], dv, w1)
+        _cross(Om[i], KO, w2)
+        for a in range(3):
+            out[3 + a] += (
+                m * w1[a]
+                + J[i, a, 0] * U[i, 0] + J[i, a, 1] * U[i, 1] + J[i, a, 2] * U[i, 2]
+                + Gb[a, 0] * sq[i, 0] + Gb[a, 1] * sq[i, 1] + Gb[a, 2] * sq[i, 2]
+                + w2[a] - qk[a] * om2
+            )
+        # linear in W, moment rows: -Gb [Om x] + [Om x] K - [K Om x] - 2 q Om^T
+        # ([Om x] has the columns (0, o2, -o1), (-o2, 0, o0), (o1, -o0, 0))
+        o0, o1, o2 = Om[i, 0], Om[i, 1], Om[i, 2]
+        for a in range(3):
+            g0, g1, g2 = Gb[a, 0], Gb[a, 1], Gb[a, 2]
+            out[6 + 3 * (3 + a) + 0] -= g1 * o2 - g2 * o1
+            out[6 + 3 * (3 + a) + 1] -= -g0 * o2 + g2 * o0
+            out[6 + 3 * (3 + a) + 2] -= g0 * o1 - g1 * o0
+        # [Om x] K: row a = (Om x K[:, b])_a
+        for b in range(3):
+            out[6 + 3 * 3 + b] += o1 * Kk[2, b] - o2 * Kk[1, b]
+            out[6 + 3 * 4 + b] += o2 * Kk[0, b] - o0 * Kk[2, b]
+            out[6 + 3 * 5 + b] += o0 * Kk[1, b] - o1 * Kk[0, b]
+        # -[K Om x] - 2 q Om^T
+        out[6 + 9 + 1] += KO[2]
+        out[6 + 9 + 2] -= KO[1]
+        out[6 + 12 + 0] -= KO[2]
+        out[6 + 12 + 2] += KO[0]
+        out[6 + 15 + 0] += KO[1]
+        out[6 + 15 + 1] -= KO[0]
+        for a in range(3):
+            for b in range(3):
+                out[6 + 3 * (3 + a) + b] -= 2.0 * qk[a] * Om[i, b]
+        # linear in W, force rows: 2 [(sum_k e_k x Om_k) x]
+        _cross(e[i], Om[i], w1)
+        out[6 + 1] += -2.0 * w1[2]
+        out[6 + 2] += 2.0 * w1[1]
+        out[6 + 3] += 2.0 * w1[2]
+        out[6 + 5] += -2.0 * w1[0]
+        out[6 + 6] += -2.0 * w1[1]
+        out[6 + 7] += 2.0 * w1[0]
+        for a in range(3):
+            out[24 + a] += e[i, a]
+            out[36 + a] += qk[a]
+            out[39 + a] += m * rho[i, a]
+            for b in range(3):
+                out[27 + 3 * a + b] += Kk[a, b]
+    # system inertia about its CoM: sum J_i + tr(Pc) I - Pc, Pc = sum m (rho - c)(rho - c)^T
+    for a in range(3):
+        out[39 + a] /= total_mass
+    Jc = np.zeros((3, 3))
+    for i in range(N):
+        for a in range(3):
+            tmp[a] = rho[i, a] - out[39 + a]
+        for a in range(3):
+            for b in range(3):
+                Jc[a, b] += J[i, a, b] - mass[i] * tmp[a] * tmp[b]
+        r2 = mass[i] * (tmp[0] * tmp[0] + tmp[1] * tmp[1] + tmp[2] * tmp[2])
+        for a in range(3):
+            Jc[a, a] += r2
+    l00 = math.sqrt(Jc[0, 0])
+    l10 = Jc[0, 1] / l00
+    l20 = Jc[0, 2] / l00
+    l11 = math.sqrt(Jc[1, 1] - l10 * l10)
+    l21 = (Jc[1, 2] - l20 * l10) / l11
+    l22 = math.sqrt(Jc[2, 2] - l20 * l20 - l21 * l21)
+    out[42] = l00
+    out[43] = l10
+    out[44] = l20
+    out[45] = l11
+    out[46] = l21
+    out[47] = l22
+
+
+@njit(cache=True)
+def _rates(y, cfg, total_mass, gravity, has_gravity, out):
+    """dy/dt of the packed base state [r0, quat (w,x,y,z), v0, w0] (world) for one configuration."""
+    qw, qx, qy, qz = y[3], y[4], y[5], y[6]
+    s = 1.0 / (qw * qw + qx * qx + qy * qy + qz * qz)
+    r00 = 1 - 2 * s * (qy * qy + qz * qz)
+    r01 = 2 * s * (qx * qy - qw * qz)
+    r02 = 2 * s * (qx * qz + qw * qy)
+    r10 = 2 * s * (qx * qy + qw * qz)
+    r11 = 1 - 2 * s * (qx * qx + qz * qz)
+    r12 = 2 * s * (qy * qz - qw * qx)
+    r20 = 2 * s * (qx * qz - qw * qy)
+    r21 = 2 * s * (qy * qz + qw * qx)
+    r22 = 1 - 2 * s * (qx * qx + qy * qy)
+    wx, wy, wz = y[10], y[11], y[12]
+    W0 = r00 * wx + r10 * wy + r20 * wz
+    W1 = r01 * wx + r11 * wy + r21 * wz
+    W2 = r02 * wx + r12 * wy + r22 * wz
+    F0 = cfg[0] + cfg[6] * W0 + cfg[7] * W1 + cfg[8] * W2
+    F1 = cfg[1] + cfg[9] * W0 + cfg[10] * W1 + cfg[11] * W2
+    F2 = cfg[2] + cfg[12] * W0 + cfg[13] * W1 + cfg[14] * W2
+    N0 = cfg[3] + cfg[15] * W0 + cfg[16] * W1 + cfg[17] * W2
+    N1 = cfg[4] + cfg[18] * W0 + cfg[19] * W1 + cfg[20] * W2
+    N2 = cfg[5] + cfg[21] * W0 + cfg[22] * W1 + cfg[23] * W2
+    E0, E1, E2 = cfg[24], cfg[25], cfg[26]
+    ww = W0 * W0 + W1 * W1 + W2 * W2
+    we = W0 * E0 + W1 * E1 + W2 * E2
+    F0 += W0 * we - E0 * ww
+    F1 += W1 * we - E1 * ww
+    F2 += W2 * we - E2 * ww
+    a0 = cfg[27] * W0 + cfg[28] * W1 + cfg[29] * W2
+    a1 = cfg[30] * W0 + cfg[31] * W1 + cfg[32] * W2
+    a2 = cfg[33] * W0 + cfg[34] * W1 + cfg[35] * W2
+    N0 += W1 * a2 - W2 * a1 - cfg[36] * ww
+    N1 += W2 * a0 - W0 * a2 - cfg[37] * ww
+    N2 += W0 * a1 - W1 * a0 - cfg[38] * ww
+    if has_gravity:
+        gx, gy, gz = gravity[0], gravity[1], gravity[2]
+        gb0 = r00 * gx + r10 * gy + r20 * gz
+        gb1 = r01 * gx + r11 * gy + r21 * gz
+        gb2 = r02 * gx + r12 * gy + r22 * gz
+        F0 -= total_mass * gb0
+        F1 -= total_mass * gb1
+        F2 -= total_mass * gb2
+        N0 -= E1 * gb2 - E2 * gb1
+        N1 -= E2 * gb0 - E0 * gb2
+        N2 -= E0 * gb1 - E1 * gb0
+    c0, c1, c2 = cfg[39], cfg[40], cfg[41]
+    l00, l10, l20, l11, l21, l22 = cfg[42], cfg[43], cfg[44], cfg[45], cfg[46], cfg[47]
+    b0 = c1 * F2 - c2 * F1 - N0
+    b1 = c2 * F0 - c0 * F2 - N1
+    b2 = c0 * F1 - c1 * F0 - N2
+    y0 = b0 / l00
+    y1 = (b1 - l10 * y0) / l11
+    y2 = (b2 - l20 * y0 - l21 * y1) / l22
+    aw2 = y2 / l22
+    aw1 = (y1 - l21 * aw2) / l11
+    aw0 = (y0 - l10 * aw1 - l20 * aw2) / l00
+    av0 = c1 * aw2 - c2 * aw1 - F0 / total_mass
+    av1 = c2 * aw0 - c0 * aw2 - F1 / total_mass
+    av2 = c0 * aw1 - c1 * aw0 - F2 / total_mass
+    out[0] = y[7]
+    out[1] = y[8]
+    out[2] = y[9]
+    out[3] = 0.5 * (-wx * qx - wy * qy - wz * qz)
+    out[4] = 0.5 * (wx * qw + wy * qz - wz * qy)
+    out[5] = 0.5 * (wy * qw + wz * qx - wx * qz)
+    out[6] = 0.5 * (wz * qw + wx * qy - wy * qx)
+    out[7] = r00 * av0 + r01 * av1 + r02 * av2
+    out[8] = r10 * av0 + r11 * av1 + r12 * av2
+    out[9] = r20 * av0 + r21 * av1 + r22 * av2
+    out[10] = r00 * aw0 + r01 * aw1 + r02 * aw2
+    out[11] = r10 * aw0 + r11 * aw1 + r12 * aw2
+    out[12] = r20 * aw0 + r21 * aw1 + r22 * aw2
+
+
+@njit(cache=True)
+def rates(y, cfg, total_mass, gravity, has_gravity):
+    out = np.empty(13)
+    _rates(y, cfg, total_mass, gravity, has_gravity, out)
+    return out
+
+
+@njit(cache=True)
+def rk4_step(y, h, cfg0, cfgm, cfg1, total_mass, gravity, has_gravity):
+    """Classical RK4 of the packed base state over one step (configurations at t0, the midpoint, t1);
+    the quaternion is renormalised at the end."""
+    k1 = np.empty(13)
+    k2 = np.empty(13)
+    k3 = np.empty(13)
+    k4 = np.empty(13)
+    ys = np.empty(13)
+    _rates(y, cfg0, total_mass, gravity, has_gravity, k1)
+    for a in range(13):
+        ys[a] = y[a] + 0.5 * h * k1[a]
+    _rates(ys, cfgm, total_mass, gravity, has_gravity, k2)
+    for a in range(13):
+        ys[a] = y[a] + 0.5 * h * k2[a]
+    _rates(ys, cfgm, total_mass, gravity, has_gravity, k3)
+    for a in range(13):
+        ys[a] = y[a] + h * k3[a]
+    _rates(ys, cfg1, total_mass, gravity, has_gravity, k4)
+    out = np.empty(13)
+    for a in range(13):
+        out[a] = y[a] + (h / 6.0) * (k1[a] + 2.0 * k2[a] + 2.0 * k3[a] + k4[a])
+    n = math.sqrt(out[3] * out[3] + out[4] * out[4] + out[5] * out[5] + out[6] * out[6])
+    for a in range(3, 7):
+        out[a] /= n
+    return out
