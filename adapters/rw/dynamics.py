@@ -279,9 +279,10 @@ def mixed_dynamics(model: RWModel, kin: RWKinematics, qdd, gravity=None, torques
 # sigma, the q'' terms and the system inertia about its CoM -- is the same at every RK4 stage at one
 # time, and the state enters only through the base rotation A^0 and angular velocity w0.  Expressed in
 # base coordinates (a constant change of basis at each instant; all equations are vector identities)
-# these q-only terms are computed once per distinct stage time (:func:`configuration`) and each stage
-# adds the w0-dependent terms (:func:`base_acceleration`).  v0 never enters: the dynamics are
-# translation invariant.
+# the base rows of eq. (28) are a polynomial of degree two in W = A^0^T w0 whose coefficients depend on
+# the joint motion only: they are computed once per distinct stage time (:func:`configuration`; the
+# compiled twin is :func:`adapters.rw.kernel.configuration`) and each stage evaluates the polynomial
+# (:func:`base_acceleration`).  v0 never enters: the dynamics are translation invariant.
 
 
 @dataclass
