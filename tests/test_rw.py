@@ -489,10 +489,6 @@ def test_engine_applies_tree_gravity():
 # The compiled kernel (the engine's default) against the matrix form
 
 
-def _packed(cfg):
-    return np.concatenate([cfg.c, cfg.L.ravel(), cfg.E, cfg.K.ravel(), cfg.q_c, cfg.cm, np.array(cfg.chol)])
-
-
 @pytest.mark.parametrize("which", ["stage0", "stage1", "stage2", "chain40"])
 def test_compiled_configuration_matches_matrix_form(which):
     """The kernel's path sums by recursion along the labelling == the matrix form's path^T products,
@@ -506,7 +502,7 @@ def test_compiled_configuration_matches_matrix_form(which):
     rng = np.random.default_rng(17)
     for _ in range(3):
         q, qd, qdd = (rng.normal(size=tree.n_joints) for _ in range(3))
-        ref = _packed(dyn.configuration(model, q, qd, qdd))
+        ref = dyn.configuration(model, q, qd, qdd).packed()
         out = np.empty(kernel.CFG_SIZE)
         kernel.configuration(*stepper._args, q, qd, qdd, out)
         for block in (kernel.CFG_C, kernel.CFG_L, kernel.CFG_E, kernel.CFG_K, kernel.CFG_QC, kernel.CFG_CM, kernel.CFG_CHOL):

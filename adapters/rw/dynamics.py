@@ -24,11 +24,11 @@ hinges (``(Z nu' - z)_j = p_j . sum_i path[j, i] ((r_i - a_j) x f_i + n_i)``), w
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from adapters.rw import kernel
 from adapters.rw.matrices import RWModel, rotate_blocks, world_path_vectors
 from harness.conventions import skew
 
@@ -53,7 +53,8 @@ def solve_spd3(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Solve A x = b for a symmetric positive definite 3x3 A by its Cholesky factor, in Python floats
     (np.linalg.solve costs ~20 us on a 3x3; Cholesky is backward stable for SPD matrices).  A matrix
     that is not positive definite raises ValueError (math domain error)."""
-    return _chol_solve3(_cholesky3(A), b)
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = A.tolist()
+    return np.array(kernel.chol_solve3(*kernel.cholesky3(a00, a01, a02, a11, a12, a22), *b.tolist()))
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -301,6 +302,10 @@ class RWConfiguration:
     cm: np.ndarray  # (3,) system CoM from H1
     chol: tuple  # Cholesky factor of the system inertia about its CoM (6 floats)
 
+    def packed(self) -> np.ndarray:
+        """The flat layout of :mod:`adapters.rw.kernel` (``CFG_*``)."""
+        return np.concatenate([self.c, self.L.ravel(), self.E, self.K.ravel(), self.q_c, self.cm, np.asarray(self.chol)])
+
 
 def configuration(model: RWModel, q, qd, qdd) -> RWConfiguration:
     """The joint-only terms of the base rows of eq. (28) at one instant, in base coordinates.
@@ -375,86 +380,16 @@ def configuration(model: RWModel, q, qd, qdd) -> RWConfiguration:
     cm = m @ rho / Mtot
     Pc = (mcol * rho).T @ rho - Mtot * np.outer(cm, cm)
     Jc = J.sum(axis=0) + (Pc[0, 0] + Pc[1, 1] + Pc[2, 2]) * _I3 - Pc
-    return RWConfiguration(R, rho, c, L, E, K.sum(axis=0), qk.sum(axis=0), cm, _cholesky3(Jc))
-
-
-def _cholesky3(A: np.ndarray) -> tuple:
-    (a00, a01, a02), (_, a11, a12), (_, _, a22) = A.tolist()
-    l00 = math.sqrt(a00)
-    l10 = a01 / l00
-    l20 = a02 / l00
-    l11 = math.sqrt(a11 - l10 * l10)
-    l21 = (a12 - l20 * l10) / l11
-    l22 = math.sqrt(a22 - l20 * l20 - l21 * l21)
-    return l00, l10, l20, l11, l21, l22
-
-
-def _chol_solve3(L: tuple, b: np.ndarray) -> np.ndarray:
-    return np.array(_chol_solve3_floats(L, *b.tolist()))
-
-
-def _chol_solve3_floats(L: tuple, b0: float, b1: float, b2: float) -> tuple:
-    l00, l10, l20, l11, l21, l22 = L
-    y0 = b0 / l00
-    y1 = (b1 - l10 * y0) / l11
-    y2 = (b2 - l20 * y0 - l21 * y1) / l22
-    x2 = y2 / l22
-    x1 = (y1 - l21 * x2) / l11
-    x0 = (y0 - l10 * x1 - l20 * x2) / l00
-    return x0, x1, x2
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = Jc.tolist()
+    return RWConfiguration(R, rho, c, L, E, K.sum(axis=0), qk.sum(axis=0), cm, kernel.cholesky3(a00, a01, a02, a11, a12, a22))
 
 
 def base_acceleration(model: RWModel, cfg: RWConfiguration, R0: np.ndarray, w0, gravity=None) -> np.ndarray:
-    """[v0', w0'] (world) of the mixed dynamics: the 6 unactuated rows of eq. (28) from a cached
-    :class:`RWConfiguration` (same result as :func:`mixed_dynamics`), in Python floats."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R0.tolist()
-    wx, wy, wz = w0.tolist() if isinstance(w0, np.ndarray) else (float(v) for v in w0)
-    # W = R0^T w0
-    W0 = r00 * wx + r10 * wy + r20 * wz
-    W1 = r01 * wx + r11 * wy + r21 * wz
-    W2 = r02 * wx + r12 * wy + r22 * wz
-    g = cfg.c + cfg.L @ np.array([W0, W1, W2])
-    F0, F1, F2, N0, N1, N2 = g.tolist()
-    E0, E1, E2 = cfg.E.tolist()
-    (k00, k01, k02), (k10, k11, k12), (k20, k21, k22) = cfg.K.tolist()
-    q0, q1, q2 = cfg.q_c.tolist()
-    ww = W0 * W0 + W1 * W1 + W2 * W2
-    we = W0 * E0 + W1 * E1 + W2 * E2
-    # W x (W x E) = W (W.E) - E |W|^2
-    F0 += W0 * we - E0 * ww
-    F1 += W1 * we - E1 * ww
-    F2 += W2 * we - E2 * ww
-    # W x K W - q_c |W|^2
-    a0 = k00 * W0 + k01 * W1 + k02 * W2
-    a1 = k10 * W0 + k11 * W1 + k12 * W2
-    a2 = k20 * W0 + k21 * W1 + k22 * W2
-    N0 += W1 * a2 - W2 * a1 - q0 * ww
-    N1 += W2 * a0 - W0 * a2 - q1 * ww
-    N2 += W0 * a1 - W1 * a0 - q2 * ww
-    Mtot = model.total_mass
-    if gravity is not None:
-        gx, gy, gz = (float(v) for v in gravity)
-        gb0 = r00 * gx + r10 * gy + r20 * gz
-        gb1 = r01 * gx + r11 * gy + r21 * gz
-        gb2 = r02 * gx + r12 * gy + r22 * gz
-        # -M g and -(M cm) x g (E = sum_k e_k = M cm)
-        F0 -= Mtot * gb0
-        F1 -= Mtot * gb1
-        F2 -= Mtot * gb2
-        N0 -= E1 * gb2 - E2 * gb1
-        N1 -= E2 * gb0 - E0 * gb2
-        N2 -= E0 * gb1 - E1 * gb0
-    c0, c1, c2 = cfg.cm.tolist()
-    # (J_H1 + M [c x]^2) w0' = c x F - N, v0' = c x w0' - F / M (base coordinates)
-    aw0, aw1, aw2 = _chol_solve3_floats(cfg.chol, c1 * F2 - c2 * F1 - N0, c2 * F0 - c0 * F2 - N1, c0 * F1 - c1 * F0 - N2)
-    av0 = c1 * aw2 - c2 * aw1 - F0 / Mtot
-    av1 = c2 * aw0 - c0 * aw2 - F1 / Mtot
-    av2 = c0 * aw1 - c1 * aw0 - F2 / Mtot
-    return np.array([
-        r00 * av0 + r01 * av1 + r02 * av2,
-        r10 * av0 + r11 * av1 + r12 * av2,
-        r20 * av0 + r21 * av1 + r22 * av2,
-        r00 * aw0 + r01 * aw1 + r02 * aw2,
-        r10 * aw0 + r11 * aw1 + r12 * aw2,
-        r20 * aw0 + r21 * aw1 + r22 * aw2,
-    ])
+    """[v0', w0'] (world) of the mixed dynamics: the 6 unactuated rows of eq. (28) from a
+    :class:`RWConfiguration` (same result as :func:`mixed_dynamics`); the polynomial in W is evaluated
+    by :func:`adapters.rw.kernel.base_acceleration`, the one implementation of the stage."""
+    g = np.zeros(3) if gravity is None else np.ascontiguousarray(gravity, dtype=float)
+    out = np.empty(6)
+    kernel.base_acceleration(cfg.packed(), np.ascontiguousarray(R0, dtype=float), np.ascontiguousarray(w0, dtype=float),
+                             float(model.total_mass), g, bool(np.any(g != 0.0)), out)
+    return out

@@ -50,6 +50,31 @@ def _cross(a, b, out):
 
 
 @njit(cache=True)
+def cholesky3(a00, a01, a02, a11, a12, a22):
+    """Cholesky factor (l00, l10, l20, l11, l21, l22) of a symmetric positive definite 3x3 matrix
+    (a non-positive pivot gives NaN, which the engine reports as a non-finite state)."""
+    l00 = math.sqrt(a00)
+    l10 = a01 / l00
+    l20 = a02 / l00
+    l11 = math.sqrt(a11 - l10 * l10)
+    l21 = (a12 - l20 * l10) / l11
+    l22 = math.sqrt(a22 - l20 * l20 - l21 * l21)
+    return l00, l10, l20, l11, l21, l22
+
+
+@njit(cache=True)
+def chol_solve3(l00, l10, l20, l11, l21, l22, b0, b1, b2):
+    """x with L L^T x = b for the factor of :func:`cholesky3`."""
+    y0 = b0 / l00
+    y1 = (b1 - l10 * y0) / l11
+    y2 = (b2 - l20 * y0 - l21 * y1) / l22
+    x2 = y2 / l22
+    x1 = (y1 - l21 * x2) / l11
+    x0 = (y0 - l10 * x1 - l20 * x2) / l00
+    return x0, x1, x2
+
+
+@njit(cache=True)
 def configuration(parents, axes, origin, com, inertia, mass, moments, total_mass, q, qd, qdd, out):
     """Packed :class:`adapters.rw.dynamics.RWConfiguration` of (q, q', q'') into ``out`` (CFG_SIZE,).
 
@@ -217,35 +242,20 @@ def configuration(parents, axes, origin, com, inertia, mass, moments, total_mass
         r2 = mass[i] * (tmp[0] * tmp[0] + tmp[1] * tmp[1] + tmp[2] * tmp[2])
         for a in range(3):
             Jc[a, a] += r2
-    l00 = math.sqrt(Jc[0, 0])
-    l10 = Jc[0, 1] / l00
-    l20 = Jc[0, 2] / l00
-    l11 = math.sqrt(Jc[1, 1] - l10 * l10)
-    l21 = (Jc[1, 2] - l20 * l10) / l11
-    l22 = math.sqrt(Jc[2, 2] - l20 * l20 - l21 * l21)
-    out[42] = l00
-    out[43] = l10
-    out[44] = l20
-    out[45] = l11
-    out[46] = l21
-    out[47] = l22
+    chol = cholesky3(Jc[0, 0], Jc[0, 1], Jc[0, 2], Jc[1, 1], Jc[1, 2], Jc[2, 2])
+    for a in range(6):
+        out[42 + a] = chol[a]
 
 
 @njit(cache=True)
-def _rates(y, cfg, total_mass, gravity, has_gravity, out):
-    """dy/dt of the packed base state [r0, quat (w,x,y,z), v0, w0] (world) for one configuration."""
-    qw, qx, qy, qz = y[3], y[4], y[5], y[6]
-    s = 1.0 / (qw * qw + qx * qx + qy * qy + qz * qz)
-    r00 = 1 - 2 * s * (qy * qy + qz * qz)
-    r01 = 2 * s * (qx * qy - qw * qz)
-    r02 = 2 * s * (qx * qz + qw * qy)
-    r10 = 2 * s * (qx * qy + qw * qz)
-    r11 = 1 - 2 * s * (qx * qx + qz * qz)
-    r12 = 2 * s * (qy * qz - qw * qx)
-    r20 = 2 * s * (qx * qz - qw * qy)
-    r21 = 2 * s * (qy * qz + qw * qx)
-    r22 = 1 - 2 * s * (qx * qx + qy * qy)
-    wx, wy, wz = y[10], y[11], y[12]
+def base_acceleration(cfg, R0, w0, total_mass, gravity, has_gravity, out):
+    """[v0', w0'] (world, into ``out[:6]``) from a packed configuration: the base rows' polynomial in
+    W = A^0^T w0 (base coordinates), then the block solve of Z_bb (as in
+    :func:`adapters.rw.dynamics.mixed_dynamics`)."""
+    r00, r01, r02 = R0[0, 0], R0[0, 1], R0[0, 2]
+    r10, r11, r12 = R0[1, 0], R0[1, 1], R0[1, 2]
+    r20, r21, r22 = R0[2, 0], R0[2, 1], R0[2, 2]
+    wx, wy, wz = w0[0], w0[1], w0[2]
     W0 = r00 * wx + r10 * wy + r20 * wz
     W1 = r01 * wx + r11 * wy + r21 * wz
     W2 = r02 * wx + r12 * wy + r22 * wz
@@ -256,11 +266,13 @@ def _rates(y, cfg, total_mass, gravity, has_gravity, out):
     N1 = cfg[4] + cfg[18] * W0 + cfg[19] * W1 + cfg[20] * W2
     N2 = cfg[5] + cfg[21] * W0 + cfg[22] * W1 + cfg[23] * W2
     E0, E1, E2 = cfg[24], cfg[25], cfg[26]
+    # W x (W x E) = W (W.E) - E |W|^2
     ww = W0 * W0 + W1 * W1 + W2 * W2
     we = W0 * E0 + W1 * E1 + W2 * E2
     F0 += W0 * we - E0 * ww
     F1 += W1 * we - E1 * ww
     F2 += W2 * we - E2 * ww
+    # W x K W - q_c |W|^2
     a0 = cfg[27] * W0 + cfg[28] * W1 + cfg[29] * W2
     a1 = cfg[30] * W0 + cfg[31] * W1 + cfg[32] * W2
     a2 = cfg[33] * W0 + cfg[34] * W1 + cfg[35] * W2
@@ -268,6 +280,7 @@ def _rates(y, cfg, total_mass, gravity, has_gravity, out):
     N1 += W2 * a0 - W0 * a2 - cfg[37] * ww
     N2 += W0 * a1 - W1 * a0 - cfg[38] * ww
     if has_gravity:
+        # -M g and -(M cm) x g in base coordinates (E = sum_k e_k = M cm)
         gx, gy, gz = gravity[0], gravity[1], gravity[2]
         gb0 = r00 * gx + r10 * gy + r20 * gz
         gb1 = r01 * gx + r11 * gy + r21 * gz
@@ -278,20 +291,38 @@ def _rates(y, cfg, total_mass, gravity, has_gravity, out):
         N0 -= E1 * gb2 - E2 * gb1
         N1 -= E2 * gb0 - E0 * gb2
         N2 -= E0 * gb1 - E1 * gb0
+    # (J_H1 + M [c x]^2) w0' = c x F - N (the inertia about the CoM), v0' = c x w0' - F / M
     c0, c1, c2 = cfg[39], cfg[40], cfg[41]
-    l00, l10, l20, l11, l21, l22 = cfg[42], cfg[43], cfg[44], cfg[45], cfg[46], cfg[47]
-    b0 = c1 * F2 - c2 * F1 - N0
-    b1 = c2 * F0 - c0 * F2 - N1
-    b2 = c0 * F1 - c1 * F0 - N2
-    y0 = b0 / l00
-    y1 = (b1 - l10 * y0) / l11
-    y2 = (b2 - l20 * y0 - l21 * y1) / l22
-    aw2 = y2 / l22
-    aw1 = (y1 - l21 * aw2) / l11
-    aw0 = (y0 - l10 * aw1 - l20 * aw2) / l00
+    aw0, aw1, aw2 = chol_solve3(cfg[42], cfg[43], cfg[44], cfg[45], cfg[46], cfg[47],
+                                c1 * F2 - c2 * F1 - N0, c2 * F0 - c0 * F2 - N1, c0 * F1 - c1 * F0 - N2)
     av0 = c1 * aw2 - c2 * aw1 - F0 / total_mass
     av1 = c2 * aw0 - c0 * aw2 - F1 / total_mass
     av2 = c0 * aw1 - c1 * aw0 - F2 / total_mass
+    out[0] = r00 * av0 + r01 * av1 + r02 * av2
+    out[1] = r10 * av0 + r11 * av1 + r12 * av2
+    out[2] = r20 * av0 + r21 * av1 + r22 * av2
+    out[3] = r00 * aw0 + r01 * aw1 + r02 * aw2
+    out[4] = r10 * aw0 + r11 * aw1 + r12 * aw2
+    out[5] = r20 * aw0 + r21 * aw1 + r22 * aw2
+
+
+@njit(cache=True)
+def _rates(y, cfg, total_mass, gravity, has_gravity, out):
+    """dy/dt of the packed base state [r0, quat (w,x,y,z), v0, w0] (world) for one configuration."""
+    qw, qx, qy, qz = y[3], y[4], y[5], y[6]
+    s = 1.0 / (qw * qw + qx * qx + qy * qy + qz * qz)
+    R0 = np.empty((3, 3))
+    R0[0, 0] = 1 - 2 * s * (qy * qy + qz * qz)
+    R0[0, 1] = 2 * s * (qx * qy - qw * qz)
+    R0[0, 2] = 2 * s * (qx * qz + qw * qy)
+    R0[1, 0] = 2 * s * (qx * qy + qw * qz)
+    R0[1, 1] = 1 - 2 * s * (qx * qx + qz * qz)
+    R0[1, 2] = 2 * s * (qy * qz - qw * qx)
+    R0[2, 0] = 2 * s * (qx * qz - qw * qy)
+    R0[2, 1] = 2 * s * (qy * qz + qw * qx)
+    R0[2, 2] = 1 - 2 * s * (qx * qx + qy * qy)
+    wx, wy, wz = y[10], y[11], y[12]
+    base_acceleration(cfg, R0, y[10:13], total_mass, gravity, has_gravity, out[7:13])
     out[0] = y[7]
     out[1] = y[8]
     out[2] = y[9]
@@ -299,12 +330,6 @@ def _rates(y, cfg, total_mass, gravity, has_gravity, out):
     out[4] = 0.5 * (wx * qw + wy * qz - wz * qy)
     out[5] = 0.5 * (wy * qw + wz * qx - wx * qz)
     out[6] = 0.5 * (wz * qw + wx * qy - wy * qx)
-    out[7] = r00 * av0 + r01 * av1 + r02 * av2
-    out[8] = r10 * av0 + r11 * av1 + r12 * av2
-    out[9] = r20 * av0 + r21 * av1 + r22 * av2
-    out[10] = r00 * aw0 + r01 * aw1 + r02 * aw2
-    out[11] = r10 * aw0 + r11 * aw1 + r12 * aw2
-    out[12] = r20 * aw0 + r21 * aw1 + r22 * aw2
 
 
 @njit(cache=True)
