@@ -38,6 +38,7 @@ class RWEngine(Engine):
             raise EngineError(f"rw: unknown kernel {kernel!r} ({', '.join(self.KERNELS)})")
         self.kernel = kernel
         self._stepper: CompiledStepper | None = None
+        self._checked_motion = None
         self.model: RWModel | None = None
         self._y: np.ndarray | None = None
         self._q: np.ndarray | None = None
@@ -56,6 +57,7 @@ class RWEngine(Engine):
         except Exception as exc:  # noqa: BLE001 - any failure is an engine error with a short message
             raise EngineError(f"rw: cannot build the R-W model of {tree.label or 'the tree'}: {exc}") from None
         self.tree = tree
+        self._checked_motion = None
         g = np.asarray(tree.gravity, dtype=float)
         self._gravity = g.copy() if np.any(g != 0.0) else None
         n = tree.n_joints
@@ -82,8 +84,10 @@ class RWEngine(Engine):
     def _check(self, motion: JointMotion | None = None) -> None:
         if self.model is None:
             raise EngineError("rw: no tree loaded (call load first)")
-        if motion is not None and tuple(motion.joint_names) != tuple(self.tree.joint_names):
-            raise EngineError("rw: the motion's joints do not match the loaded tree's joints")
+        if motion is not None and motion is not self._checked_motion:
+            if tuple(motion.joint_names) != tuple(self.tree.joint_names):
+                raise EngineError("rw: the motion's joints do not match the loaded tree's joints")
+            self._checked_motion = motion  # a JointMotion is frozen: checked once
 
     def step(self, t0: float, t1: float, motion: JointMotion) -> None:
         self._check(motion)
