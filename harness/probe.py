@@ -24,6 +24,17 @@ ms, 0.5 s ramps; the momentum-map reference agrees to 1e-13 rad and 1e-9 N m):
 joint 1 at the base centre or on an edge, joint 2 at link 1's CoM, and both links on the base.
 With zero momentum the final attitude depends only on the joint path, not on the acceleration time,
 so the attitude alone already rules these geometries out.
+
+A systematic search (second session; a zero-momentum integration over the path parameter, checked
+against the four rows above) tried 180,960 geometries with two identical links pointing the same way:
+slender rods, 0.05/0.1/0.2 m square rods, 0.05/0.1 m cylinders, cubes, spheres, hollow spheres and
+point masses of 10 kg; lengths 0.05-3 m (13 round values, and the exact root in each family);
+link directions +-x, +-y, +-z, +-(1,1,1)/sqrt(3) and 12 directions normal to joint axis 1; joint 1 at
+the base centre, its 6 face centres, 12 edge midpoints, 8 corners or along the link direction; CoM at
+the link middle or end, joint 2 at the link end or middle.  Nearest at a round length: 1.4e-4 deg
+off (what chance gives among that many), so none of these is the issue's probe.  Two checks with the
+R-W engine (dt = 1 ms): 1 m slender rods from the +x face 12.0567607 deg, 0.5 m spheres from the +x
+face 4.1396757 deg.  The issue's numbers need the author's geometry.
 """
 from __future__ import annotations
 
