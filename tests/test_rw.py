@@ -10,7 +10,7 @@ import pytest
 from adapters.base import EngineError
 from adapters.rw import dynamics as dyn
 from adapters.rw.adapter import RWEngine
-from adapters.rw.integrator import ConfigurationCache, base_rates, rk4_step
+from adapters.rw.integrator import Stepper, base_rates
 from adapters.rw.matrices import build_model, com_positions, world_path_vectors
 from harness import kinematics as hk
 from harness.conventions import axis_angle_matrix, quat_to_matrix, quat_xyzw, rotation_angle
@@ -361,8 +361,9 @@ def test_rk4_order():
 
     def run(h):
         y = y0.copy()
+        stepper = Stepper(model)
         for i in range(round(1.0 / h)):  # steps land on the 0.25 s / 0.75 s breakpoints
-            y = rk4_step(model, y, i * h, (i + 1) * h, motion)
+            y, _ = stepper.step(y, i * h, (i + 1) * h, motion)
         q, qd, _ = motion.evaluate(1.0)
         end = TreeState(y[0:3], y[3:7], y[7:10], y[10:13], q, qd)
         return quat_to_matrix(y[3:7]), np.linalg.norm(momentum(tree, end) - h0)
@@ -378,19 +379,21 @@ def test_rk4_order():
     assert all(3.5 < p < 4.5 for p in drift_orders), (drifts, drift_orders)
 
 
-def test_cached_rk4_matches_world_formulation():
-    """rk4_step (base-frame fast path, configurations cached across steps) == RK4 on the world-frame
-    right-hand side, step after step, through a profile breakpoint, with gravity."""
+@pytest.mark.parametrize("form", Stepper.FORMS)
+def test_cached_rk4_matches_world_formulation(form):
+    """The stepper (base-frame configurations, cached across steps) == RK4 on the world-frame
+    right-hand side, step after step, through a profile breakpoint, with gravity; it forms two new
+    configurations per step, one more where a breakpoint separates two steps' pieces."""
     tree = dataclasses.replace(_stage_trees()[2], gravity=GRAVITY)
     model = build_model(tree)
     motion = short_motion(tree, 2)
     y0 = np.concatenate([[0.1, 0.2, -0.3], [0.9, 0.1, -0.3, 0.2], [0.02, -0.01, 0.03], [0.05, -0.04, 0.03]])
     y0[3:7] /= np.linalg.norm(y0[3:7])
-    cache = ConfigurationCache(model)
+    stepper = Stepper(model, tree.gravity, form)
     y_fast, y_world, h = y0.copy(), y0.copy(), 0.05
     for i in range(8):  # the 0.25 s breakpoint is a step end
         t0, t1 = i * h, (i + 1) * h
-        y_fast = rk4_step(model, y_fast, t0, t1, motion, tree.gravity, cache)
+        y_fast, joints = stepper.step(y_fast, t0, t1, motion)
         pt, tm = motion.piece_time(t0, t1), t0 + 0.5 * h
         k1 = base_rates(model, y_world, *motion.evaluate(t0, piece_time=pt), tree.gravity)
         k2 = base_rates(model, y_world + 0.5 * h * k1, *motion.evaluate(tm, piece_time=pt), tree.gravity)
@@ -399,7 +402,10 @@ def test_cached_rk4_matches_world_formulation():
         y_world = y_world + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
         y_world[3:7] /= np.linalg.norm(y_world[3:7])
         assert np.allclose(y_fast, y_world, rtol=0, atol=1e-13), i
-    assert len(cache._items) == cache.size
+        assert all(np.array_equal(a, b) for a, b in zip(joints, motion.evaluate(t1, piece_time=pt)))
+    assert stepper.configurations == 1 + 2 * 8 + 1  # t = 0, two per step, the 0.25 s breakpoint
+    with pytest.raises(ValueError, match="unknown configuration form"):
+        Stepper(model, form="fortran")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -494,11 +500,11 @@ def test_compiled_configuration_matches_matrix_form(which):
     """The kernel's path sums by recursion along the labelling == the matrix form's path^T products,
     for every packed term, and its RK4 stage rates == the matrix form's base acceleration (gravity on)."""
     from adapters.rw import kernel
-    from adapters.rw.integrator import CompiledStepper, quat_to_rotation
+    from adapters.rw.integrator import quat_to_rotation
 
     tree = chain_tree(40, seed=3) if which == "chain40" else _stage_trees()[int(which[-1])]
     model = build_model(tree)
-    stepper = CompiledStepper(model, GRAVITY)
+    stepper = Stepper(model, GRAVITY)
     rng = np.random.default_rng(17)
     for _ in range(3):
         q, qd, qdd = (rng.normal(size=tree.n_joints) for _ in range(3))
@@ -518,9 +524,8 @@ def test_compiled_configuration_matches_matrix_form(which):
 
 
 def test_compiled_engine_matches_numpy_engine():
-    """Both kernels step the same trajectory (gravity, spinning base, through the 0.25 s breakpoint) to
-    round-off, and the compiled stepper computes two configurations per step (t0 reused) plus one more
-    where a breakpoint separates two steps' pieces."""
+    """The engine with either configuration form steps the same trajectory (gravity, spinning base,
+    through the 0.25 s breakpoint) to round-off."""
     tree = dataclasses.replace(_stage_trees()[2], gravity=GRAVITY)
     motion = short_motion(tree, 2)
     st = TreeState.at_rest(tree.n_joints, position=[0.1, 0.2, -0.3])
@@ -529,7 +534,7 @@ def test_compiled_engine_matches_numpy_engine():
     engines = [RWEngine(dt=0.01, kernel=k) for k in ("compiled", "numpy")]
     for eng in engines:
         eng.load(tree, st.copy(), 0.0)
-    assert engines[0]._stepper is not None and engines[1]._stepper is None
+    assert [eng._stepper.form for eng in engines] == ["compiled", "numpy"]
     for i in range(40):
         for eng in engines:
             eng.step(i * 0.01, (i + 1) * 0.01, motion)
@@ -537,6 +542,5 @@ def test_compiled_engine_matches_numpy_engine():
         for name in ("base_position", "base_quat", "base_linear_velocity", "base_angular_velocity", "q", "qd"):
             assert np.allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-13), (i, name)
     assert np.max(np.abs(engines[0].state().base_angular_velocity - st.base_angular_velocity)) > 1e-3
-    assert engines[0]._stepper.configurations == 1 + 2 * 40 + 1  # t = 0, two per step, the 0.25 s breakpoint
     with pytest.raises(EngineError, match="unknown kernel"):
         RWEngine(kernel="fortran")

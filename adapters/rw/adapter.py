@@ -3,8 +3,9 @@
 * ``load`` builds the constant R-W data (S, T, C, d = -C T, axes, inertias) of the tree;
 * ``step`` advances the free base with classical RK4 (:mod:`adapters.rw.integrator`), the joints
   following the prescribed profile at each stage time (piece chosen by the step midpoint); option
-  ``kernel``: "compiled" (default, the Numba kernel of :mod:`adapters.rw.kernel`) or "numpy" (the
-  vectorised matrix form of :mod:`adapters.rw.dynamics`; same equations, same results to round-off);
+  ``kernel``: the form of the per-time configurations, "compiled" (default, the Numba kernel of
+  :mod:`adapters.rw.kernel`) or "numpy" (the vectorised matrix form of :mod:`adapters.rw.dynamics`;
+  same equations, same results to round-off; the RK4 stages are the kernel's in both);
 * ``joint_torques`` solves the actuated rows of eq. (28) at the current state (mixed dynamics);
 * ``body_states`` comes from the formulation's own kinematics (eq. 1, 4, 14, 16), not the harness's.
 
@@ -17,7 +18,7 @@ import numpy as np
 
 from adapters.base import Engine, EngineError
 from adapters.rw.dynamics import com_velocities, kinematics, mixed_dynamics
-from adapters.rw.integrator import CompiledStepper, ConfigurationCache, quat_to_rotation, rk4_step
+from adapters.rw.integrator import Stepper, quat_to_rotation
 from adapters.rw.matrices import RWModel, build_model
 from harness.motion import JointMotion
 from harness.tree import BodyStates, MultibodyTree, TreeState
@@ -29,31 +30,26 @@ class RWEngine(Engine):
     stepping = "step"
     torque_semantics = "inverse dynamics at the current state"
 
-    KERNELS = ("compiled", "numpy")
-
     def __init__(self, dt: float = 1e-3, kernel: str = "compiled", **options):
         super().__init__(dt, **options)
         kernel = str(kernel).lower()
-        if kernel not in self.KERNELS:
-            raise EngineError(f"rw: unknown kernel {kernel!r} ({', '.join(self.KERNELS)})")
+        if kernel not in Stepper.FORMS:
+            raise EngineError(f"rw: unknown kernel {kernel!r} ({', '.join(Stepper.FORMS)})")
         self.kernel = kernel
-        self._stepper: CompiledStepper | None = None
+        self._stepper: Stepper | None = None
         self._checked_motion = None
         self.model: RWModel | None = None
         self._y: np.ndarray | None = None
         self._q: np.ndarray | None = None
         self._qd: np.ndarray | None = None
         self._gravity = None
-        self._cache: ConfigurationCache | None = None
         self.t = 0.0
 
     # ------------------------------------------------------------------------------------------
     def load(self, tree: MultibodyTree, state: TreeState, t: float = 0.0) -> None:
         try:
             self.model = build_model(tree)
-            self._cache = ConfigurationCache(self.model)
-            g = np.asarray(tree.gravity, dtype=float)
-            self._stepper = CompiledStepper(self.model, g if np.any(g != 0.0) else None) if self.kernel == "compiled" else None
+            self._stepper = Stepper(self.model, tree.gravity, self.kernel)
         except Exception as exc:  # noqa: BLE001 - any failure is an engine error with a short message
             raise EngineError(f"rw: cannot build the R-W model of {tree.label or 'the tree'}: {exc}") from None
         self.tree = tree
@@ -94,11 +90,7 @@ class RWEngine(Engine):
         if not t1 > t0:
             raise EngineError(f"rw: step end {t1} is not after its start {t0}")
         try:
-            if self._stepper is not None:
-                y, (q, qd, _) = self._stepper.step(self._y, float(t0), float(t1), motion)
-            else:
-                y = rk4_step(self.model, self._y, t0, t1, motion, self._gravity, self._cache)
-                q, qd, _ = motion.evaluate(t1, piece_time=motion.piece_time(t0, t1))
+            y, (q, qd, _) = self._stepper.step(self._y, float(t0), float(t1), motion)
         except (FloatingPointError, ValueError, ZeroDivisionError, np.linalg.LinAlgError) as exc:
             raise EngineError(f"rw: step {t0:.6g}->{t1:.6g} s failed: {exc}") from None
         if not np.all(np.isfinite(y)):

@@ -7,34 +7,21 @@ profile gives (q, q', q''), with the profile piece chosen by the step's ``piece_
 so a stage at a step end that lands on a breakpoint uses the step's own (left-side) acceleration and
 the integrand is smooth within each step.
 
-The stages use the base-frame fast path of :mod:`adapters.rw.dynamics` (joint-only terms computed once
-per distinct stage time and cached across steps); :func:`base_rates` is the same right-hand side from
-the world-frame formulation, for checks.
+:class:`Stepper` forms the joint-only terms once per distinct stage time (see
+:class:`adapters.rw.dynamics.RWConfiguration`) -- compiled (:func:`adapters.rw.kernel.configuration`)
+or in matrix form (:func:`adapters.rw.dynamics.configuration`) -- and runs the RK4 stages in
+:func:`adapters.rw.kernel.rk4_step`.  :func:`base_rates` is the same right-hand side from the
+world-frame formulation, for checks.
 """
 from __future__ import annotations
 
 import bisect
-from dataclasses import dataclass
 
 import numpy as np
 
-from adapters.rw.dynamics import RWConfiguration, base_acceleration, configuration, kinematics, mixed_dynamics
+from adapters.rw import kernel
+from adapters.rw.dynamics import configuration, kinematics, mixed_dynamics
 from adapters.rw.matrices import RWModel
-
-
-@dataclass
-class BaseState:
-    r0: np.ndarray  # (3,)
-    quat: np.ndarray  # (4,) w, x, y, z
-    v0: np.ndarray  # (3,)
-    w0: np.ndarray  # (3,)
-
-    def pack(self) -> np.ndarray:
-        return np.concatenate([self.r0, self.quat, self.v0, self.w0])
-
-    @classmethod
-    def unpack(cls, y: np.ndarray) -> "BaseState":
-        return cls(y[0:3].copy(), y[3:7].copy(), y[7:10].copy(), y[10:13].copy())
 
 
 def quat_to_rotation(qt: np.ndarray) -> np.ndarray:
@@ -74,67 +61,21 @@ def base_rates(model: RWModel, y: np.ndarray, q, qd, qdd, gravity=None) -> np.nd
     return np.concatenate([v0, quat_rate(quat, w0), acc])
 
 
-class ConfigurationCache:
-    """The last few joint-motion configurations (q, q', q'' -> :class:`RWConfiguration`).
+class Stepper:
+    """RK4 steps of the base state for one tree.
 
-    One RK4 step needs them at t0, the midpoint (twice) and t1; t0 is the previous step's t1, so a
-    step computes two new ones.  Lookup compares the joint values exactly (a breakpoint at t0, where
-    the step's piece gives a different q'', simply misses)."""
+    ``form``: "compiled" (the kernel's O(N) recursions) or "numpy" (the matrix form with the path
+    matrix); both give the packed configuration of :mod:`adapters.rw.kernel`, and the stages are the
+    kernel's either way.  Configurations are cached by (stage time, profile piece) for the motion in
+    use: a configuration is a function of the prescribed motion at that time and piece only, and a
+    step's t0 is the previous step's t1 (reused unless a breakpoint separates the two steps' pieces)."""
 
-    def __init__(self, model: RWModel, size: int = 3):
-        self.model = model
-        self.size = size
-        self._items: list = []
+    FORMS = ("compiled", "numpy")
 
-    def get(self, q, qd, qdd) -> RWConfiguration:
-        for key, cfg in self._items:
-            if np.array_equal(key[0], q) and np.array_equal(key[1], qd) and np.array_equal(key[2], qdd):
-                return cfg
-        cfg = configuration(self.model, q, qd, qdd)
-        self._items.append(((np.array(q, dtype=float), np.array(qd, dtype=float), np.array(qdd, dtype=float)), cfg))
-        if len(self._items) > self.size:
-            self._items.pop(0)
-        return cfg
-
-
-def _rates(model: RWModel, y: np.ndarray, cfg: RWConfiguration, gravity) -> np.ndarray:
-    quat = y[3:7]
-    w0 = y[10:13]
-    acc = base_acceleration(model, cfg, quat_to_rotation(quat), w0, gravity)
-    return np.concatenate([y[7:10], quat_rate(quat, w0), acc])
-
-
-def rk4_step(model: RWModel, y: np.ndarray, t0: float, t1: float, motion, gravity=None, cache: ConfigurationCache | None = None) -> np.ndarray:
-    """One classical RK4 step of the packed base state from t0 to t1 under the prescribed motion."""
-    h = t1 - t0
-    pt = motion.piece_time(t0, t1)
-    tm = t0 + 0.5 * h
-    if cache is None or cache.model is not model:
-        cache = ConfigurationCache(model)
-    c0 = cache.get(*motion.evaluate(t0, piece_time=pt))
-    cm = cache.get(*motion.evaluate(tm, piece_time=pt))
-    c1 = cache.get(*motion.evaluate(t1, piece_time=pt))
-    k1 = _rates(model, y, c0, gravity)
-    k2 = _rates(model, y + (0.5 * h) * k1, cm, gravity)
-    k3 = _rates(model, y + (0.5 * h) * k2, cm, gravity)
-    k4 = _rates(model, y + h * k3, c1, gravity)
-    out = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    out[3:7] /= np.linalg.norm(out[3:7])
-    return out
-
-
-class CompiledStepper:
-    """RK4 steps through the compiled kernel (:mod:`adapters.rw.kernel`): the same configuration terms
-    and stages as :func:`rk4_step`, packed in flat arrays.
-
-    Configurations are cached by (stage time, profile piece) for the motion in use: a configuration
-    is a function of the prescribed motion at that time and piece only, and a step's t0 is the
-    previous step's t1 (reused unless a breakpoint separates the two steps' pieces)."""
-
-    def __init__(self, model: RWModel, gravity=None):
-        from adapters.rw import kernel
-
-        self._kernel = kernel
+    def __init__(self, model: RWModel, gravity=None, form: str = "compiled"):
+        if form not in self.FORMS:
+            raise ValueError(f"unknown configuration form {form!r} ({', '.join(self.FORMS)})")
+        self.form = form
         self.model = model
         self._args = (
             np.ascontiguousarray(model.parent, dtype=np.int64),
@@ -160,9 +101,12 @@ class CompiledStepper:
         if hit is not None:
             return hit
         joints = motion.evaluate(t, piece_time=pt)
-        cfg = np.empty(self._kernel.CFG_SIZE)
         q, qd, qdd = (np.ascontiguousarray(x, dtype=float) for x in joints)
-        self._kernel.configuration(*self._args, q, qd, qdd, cfg)
+        if self.form == "compiled":
+            cfg = np.empty(kernel.CFG_SIZE)
+            kernel.configuration(*self._args, q, qd, qdd, cfg)
+        else:
+            cfg = configuration(self.model, q, qd, qdd).packed()
         self.configurations += 1
         if len(self._items) >= 4:
             self._items.pop(next(iter(self._items)))
@@ -180,5 +124,5 @@ class CompiledStepper:
         c0, _ = self._config(motion, t0, pt)
         cm, _ = self._config(motion, t0 + 0.5 * h, pt)
         c1, joints1 = self._config(motion, t1, pt)
-        y1 = self._kernel.rk4_step(y, h, c0, cm, c1, self._args[-1], self._gravity, self._has_gravity)
+        y1 = kernel.rk4_step(y, h, c0, cm, c1, self._args[-1], self._gravity, self._has_gravity)
         return y1, joints1

@@ -42,12 +42,8 @@ class RWModel:
     d: np.ndarray  # (N, N, 3) path vectors d[k, i] in body k's frame
     d_flat: np.ndarray  # (3N, N): d_flat[3k + b, i] = d[k, i, b] (for one BLAS call per rotation)
     axes: np.ndarray  # (N, 3) hinge axis in its inboard body's frame (row 0 unused: zeros)
-    axes_skew: np.ndarray  # (N, 3, 3) skew(axes) (for the joint direction cosine matrices)
-    axes_outer: np.ndarray  # (N, 3, 3) axes axes^T
-    parents: tuple  # python ints of ``parent`` (the orientation recursion loops over them)
     rodrigues_basis: np.ndarray  # (n, 2, 9): [K_j; K_j^2] flattened (A_j = I + sin q K + (1 - cos q) K^2)
-    c_own: np.ndarray  # (N, 3): c[i, i], from each CoM to its inboard hinge, body frame
-    own_vectors: np.ndarray  # (N, 3, 2): columns c_own[i] and axes[i] (both constant in body i's frame)
+    own_vectors: np.ndarray  # (N, 3, 2): columns c[i, i] (CoM -> inboard hinge) and axes[i] (both constant in body i's frame)
     parent_idx: np.ndarray  # (N,) parent with the base mapped to itself (for gathers; row 0 is masked)
     jump_rounds: tuple  # pointer-jumping rounds ((bodies, ancestors), ...) composing eq. (1) in log2(depth) products
     joint_origin: np.ndarray  # (N, 3): hinge j's position in its inboard body's frame (row 0: H1 = base origin)
@@ -143,11 +139,7 @@ def build_model(tree: MultibodyTree) -> RWModel:
         d=d,
         d_flat=np.ascontiguousarray(d.transpose(0, 2, 1).reshape(3 * N, N)),
         axes=axes,
-        axes_skew=skew(axes),
-        axes_outer=axes[:, :, None] * axes[:, None, :],
-        parents=tuple(int(p) for p in L - 1),
         rodrigues_basis=np.stack([skew(axes[1:]), skew(axes[1:]) @ skew(axes[1:])], axis=1).reshape(N - 1, 2, 9),
-        c_own=c[np.arange(N), np.arange(N)].copy(),
         own_vectors=np.ascontiguousarray(np.stack([c[np.arange(N), np.arange(N)], axes], axis=2)),
         parent_idx=np.maximum(L - 1, 0),
         jump_rounds=jump_rounds(L - 1),
