@@ -14,10 +14,12 @@ from harness import kinematics as K  # noqa: E402
 from harness.conventions import rotation_angle  # noqa: E402
 from harness.inverse_dynamics import joint_torques as ne_joint_torques  # noqa: E402
 from harness.motion import JointMotion, Trapezoid  # noqa: E402
-from harness.reference import ReferenceEngine  # noqa: E402
-from harness.tree import TreeState  # noqa: E402
 
 from conftest import SAMPLES, assert_state_round_trip_and_body_frames, random_state  # noqa: E402  (stage1 and reference fixtures: tests/conftest.py)
+from engine_checks import (  # noqa: E402
+    assert_bad_inertia_is_a_one_line_error, assert_joints_track, assert_matches_reference, assert_momentum_conserved,
+    assert_smooth_profile_followed, assert_torques_match_newton_euler,
+)
 
 
 def run(tree, state, motion, grid, **options):
@@ -115,41 +117,17 @@ def test_options_and_versions():
 
 # ---------------------------------------------------------------------------------------- motion
 def test_rk3_joints_track_the_profile(stage1, rk3_run):
-    _, _, motion = stage1
-    _, states, _, _ = rk3_run
-    for t, s in states.items():
-        q, qd, _ = motion.evaluate(t, piece_time=t - 1e-9)
-        assert np.max(np.abs(s.q - q)) < 1e-9, t
-        assert np.max(np.abs(s.qd - qd)) < 1e-9, t
+    assert_joints_track(stage1[2], rk3_run[1])
 
 
 def test_rk3_conserves_momentum(stage1, rk3_run):
     tree, state, _ = stage1
-    _, states, _, _ = rk3_run
-    R0, p0 = K.body_poses(tree, state.base_rotation, state.base_position, state.q)
-    h0 = K.momentum_matrix(tree, R0, p0) @ state.velocity_vector()
-    lin_scale = ang_scale = 0.0
-    drifts = []
-    for s in states.values():
-        R, p = K.body_poses(tree, s.base_rotation, s.base_position, s.q)
-        A = K.momentum_matrix(tree, R, p)
-        arm = A[:, 6:] @ s.qd  # the momentum the base must cancel
-        lin_scale, ang_scale = max(lin_scale, np.linalg.norm(arm[:3])), max(ang_scale, np.linalg.norm(arm[3:]))
-        drifts.append(A @ s.velocity_vector() - h0)
-    assert lin_scale > 1e-2 and ang_scale > 1e-2
-    for dh in drifts:
-        assert np.linalg.norm(dh[:3]) <= 1e-9 * lin_scale
-        assert np.linalg.norm(dh[3:]) <= 1e-9 * ang_scale
+    assert_momentum_conserved(tree, state, rk3_run[1])
 
 
 def test_rk3_matches_reference_attitude(reference, rk3_run):
     eng, states, body, _ = rk3_run
-    assert np.degrees(rotation_angle(reference[1.0].base_rotation)) > 1.0  # the base really turns
-    for t, s in states.items():
-        err = np.degrees(rotation_angle(s.base_rotation.T @ reference[t].base_rotation))
-        assert err < 1e-8, (t, err)
-        assert np.linalg.norm(s.base_position - reference[t].base_position) < 1e-10
-        assert np.degrees(rotation_angle(body[t].R[0].T @ reference[t].base_rotation)) < 1e-8
+    assert_matches_reference(reference, states, body)
     # error-controlled: many integrator steps per call on the output grid
     assert eng.integrator_statistics()["steps"] > 10 * len(states)
 
@@ -157,11 +135,7 @@ def test_rk3_matches_reference_attitude(reference, rk3_run):
 def test_rk3_torques_match_newton_euler(stage1, rk3_run):
     tree, _, motion = stage1
     _, states, _, torques = rk3_run
-    for t, s in states.items():
-        qdd = motion.evaluate(t, piece_time=t - 1e-9)[2]
-        ne = ne_joint_torques(tree, s, qdd)
-        assert np.max(np.abs(ne)) > 1e-3
-        assert np.max(np.abs(torques[t] - ne)) <= 1e-8 * np.max(np.abs(ne)), t
+    assert_torques_match_newton_euler(tree, motion, states, torques)
 
 
 def test_one_call_across_breakpoints(stage1, reference):
@@ -238,24 +212,11 @@ def test_rk3_stage_times_for_a_smooth_profile(stage1):
     """A non-trapezoid profile is evaluated at every integrator stage's own time."""
     tree, state, _ = stage1
     motion = sine_motion(tree)
-    ref = ReferenceEngine(rtol=1e-12, atol=1e-14)
-    ref.load(tree, state, 0.0)
-    ref.step(0.0, 0.2, motion)
     eng, states, _, torques = run(tree, state, motion, (0.1, 0.2))
-    s = states[0.2]
-    assert np.max(np.abs(s.q - motion.evaluate(0.2)[0])) < 1e-9
-    assert np.max(np.abs(s.qd - motion.evaluate(0.2)[1])) < 1e-9
-    assert np.degrees(rotation_angle(s.base_rotation.T @ ref.state().base_rotation)) < 1e-8
-    ne = ne_joint_torques(tree, s, motion.evaluate(0.2)[2])
-    assert np.max(np.abs(torques[0.2] - ne)) <= 1e-8 * np.max(np.abs(ne))
+    assert_smooth_profile_followed(tree, state, motion, states[0.2], torques[0.2])
     eng.close()
 
 
 def test_engine_errors_are_one_line():
-    """A body whose inertia violates the triangle inequality: Drake's SpatialInertia refuses it."""
-    from harness.tree import Body, MultibodyTree
-
-    tree = MultibodyTree((Body("B1", 1.0, np.zeros(3), np.diag([1.0, 1.0, 5.0])),), ())
-    with pytest.raises(EngineError) as info:
-        DrakeEngine().load(tree, TreeState.at_rest(0), 0.0)
-    assert str(info.value).startswith("drake:") and "\n" not in str(info.value)
+    """Drake's SpatialInertia refuses an inertia that violates the triangle inequality."""
+    assert_bad_inertia_is_a_one_line_error(DrakeEngine(), EngineError, "drake:")
