@@ -35,6 +35,31 @@ class EngineError(RuntimeError):
     """An engine failed (import error, crash, divergence); the message is one line."""
 
 
+def one_line(exc: BaseException, limit: int | None = None) -> str:
+    """An exception's text (an engine's C++ message may span lines) on one line, at most ``limit``
+    characters; its type name when it has no text."""
+    text = " ".join(str(exc).split())
+    text = text[:limit] if limit is not None else text
+    return text or type(exc).__name__
+
+
+def failure_message(exc: BaseException) -> str:
+    """The one-line message for an engine that raised: an EngineError's own text, anything else
+    prefixed with its type (a bare ValueError from deep inside an engine says little alone)."""
+    lines = f"{exc}".strip().splitlines()
+    text = lines[0] if lines else type(exc).__name__
+    return text if isinstance(exc, EngineError) else f"{type(exc).__name__}: {text}"
+
+
+def close_quietly(engine: "Engine | None") -> None:
+    """Release an engine after a run that may have failed; a failing close() hides nothing more."""
+    if engine is not None:
+        try:
+            engine.close()
+        except Exception:
+            pass
+
+
 class Engine(ABC):
     name: ClassVar[str] = "engine"
     #: nominal order of the integrator (for convergence checks and reports)

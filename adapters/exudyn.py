@@ -80,7 +80,7 @@ from scipy.linalg.lapack import dposv
 import exudyn as exu
 import exudyn.itemInterface as eii
 
-from adapters.base import Engine, EngineError
+from adapters.base import Engine, EngineError, one_line
 from harness.conventions import axis_angle_matrix, matrix_to_quat
 from harness.motion import JointMotion
 from harness.tree import BodyStates, MultibodyTree, TreeState
@@ -96,11 +96,6 @@ def _joint_frame(axis: np.ndarray) -> np.ndarray:
     x = t - a * np.dot(t, a)
     x /= np.linalg.norm(x)
     return np.column_stack([x, np.cross(a, x), a])
-
-
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return text[:300] if text else type(exc).__name__
 
 
 class ExudynEngine(Engine):
@@ -145,7 +140,7 @@ class ExudynEngine(Engine):
         except EngineError:
             raise
         except Exception as exc:  # noqa: BLE001 - every engine failure becomes one EngineError line
-            raise EngineError(f"exudyn: building the model failed: {_one_line(exc)}") from None
+            raise EngineError(f"exudyn: building the model failed: {one_line(exc, 300)}") from None
 
     def _build(self, tree: MultibodyTree, state: TreeState, t: float) -> None:
         JT = exu.JointType
@@ -223,7 +218,7 @@ class ExudynEngine(Engine):
         ss.timeIntegration.numberOfSteps = 1
         solver = exu.MainSolverExplicit()
         if not solver.InitializeSolver(mbs, ss):
-            raise EngineError(f"exudyn: InitializeSolver failed: {_one_line(solver.GetErrorString())}")
+            raise EngineError(f"exudyn: InitializeSolver failed: {one_line(solver.GetErrorString(), 300)}")
         self._SC, self._mbs, self._ss, self._solver = SC, mbs, ss, solver
         self._raise_user_function_error()
 
@@ -264,7 +259,7 @@ class ExudynEngine(Engine):
     def _raise_user_function_error(self):
         if self._uf_error is not None:
             exc, self._uf_error = self._uf_error, None
-            raise EngineError(f"exudyn: joint torque user function failed: {_one_line(exc)}")
+            raise EngineError(f"exudyn: joint torque user function failed: {one_line(exc, 300)}")
 
     # ----------------------------------------------------------------------------------------- steps
     def step(self, t0: float, t1: float, motion: JointMotion) -> None:
@@ -289,10 +284,10 @@ class ExudynEngine(Engine):
         try:
             ok = self._solver.SolveSteps(self._mbs, self._ss)
         except Exception as exc:  # noqa: BLE001
-            raise EngineError(f"exudyn: RK44 step [{t0}, {t1}] failed: {_one_line(exc)}") from None
+            raise EngineError(f"exudyn: RK44 step [{t0}, {t1}] failed: {one_line(exc, 300)}") from None
         self._raise_user_function_error()
         if not ok:
-            raise EngineError(f"exudyn: RK44 step [{t0}, {t1}] failed: {_one_line(self._solver.GetErrorString())}")
+            raise EngineError(f"exudyn: RK44 step [{t0}, {t1}] failed: {one_line(self._solver.GetErrorString(), 300)}")
         if not np.all(np.isfinite(self._mbs.systemData.GetODE2Coordinates_t())):
             raise EngineError(f"exudyn: non-finite state after the step to t = {t1}")
 
@@ -343,7 +338,7 @@ class ExudynEngine(Engine):
         try:
             return self._inverse_dynamics(qdd)
         except Exception as exc:  # noqa: BLE001
-            raise EngineError(f"exudyn: inverse dynamics failed: {_one_line(exc)}") from None
+            raise EngineError(f"exudyn: inverse dynamics failed: {one_line(exc, 300)}") from None
 
     def mass_matrix_minimal(self) -> np.ndarray:
         """Exudyn's mass matrix in its own coordinates [x, y, z, a, b, c, q] at the current state."""

@@ -41,7 +41,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from adapters.base import Engine, EngineError
+from adapters.base import Engine, EngineError, one_line
 from harness.conventions import quat_to_matrix, quat_wxyz, quat_xyzw
 from harness.motion import JointMotion
 from harness.tree import BodyStates, MultibodyTree, TreeState
@@ -142,7 +142,7 @@ class PinocchioEngine(Engine):
         except EngineError:
             raise
         except Exception as exc:  # Pinocchio raises ValueError/RuntimeError from C++
-            raise EngineError(f"pinocchio: cannot build the model of {tree.label or 'the tree'}: {_one_line(exc)}") from None
+            raise EngineError(f"pinocchio: cannot build the model of {tree.label or 'the tree'}: {one_line(exc)}") from None
         self.tree = tree
         self.model = model
         self.data = model.createData()
@@ -171,7 +171,7 @@ class PinocchioEngine(Engine):
         try:
             pin.forwardKinematics(model, data, self._q, self._v)
         except Exception as exc:
-            raise EngineError(f"pinocchio: forward kinematics failed: {_one_line(exc)}") from None
+            raise EngineError(f"pinocchio: forward kinematics failed: {one_line(exc)}") from None
         N = self.tree.n_bodies
         R = np.empty((N, 3, 3))
         origin = np.empty((N, 3))
@@ -241,7 +241,7 @@ class PinocchioEngine(Engine):
             M1 = M0 * pin.exp6((h / 6.0) * (K1 + 2.0 * K2 + 2.0 * K3 + K4))
             nu1 = nu0 + (h / 6.0) * (A1 + 2.0 * A2 + 2.0 * A3 + A4)
         except Exception as exc:
-            raise EngineError(f"pinocchio: step at t = {t0:.6g} s failed: {_one_line(exc)}") from None
+            raise EngineError(f"pinocchio: step at t = {t0:.6g} s failed: {one_line(exc)}") from None
         qb = pin.SE3ToXYZQUAT(M1)
         qb[3:7] /= np.linalg.norm(qb[3:7])
         q = np.concatenate([qb, J1[0]])
@@ -264,7 +264,7 @@ class PinocchioEngine(Engine):
         except EngineError:
             raise
         except Exception as exc:
-            raise EngineError(f"pinocchio: inverse dynamics at t = {t:.6g} s failed: {_one_line(exc)}") from None
+            raise EngineError(f"pinocchio: inverse dynamics at t = {t:.6g} s failed: {one_line(exc)}") from None
         return np.array(tau[6:], dtype=float)
 
     def _side_time(self, t: float, motion: JointMotion, side: str):
@@ -284,6 +284,3 @@ class PinocchioEngine(Engine):
         return {"pinocchio": pin.__version__}
 
 
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return text or type(exc).__name__

@@ -81,7 +81,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from adapters.base import Engine, EngineError
+from adapters.base import Engine, EngineError, one_line
 from harness.conventions import quat_multiply, quat_to_matrix, quat_wxyz, quat_xyzw, skew
 from harness.motion import JointMotion
 from harness.tree import BodyStates, MultibodyTree, TreeState
@@ -164,11 +164,6 @@ def _quiet_c_stdout():
         os.close(devnull)
 
 
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return text or type(exc).__name__
-
-
 class PyBulletEngine(Engine):
     name: ClassVar[str] = "pybullet"
     nominal_order: ClassVar[int] = 1
@@ -212,7 +207,7 @@ class PyBulletEngine(Engine):
         try:
             cid = p.connect(p.DIRECT)
         except Exception as exc:
-            raise EngineError(f"pybullet: cannot start a DIRECT physics client: {_one_line(exc)}") from None
+            raise EngineError(f"pybullet: cannot start a DIRECT physics client: {one_line(exc)}") from None
         if cid < 0:
             raise EngineError("pybullet: cannot start a DIRECT physics client")
         self._cid = cid
@@ -224,7 +219,7 @@ class PyBulletEngine(Engine):
             raise
         except Exception as exc:  # pybullet.error from the C API
             self.close()
-            raise EngineError(f"pybullet: cannot load {tree.label or 'the tree'}: {_one_line(exc)}") from None
+            raise EngineError(f"pybullet: cannot load {tree.label or 'the tree'}: {one_line(exc)}") from None
         self._t = float(t)
         self._last_tau = np.zeros(tree.n_joints)
         self.tracking_error = 0.0
@@ -344,7 +339,7 @@ class PyBulletEngine(Engine):
             v, w = p.getBaseVelocity(body, physicsClientId=cid)
             js = p.getJointStates(body, list(range(self._n)), physicsClientId=cid) if self._n else []
         except Exception as exc:
-            raise EngineError(f"pybullet: cannot read the state: {_one_line(exc)}") from None
+            raise EngineError(f"pybullet: cannot read the state: {one_line(exc)}") from None
         q = np.array([s[0] for s in js])[self._idx]
         qd = np.array([s[1] for s in js])[self._idx]
         return np.array(pos), np.array(orn), np.array(v), np.array(w), q, qd, js
@@ -379,7 +374,7 @@ class PyBulletEngine(Engine):
                 body, self._idx, computeLinkVelocity=1, computeForwardKinematics=1, physicsClientId=cid
             ) if self._n else []
         except Exception as exc:
-            raise EngineError(f"pybullet: cannot read the link states: {_one_line(exc)}") from None
+            raise EngineError(f"pybullet: cannot read the link states: {one_line(exc)}") from None
         R[0] = st.base_rotation
         origin[0] = st.base_position
         com[0], v[0], w[0] = pos, vb, wb
@@ -486,7 +481,7 @@ class PyBulletEngine(Engine):
         except EngineError:
             raise
         except Exception as exc:
-            raise EngineError(f"pybullet: step at t = {t0:.6g} s failed: {_one_line(exc)}") from None
+            raise EngineError(f"pybullet: step at t = {t0:.6g} s failed: {one_line(exc)}") from None
         if not np.all(np.isfinite(pos)):
             raise EngineError(f"pybullet: non-finite state after the step to t = {t1:.6g} s")
         err = float(np.abs(np.array([s[0] for s in js]) - q_ref).max()) if self._n else 0.0
@@ -512,7 +507,7 @@ class PyBulletEngine(Engine):
         except EngineError:
             raise
         except Exception as exc:
-            raise EngineError(f"pybullet: inverse dynamics at t = {t:.6g} s failed: {_one_line(exc)}") from None
+            raise EngineError(f"pybullet: inverse dynamics at t = {t:.6g} s failed: {one_line(exc)}") from None
 
     def applied_torques(self) -> np.ndarray:
         """Joint torques (tree order) that acted during the last step (motor torques or commanded)."""

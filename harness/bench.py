@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from adapters.base import EngineError, engine_class, is_available, resolve_engines
+from adapters.base import EngineError, close_quietly, engine_class, failure_message, is_available, resolve_engines
 from harness.metrics import orientation_difference_deg
 from harness.motion import JointMotion, Trapezoid
 from harness.runner import time_grid
@@ -217,12 +217,6 @@ class Sim:
     samples: dict = field(default_factory=dict)  # (round(t, 9), side) -> (quat, tau)
 
 
-def _one_line(exc: BaseException) -> str:
-    text = f"{exc}".strip().splitlines()
-    text = text[0] if text else type(exc).__name__
-    return text if isinstance(exc, EngineError) else f"{type(exc).__name__}: {text}"
-
-
 def sample_plan(grid: np.ndarray, t0: float, t1: float, sample_dt: float, breakpoints) -> dict[int, list[str]]:
     """Grid index -> sides sampled after that step: every ``sample_dt``, breakpoints (both sides), the end."""
     marks = {}
@@ -300,13 +294,9 @@ def simulate(spec: EngineSpec, case: Case, dt: float, sample_dt: float, budget_s
             sim.completed = True
         sim.wall_s = wall
     except Exception as exc:  # an engine failing must not stop the bench
-        sim.status, sim.message = "failed", _one_line(exc)
+        sim.status, sim.message = "failed", failure_message(exc)
     finally:
-        if engine is not None:
-            try:
-                engine.close()
-            except Exception:
-                pass
+        close_quietly(engine)
     return sim
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from adapters.base import EngineError, engine_class
+from adapters.base import EngineError, close_quietly, engine_class, failure_message
 from harness.lattice import face_normal
 from harness.metrics import add_drifts, momentum_scales, sample_row
 from harness.mission import initial_tree, stage_motion_profiles
@@ -144,13 +144,9 @@ def run_engine(scenario, name: str, dt: float | None = None, output_rate_hz: flo
     except (EngineError, TopologyError) as exc:
         run.status, run.message = "failed", str(exc)
     except Exception as exc:  # an engine raising anything else must not hide the others
-        run.status, run.message = "failed", f"{type(exc).__name__}: {exc}".splitlines()[0]
+        run.status, run.message = "failed", failure_message(exc)
     finally:
-        if engine is not None:
-            try:
-                engine.close()
-            except Exception:
-                pass
+        close_quietly(engine)
     run.wall_time_s = time.perf_counter() - t_wall0
     add_drifts(run.rows)
     lin, ang = momentum_scales(run.rows)
