@@ -544,3 +544,14 @@ def test_compiled_engine_matches_numpy_engine():
     assert np.max(np.abs(engines[0].state().base_angular_velocity - st.base_angular_velocity)) > 1e-3
     with pytest.raises(EngineError, match="unknown kernel"):
         RWEngine(kernel="fortran")
+
+
+def test_spd_solve_refuses_an_indefinite_matrix():
+    """The compiled Cholesky factor gives NaN for a negative pivot; the solver turns that into the
+    ValueError the engine reports, and solves an SPD system to round-off."""
+    A = np.array([[4.0, 1.0, 0.5], [1.0, 3.0, 0.2], [0.5, 0.2, 2.0]])
+    b = np.array([1.0, -2.0, 0.5])
+    assert np.allclose(dyn.solve_spd3(A, b), np.linalg.solve(A, b), rtol=0, atol=1e-15)
+    for bad in (np.diag([-1.0, 1.0, 1.0]), np.diag([1.0, 1.0, 0.0]), np.array([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]])):
+        with pytest.raises(ValueError, match="not positive definite"):
+            dyn.solve_spd3(bad, b)

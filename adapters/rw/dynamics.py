@@ -50,11 +50,14 @@ def cross3(a, b) -> np.ndarray:
 
 
 def solve_spd3(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Solve A x = b for a symmetric positive definite 3x3 A by its Cholesky factor, in Python floats
-    (np.linalg.solve costs ~20 us on a 3x3; Cholesky is backward stable for SPD matrices).  A matrix
-    that is not positive definite raises ValueError (math domain error)."""
+    """Solve A x = b for a symmetric positive definite 3x3 A by its Cholesky factor (the kernel's
+    scalar routines; np.linalg.solve costs ~20 us on a 3x3; Cholesky is backward stable for SPD
+    matrices).  A matrix that is not positive definite raises ValueError (math domain error)."""
     (a00, a01, a02), (_, a11, a12), (_, _, a22) = A.tolist()
-    return np.array(kernel.chol_solve3(*kernel.cholesky3(a00, a01, a02, a11, a12, a22), *b.tolist()))
+    factor = kernel.cholesky3(a00, a01, a02, a11, a12, a22)
+    if not (factor[0] > 0.0 and factor[3] > 0.0 and factor[5] > 0.0):  # the compiled factor gives NaN pivots
+        raise ValueError("math domain error: the 3x3 matrix is not positive definite")
+    return np.array(kernel.chol_solve3(*factor, *b.tolist()))
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
