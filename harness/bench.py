@@ -56,6 +56,7 @@ from adapters.base import EngineError, close_quietly, engine_class, failure_mess
 from harness.metrics import orientation_difference_deg
 from harness.motion import JointMotion, Trapezoid
 from harness.runner import time_grid
+from harness.scenario import project_file
 from harness.tree import MultibodyTree, TreeState
 
 CSV_COLUMNS = [
@@ -865,9 +866,8 @@ def run_bench(engines: str | None = None, quick: bool = False, out_dir=None, log
     """Run the bench; returns (bench DataFrame, summary DataFrame, info dict)."""
     from harness.provenance import git_revision, machine, package_versions
 
-    root = Path(__file__).resolve().parent.parent
     if not settings.get("scenario"):
-        settings["scenario"] = str(root / "scenarios" / "paper_mission.toml")
+        settings["scenario"] = str(project_file("scenarios", "paper_mission.toml"))
     s = BenchSettings.make(quick, **settings)
     specs, notes = engine_specs(engines, quick)
     bench = Bench(specs, s, log=log)

@@ -34,17 +34,13 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from harness.scenario import ScenarioError
-
-_PACKAGE_CONFIG = Path(__file__).resolve().parent.parent / "scenarios" / "nightly.toml"
+from harness.scenario import ScenarioError, project_file
 
 
 def default_config() -> Path:
     """scenarios/nightly.toml of the source tree, else of the current directory (non-editable installs)."""
-    return _PACKAGE_CONFIG if _PACKAGE_CONFIG.is_file() else Path("scenarios") / "nightly.toml"
+    return project_file("scenarios", "nightly.toml")
 
-
-DEFAULT_CONFIG = _PACKAGE_CONFIG
 STAGING_PREFIX = ".staging-"
 #: a nightly exits 1 when an engine did not finish or one of its steps is failing
 #: (:attr:`harness.history.StepGroup.failing`: beyond tolerance, beyond noise except timing, status

@@ -18,6 +18,14 @@ from harness.module import MassProperties, ModuleSpec, box_properties, make_modu
 from harness.topology import PLATFORM, Assembly, Dock, PartLibrary, Port, half_name, parse_port
 
 
+def project_file(*parts: str) -> Path:
+    """A file the project ships beside its packages (``scenarios/...``): from the source tree in a
+    source or editable install, else relative to the working directory (a non-editable install run
+    from a checkout, where site-packages has no ``scenarios/``)."""
+    source = Path(__file__).resolve().parent.parent.joinpath(*parts)
+    return source if source.is_file() else Path.cwd().joinpath(*parts)
+
+
 class ScenarioError(ValueError):
     def __init__(self, file, field_name: str, message: str):
         self.file = str(file)

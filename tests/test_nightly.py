@@ -202,3 +202,20 @@ def test_example_config_is_valid():
     cfg = load_config(TESTS.parent / "scenarios" / "nightly.toml")
     assert [p.name for p in cfg.scenarios] == ["paper_mission.toml"]
     assert "reference" in cfg.engines and cfg.timeouts["default"] > 0
+
+
+def test_shipped_files_found_from_a_non_editable_install(tmp_path, monkeypatch):
+    """scenarios/ is not installed into site-packages: the default nightly config and the bench's
+    mission are then taken from the working directory (a checkout), as in a source tree."""
+    import harness.scenario as scenario_module
+    from harness.nightly import default_config
+    from harness.scenario import project_file
+
+    source = project_file("scenarios", "paper_mission.toml")
+    assert source.is_file() and source.parent.parent == Path(scenario_module.__file__).resolve().parent.parent
+    monkeypatch.setattr(scenario_module, "__file__", str(tmp_path / "site-packages" / "harness" / "scenario.py"))
+    checkout = tmp_path / "checkout"
+    (checkout / "scenarios").mkdir(parents=True)
+    monkeypatch.chdir(checkout)
+    assert project_file("scenarios", "paper_mission.toml") == checkout / "scenarios" / "paper_mission.toml"
+    assert default_config() == checkout / "scenarios" / "nightly.toml"
