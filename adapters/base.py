@@ -6,7 +6,7 @@ Semantics (prescribed motion of a free-floating tree):
   ``tree.gravity`` says otherwise) and sets the state (harness conventions: world frame, base
   quaternion (w, x, y, z), base velocity of the base frame origin = base CoM).
 * ``step(t0, t1, motion)`` advances one integration step.  Module joints follow the prescribed
-  ``motion`` (q, q', q'' from :class:`harness.motion.JointMotion`, choosing the profile piece with
+  ``motion`` (q, q', q'' from :class:`harness.model.motion.JointMotion`, choosing the profile piece with
   ``motion.piece_time(t0, t1)``); the base is free and unactuated; the engine computes the base's
   response and the joint torques that produce the motion.
 * ``state()`` returns a :class:`TreeState`; ``body_states()`` the world-frame state of every body,
@@ -27,8 +27,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from harness.motion import JointMotion
-from harness.tree import BodyStates, MultibodyTree, TreeState
+from harness.model.motion import JointMotion
+from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 
 class EngineError(RuntimeError):
@@ -83,7 +83,7 @@ class Engine(ABC):
     def state(self) -> TreeState: ...
 
     def body_states(self) -> BodyStates:
-        from harness.kinematics import body_states
+        from harness.model.kinematics import body_states
 
         return body_states(self.tree, self.state())
 
@@ -105,7 +105,7 @@ class Engine(ABC):
 
 # name -> "module:Class"; imported lazily so that a missing engine never hides the others
 ENGINES: dict[str, str] = {
-    "reference": "harness.reference:ReferenceEngine",
+    "reference": "adapters.reference:ReferenceEngine",
     "rw": "adapters.rw.adapter:RWEngine",
     "pinocchio": "adapters.pinocchio:PinocchioEngine",
     "dart": "adapters.dart:DartEngine",

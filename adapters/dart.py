@@ -46,9 +46,9 @@ from __future__ import annotations
 import numpy as np
 
 from adapters.base import Engine, EngineError
-from harness.conventions import matrix_to_quat
-from harness.motion import JointMotion
-from harness.tree import BodyStates, MultibodyTree, TreeState
+from harness.model.conventions import matrix_to_quat
+from harness.model.motion import JointMotion
+from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 try:  # the adapter module imports without dartpy; the engine then reports it
     import dartpy as _dart

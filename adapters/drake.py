@@ -46,8 +46,8 @@ import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
 from adapters.base import Engine, EngineError
-from harness.motion import JointMotion, Trapezoid
-from harness.tree import BodyStates, MultibodyTree, TreeState
+from harness.model.motion import JointMotion, Trapezoid
+from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 try:  # the adapter module imports without drake; the engine then reports it
     import pydrake

@@ -81,9 +81,9 @@ import exudyn as exu
 import exudyn.itemInterface as eii
 
 from adapters.base import Engine, EngineError, one_line
-from harness.conventions import axis_angle_matrix, matrix_to_quat
-from harness.motion import JointMotion
-from harness.tree import BodyStates, MultibodyTree, TreeState
+from harness.model.conventions import axis_angle_matrix, matrix_to_quat
+from harness.model.motion import JointMotion
+from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 _NB = 6  # base coordinates: 3 translations + 3 Cardan angles
 _EX, _EY, _EZ = np.eye(3)

@@ -6,7 +6,7 @@ Model
 * one body per tree body, nested as in the tree: the base ``B1`` under the world body at the state's
   base pose with a free joint (``base``), every child at ``joint.origin`` in its parent with identity
   orientation and a hinge ``m<k>`` at its origin about ``joint.axis``; so every MuJoCo body frame *is*
-  the canonical body frame (checked against :func:`harness.kinematics.body_states` in the tests);
+  the canonical body frame (checked against :func:`harness.model.kinematics.body_states` in the tests);
 * explicit inertials (``mass``, ``ipos = body.com``, ``fullinertia`` = the inertia about the CoM in the
   body frame; ``inertiafromgeom`` off), no geoms at all (nothing can collide), contacts disabled, zero
   damping, armature, friction loss and stiffness (checked on the compiled model);
@@ -46,9 +46,9 @@ import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
 from adapters.base import Engine, EngineError
-from harness.conventions import quat_to_matrix
-from harness.motion import JointMotion, Trapezoid
-from harness.tree import BodyStates, MultibodyTree, TreeState
+from harness.model.conventions import quat_to_matrix
+from harness.model.motion import JointMotion, Trapezoid
+from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 try:  # the adapter module imports without mujoco; the engine then reports it
     import mujoco as _mj

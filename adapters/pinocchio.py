@@ -28,7 +28,7 @@ Pitfalls handled here (each one tested):
 * ``Model.gravity`` defaults to (0, 0, -9.81): it is set from ``tree.gravity``;
 * the free-flyer ``q`` stores the quaternion as (x, y, z, w), while ``pin.Quaternion(w, x, y, z)``
   takes w first and the harness uses (w, x, y, z): conversions go through
-  :func:`harness.conventions.quat_xyzw` / ``quat_wxyz`` only;
+  :func:`harness.model.conventions.quat_xyzw` / ``quat_wxyz`` only;
 * the free-flyer velocity is the base twist in the *base's local frame*, the harness's is world;
 * ``JointModelRevoluteUnaligned`` keeps a non-unit axis as given (silently scaling the joint): the
   axis is normalised and checked on the built model;
@@ -42,9 +42,9 @@ from typing import ClassVar
 import numpy as np
 
 from adapters.base import Engine, EngineError, one_line
-from harness.conventions import quat_to_matrix, quat_wxyz, quat_xyzw
-from harness.motion import JointMotion
-from harness.tree import BodyStates, MultibodyTree, TreeState
+from harness.model.conventions import quat_to_matrix, quat_wxyz, quat_xyzw
+from harness.model.motion import JointMotion
+from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 try:
     import pinocchio as pin

@@ -1,6 +1,6 @@
 """PyBullet adapter (Bullet's Featherstone ``btMultiBody``, first-order semi-implicit Euler).
 
-Model: the canonical tree exported by :func:`harness.urdf.tree_to_urdf` with ``principal_axes=True``,
+Model: the canonical tree exported by :func:`harness.model.urdf.tree_to_urdf` with ``principal_axes=True``,
 written to a private temporary directory and loaded with ``URDF_USE_INERTIA_FROM_FILE`` in a private
 ``p.DIRECT`` physics client (one per engine instance; every call passes ``physicsClientId``).
 
@@ -20,7 +20,7 @@ Defaults of Bullet/PyBullet that break a free-floating momentum-conserving simul
 off at load time (each one is tested in tests/test_pybullet.py):
 
 * inertias replaced by collision-shape values without ``URDF_USE_INERTIA_FROM_FILE``;
-* a non-diagonal URDF inertia diagonalised to an absolute 1e-6 kg m^2 only (see harness.urdf): the
+* a non-diagonal URDF inertia diagonalised to an absolute 1e-6 kg m^2 only (see harness.model.urdf): the
   URDF is written in principal axes;
 * linear and angular damping 0.04 on every multibody (not reported by ``getDynamicsInfo``): it damps
   absolute velocities, so it breaks momentum conservation -> ``changeDynamics(linearDamping=0,
@@ -53,7 +53,7 @@ velocity, the secant (q_ref(t1) - q_ref(t0)) / h: first-order accurate like the 
 
 Floating-base ``calculateMassMatrix`` / ``calculateInverseDynamics`` conventions (undocumented; both
 silently return wrong numbers for wrongly sized inputs, so the sizes are checked here and the
-orderings are pinned by tests against harness.kinematics.mass_matrix and Pinocchio):
+orderings are pinned by tests against harness.model.kinematics.mass_matrix and Pinocchio):
 
 * ``calculateMassMatrix(body, q_joints)``: joint positions only (n values, PyBullet joint order);
   the matrix is in the velocity [w, v, qd] with w, v the base's angular velocity and CoM velocity in
@@ -82,10 +82,10 @@ from typing import ClassVar
 import numpy as np
 
 from adapters.base import Engine, EngineError, one_line
-from harness.conventions import quat_multiply, quat_to_matrix, quat_wxyz, quat_xyzw, skew
-from harness.motion import JointMotion
-from harness.tree import BodyStates, MultibodyTree, TreeState
-from harness.urdf import tree_to_urdf
+from harness.model.conventions import quat_multiply, quat_to_matrix, quat_wxyz, quat_xyzw, skew
+from harness.model.motion import JointMotion
+from harness.model.tree import BodyStates, MultibodyTree, TreeState
+from harness.model.urdf import tree_to_urdf
 
 def _import_pybullet_quietly():
     """Import pybullet with its C-level 'pybullet build time' banner sent to /dev/null.

@@ -4,7 +4,7 @@ With msr-harness installed, its pytest plugin (entry point ``pytest11``) provide
 import or conftest is needed for them:
 
 * ``msr_run(scenario, engines=None, dt=None)`` runs a scenario once per session and argument set
-  and returns a :class:`harness.results.RunResult`: ``summary`` (pandas DataFrame, one row per
+  and returns a :class:`harness.results.run_result.RunResult`: ``summary`` (pandas DataFrame, one row per
   engine and stage plus ``stage == "all"``), ``timeseries``, ``out_dir`` (with ``index.html``);
 * ``msr_tolerances``: the tolerance file (``--msr-tolerances FILE``, default the project's
   ``scenarios/tolerances.toml``).
@@ -28,7 +28,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.compare import REFERENCE
+from harness.results.compare import REFERENCE
 from harness.testing import assert_engines_agree, assert_within_tolerances, paper_claims
 
 SCENARIO = Path(os.environ.get("MSR_SCENARIO", Path(__file__).resolve().parent.parent / "scenarios" / "paper_mission.toml"))

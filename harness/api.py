@@ -8,11 +8,11 @@ from pathlib import Path
 import pandas as pd
 
 from adapters.base import resolve_engines
-from harness.provenance import git_revision, machine, package_versions
-from harness.results import RunResult, write_result
-from harness.runner import run_engine
-from harness.scenario import load_scenario
-from harness.summary import summarize
+from harness.results.provenance import git_revision, machine, package_versions
+from harness.results.run_result import RunResult, write_result
+from harness.sim.runner import run_engine
+from harness.mission.scenario import load_scenario
+from harness.results.summary import summarize
 
 
 def timeseries_frame(runs) -> pd.DataFrame:
@@ -70,7 +70,7 @@ def run_scenario(path, engines=None, dt=None, out_dir=None, output_rate_hz=None,
     if isolate:
         from concurrent.futures import ThreadPoolExecutor
 
-        from harness.isolation import run_isolated
+        from harness.ops.isolation import run_isolated
 
         def one(name):
             run = run_isolated(path, name, dt=dt, timeout=timeout, engine_options=(engine_options or {}).get(name),

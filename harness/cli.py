@@ -11,8 +11,8 @@ import sys
 from pathlib import Path
 
 from adapters.base import EngineError
-from harness.scenario import ScenarioError
-from harness.topology import TopologyError
+from harness.mission.scenario import ScenarioError
+from harness.model.topology import TopologyError
 
 EXIT_BAD_INPUT = 2
 
@@ -35,9 +35,9 @@ def _progress_printer(stream):
 
 
 def cmd_validate(args) -> int:
-    from harness.feasibility import check_feasibility
-    from harness.mission import stage_trees
-    from harness.scenario import load_scenario
+    from harness.mission.feasibility import check_feasibility
+    from harness.mission.plan import stage_trees
+    from harness.mission.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
     plans = check_feasibility(sc)
@@ -54,9 +54,9 @@ def cmd_validate(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from harness.mission import stage_trees
-    from harness.scenario import load_scenario
-    from harness.urdf import tree_to_urdf
+    from harness.mission.plan import stage_trees
+    from harness.mission.scenario import load_scenario
+    from harness.model.urdf import tree_to_urdf
 
     sc = load_scenario(args.scenario)
     if args.format != "urdf":
@@ -65,7 +65,7 @@ def cmd_export(args) -> int:
         raise CLIError(f"{sc.path}: --stage: must be between 1 and {len(sc.stages)}, got {args.stage}")
     tree = stage_trees(sc)[args.stage - 1]
     text = tree_to_urdf(tree, name=f"{sc.name}_stage{args.stage}")
-    from harness.results import write_files_atomically
+    from harness.results.run_result import write_files_atomically
 
     out = Path(args.output)
     if out.is_dir():
@@ -132,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _extra_commands():
     """Sub-commands living in their own modules (reports, benchmarks, nightly)."""
     regs = []
-    for mod in ("reports.cli", "harness.bench", "harness.nightly"):
+    for mod in ("reports.cli", "harness.ops.bench", "harness.ops.nightly"):
         try:
             m = __import__(mod, fromlist=["register"])
         except ImportError:

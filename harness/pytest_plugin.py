@@ -1,7 +1,7 @@
 """pytest plugin (registered through the ``pytest11`` entry point): the ``msr_run`` fixture.
 
 ``msr_run(scenario_path, engines=None, dt=None)`` runs a scenario once per distinct arguments in the
-session (cached) and returns a :class:`harness.results.RunResult` (``summary`` and ``timeseries`` as
+session (cached) and returns a :class:`harness.results.run_result.RunResult` (``summary`` and ``timeseries`` as
 pandas DataFrames, ``out_dir``).  Options ``--msr-engines`` and ``--msr-dt`` choose the default
 engines and time step.  ``msr_tolerances`` is the tolerance file (``--msr-tolerances FILE``,
 default ``scenarios/tolerances.toml``) loaded once per session, for
@@ -51,8 +51,8 @@ def msr_run(request, tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def msr_tolerances(request):
-    """The tolerance file (``--msr-tolerances``) as a :class:`harness.compare.Tolerances`."""
-    from harness.compare import ToleranceError, load_tolerances
+    """The tolerance file (``--msr-tolerances``) as a :class:`harness.results.compare.Tolerances`."""
+    from harness.results.compare import ToleranceError, load_tolerances
 
     try:
         return load_tolerances(request.config.getoption("--msr-tolerances"))

@@ -88,11 +88,11 @@ def assert_paper_claims(result, engines=None) -> None:
 def assert_within_tolerances(result, tolerances=None) -> None:
     """Every engine of ``result`` completed and is within ``tolerances`` of the reference.
 
-    ``tolerances``: a :class:`harness.compare.Tolerances`, a path, or None for the project's
+    ``tolerances``: a :class:`harness.results.compare.Tolerances`, a path, or None for the project's
     ``scenarios/tolerances.toml``.  The message has one clause per violation (engine, stage, metric,
     measured value, tolerance), as ``msr-harness check`` prints them.
     """
-    from harness.compare import Tolerances, check, load_tolerances
+    from harness.results.compare import Tolerances, check, load_tolerances
 
     tol = tolerances if isinstance(tolerances, Tolerances) else load_tolerances(tolerances)
     violations = check(result, tol)

@@ -5,7 +5,7 @@ smallest and largest N, scaling exponents, observed and nominal orders, ratios t
 cost; cost per step against module count (chains and trees, log-log, N and N^2 guides); work-precision
 (final base attitude error and peak-torque error against wall time, every engine on one figure);
 error against time step; flagged runs.  Input: the DataFrames written to ``bench.csv`` and
-``bench_summary.csv`` and the ``bench.json`` info dict (see :mod:`harness.bench`).
+``bench_summary.csv`` and the ``bench.json`` info dict (see :mod:`harness.ops.bench`).
 """
 from __future__ import annotations
 

@@ -24,8 +24,8 @@ class RunDirError(Exception):
 
 
 def load_run(path):
-    """:func:`harness.results.read_result` with every failure turned into one :class:`RunDirError` line."""
-    from harness.results import read_result
+    """:func:`harness.results.run_result.read_result` with every failure turned into one :class:`RunDirError` line."""
+    from harness.results.run_result import read_result
 
     path = Path(path)
     if not path.exists():
@@ -56,14 +56,14 @@ def load_run(path):
 
 
 def _tolerances(arg, result=None):
-    from harness.compare import load_tolerances
+    from harness.results.compare import load_tolerances
 
     return load_tolerances(arg, result=result)
 
 
 def cmd_report(args) -> int:
-    from harness.compare import ToleranceError
-    from harness.results import write_files_atomically
+    from harness.results.compare import ToleranceError
+    from harness.results.run_result import write_files_atomically
     from reports.html import render_report
 
     try:
@@ -79,7 +79,7 @@ def cmd_report(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from harness.compare import ToleranceError, check, dt_note
+    from harness.results.compare import ToleranceError, check, dt_note
 
     try:
         result = load_run(args.dir)

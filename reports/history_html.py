@@ -1,7 +1,7 @@
 """The trend page of the history database (``msr-harness history``, ``<output_root>/history.html``).
 
-:func:`render_history` takes the three frames read by :class:`harness.history.History` (runs,
-engine runs, summary values) and the steps of :func:`harness.history.find_steps`, and returns one
+:func:`render_history` takes the three frames read by :class:`harness.ops.history.History` (runs,
+engine runs, summary values) and the steps of :func:`harness.ops.history.find_steps`, and returns one
 self-contained HTML page (plotly.js embedded once): the detected regressions with what changed
 between the two runs around each, the engines' statuses run by run, and every summary metric per
 engine over time (engines overlaid, a menu to choose the stage), with each step marked on its curve.
@@ -16,7 +16,7 @@ from functools import lru_cache
 import numpy as np
 import pandas as pd
 
-from harness.summary import SUMMARY_COLUMNS
+from harness.results.summary import SUMMARY_COLUMNS
 
 PALETTE = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#7f7f7f", "#bcbd22"]
 PLOT_CONFIG = {"displaylogo": False, "responsive": True, "toImageButtonOptions": {"format": "svg"}}
@@ -181,7 +181,7 @@ def _folded(lines, keep: int = 6) -> str:
 def _steps_table(steps) -> str:
     """One row per engine, scenario and run with steps: what moved (whole-mission first, per-stage
     ones folded) and what changed between the two runs; then every step in a folded table."""
-    from harness.history import group_steps
+    from harness.ops.history import group_steps
 
     if not steps:
         return "<p>No steps detected: every metric stayed within its tolerance and its usual noise, and every " \

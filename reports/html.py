@@ -1,7 +1,7 @@
 """The self-contained HTML report of a run (``DIR/index.html``).
 
-:func:`render_report` builds one page from a :class:`harness.results.RunResult` (from
-:func:`harness.api.run_scenario` or :func:`harness.results.read_result`): the engines' status, the
+:func:`render_report` builds one page from a :class:`harness.results.run_result.RunResult` (from
+:func:`harness.api.run_scenario` or :func:`harness.results.run_result.read_result`): the engines' status, the
 paper-claims table beside the scenario's assumptions, the agreement with the reference and between
 every pair of engines against ``scenarios/tolerances.toml``, the paper's figures with every engine
 overlaid, the docking events and the run's provenance.  Jinja2 templates in ``reports/templates/``
@@ -20,7 +20,7 @@ import numpy as np
 from jinja2 import Environment, FileSystemLoader, StrictUndefined
 from markupsafe import Markup
 
-from harness import compare
+from harness.results import compare
 from harness.testing import paper_claims
 from reports import plots
 
@@ -239,7 +239,7 @@ def summary_context(result) -> dict:
 def render_report(result, tolerances=None) -> str:
     """The report page of ``result`` as an HTML string.
 
-    ``tolerances``: a :class:`harness.compare.Tolerances`, a path, or None for the project's
+    ``tolerances``: a :class:`harness.results.compare.Tolerances`, a path, or None for the project's
     ``scenarios/tolerances.toml``; a tolerance file that cannot be read is shown in the page.
     """
     errors: list[str] = []

@@ -1,7 +1,7 @@
 """Plotly figures of a run, every engine overlaid: the paper's Figs. 25-27, momentum drift and the
 differences from the reference; stage boundaries and docking events marked on every panel.
 
-Each ``fig_*`` function takes a :class:`harness.results.RunResult` and returns a plotly figure as a
+Each ``fig_*`` function takes a :class:`harness.results.run_result.RunResult` and returns a plotly figure as a
 plain dict (``{"data": [...], "layout": {...}}``, arrays as typed-array specs) or None when the run
 has no data for it; :func:`figure_div` turns it into an HTML ``<div>`` that needs plotly.js loaded
 once in the page.  Figures are built as dicts rather than ``go.Figure`` objects because plotly.py's
@@ -16,8 +16,8 @@ import plotly.io as pio
 from _plotly_utils.utils import to_typed_array_spec
 from plotly.subplots import make_subplots
 
-from harness.metrics import orientation_difference_deg
-from harness.summary import tau_columns
+from harness.model.metrics import orientation_difference_deg
+from harness.results.summary import tau_columns
 
 PALETTE = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#7f7f7f", "#bcbd22"]
 DASHES = ["solid", "dash", "dot", "dashdot", "longdash", "longdashdot"]

@@ -39,7 +39,7 @@ def _fmt(v) -> str:
 
 
 def param_figure(table, limits, param, params):
-    from harness.sweep import CLAIMS
+    from harness.ops.sweep import CLAIMS
 
     col = f"param:{param.name}"
     others = [f"param:{q.name}" for q in params if q.name != param.name]

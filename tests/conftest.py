@@ -29,7 +29,7 @@ def short_mission(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def paper():
-    from harness.scenario import load_scenario
+    from harness.mission.scenario import load_scenario
 
     return load_scenario(PAPER)
 
@@ -43,7 +43,7 @@ def scenario(paper):
 @pytest.fixture(scope="session")
 def trees(paper):
     """The three paper stage trees (after each stage's events)."""
-    from harness.mission import stage_trees
+    from harness.mission.plan import stage_trees
 
     return stage_trees(paper)
 
@@ -55,8 +55,8 @@ SAMPLES = (0.1, 0.25, 0.5, 0.75, 1.0)  # includes the breakpoints 0.25 and 0.75
 @pytest.fixture(scope="module")
 def stage1(scenario):
     """Stage-1 tree and state at rest, and its motion shortened to 1 s with 0.25 s ramps."""
-    from harness.mission import initial_tree, stage_motion_profiles
-    from harness.motion import JointMotion, Trapezoid
+    from harness.mission.plan import initial_tree, stage_motion_profiles
+    from harness.model.motion import JointMotion, Trapezoid
 
     tree, state = initial_tree(scenario)
     full = stage_motion_profiles(scenario, 0, tree, 0.0)
@@ -66,7 +66,7 @@ def stage1(scenario):
 
 @pytest.fixture(scope="module")
 def reference(stage1):
-    from harness.reference import ReferenceEngine
+    from adapters.reference import ReferenceEngine
 
     tree, state, motion = stage1
     ref = ReferenceEngine(rtol=1e-12, atol=1e-14)
@@ -84,7 +84,7 @@ def random_state(tree, seed, base_position=None):
     """A random state (w >= 0 quaternion, as adapters report it), optionally at a given base position."""
     import numpy as np
 
-    from harness.tree import TreeState
+    from harness.model.tree import TreeState
 
     rng = np.random.default_rng(seed)
     qt = rng.normal(size=4)
@@ -103,7 +103,7 @@ def assert_state_round_trip_and_body_frames(engine, tree, state) -> None:
     """load -> state() is exact, and the engine's body states equal the canonical kinematics."""
     import numpy as np
 
-    from harness import kinematics as K
+    from harness.model import kinematics as K
 
     engine.load(tree, state, 0.0)
     back = engine.state()

@@ -7,11 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness import kinematics as K
-from harness.conventions import rotation_angle
-from harness.inverse_dynamics import joint_torques as ne_joint_torques
-from harness.reference import ReferenceEngine
-from harness.tree import Body, MultibodyTree, TreeState
+from harness.model import kinematics as K
+from harness.model.conventions import rotation_angle
+from harness.model.inverse_dynamics import joint_torques as ne_joint_torques
+from adapters.reference import ReferenceEngine
+from harness.model.tree import Body, MultibodyTree, TreeState
 
 
 def attitude_error_deg(R, R_ref) -> float:

@@ -1,7 +1,7 @@
 """Test-only engines for the isolation, nightly and history tests: a real engine (Pinocchio) that
 segfaults, hangs, produces NaN, or runs a slightly different model, from a given simulated time on.
 
-Used through engine specs such as ``crash=fake_engines:CrashEngine`` (see harness.isolation); the
+Used through engine specs such as ``crash=fake_engines:CrashEngine`` (see harness.ops.isolation); the
 child process imports this module through the parent's ``sys.path``.
 """
 from __future__ import annotations

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.motion import JointMotion
+from harness.model.motion import JointMotion
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from harness.bench import (
+from harness.ops.bench import (
     CSV_COLUMNS,
     EngineSpec,
     Sim,
@@ -21,7 +21,7 @@ from harness.bench import (
     scaling_exponent,
     simulate,
 )
-from harness.conventions import axis_angle_matrix, matrix_to_quat, quat_multiply
+from harness.model.conventions import axis_angle_matrix, matrix_to_quat, quat_multiply
 
 ENGINES = "reference,pinocchio,dart,mujoco:integrator=bogus"
 

@@ -15,7 +15,7 @@ def run_cli(*args, cwd=None):
 def test_export_urdf_of_each_stage_loads_with_the_canonical_mass(tmp_path, paper, stage):
     import pinocchio as pin
 
-    from harness.mission import stage_trees
+    from harness.mission.plan import stage_trees
 
     out = tmp_path / f"stage{stage}.urdf"
     r = run_cli("export", str(PAPER), "--stage", str(stage), "--format", "urdf", "-o", str(out))
@@ -29,8 +29,8 @@ def test_export_urdf_of_each_stage_loads_with_the_canonical_mass(tmp_path, paper
     # joint zero is the stage's start configuration: CoM of the model at q0 equals the tree's
     q = pin.neutral(model)
     com = pin.centerOfMass(model, data, q)
-    from harness.kinematics import body_states
-    from harness.tree import TreeState
+    from harness.model.kinematics import body_states
+    from harness.model.tree import TreeState
 
     bs = body_states(tree, TreeState.at_rest(tree.n_joints))
     m = np.array([b.mass for b in tree.bodies])

@@ -1,4 +1,4 @@
-"""Tolerance file, agreement matrix and ``msr-harness check`` (harness/compare.py, reports/cli.py).
+"""Tolerance file, agreement matrix and ``msr-harness check`` (harness/results/compare.py, reports/cli.py).
 
 One real run is shared by this file and tests/test_report.py (``msr_run`` caches it for the
 session): the paper mission with 2 s stages on reference, pinocchio (RK4) and dart (first order).
@@ -14,9 +14,9 @@ import pytest
 
 from conftest import shortened_mission_text
 from harness.cli import main as cli_main
-from harness.compare import (DEFAULT_TOLERANCES, ToleranceError, agreement_matrix, check, dt_note, load_tolerances,
+from harness.results.compare import (DEFAULT_TOLERANCES, ToleranceError, agreement_matrix, check, dt_note, load_tolerances,
                              reference_comparison)
-from harness.results import RunResult
+from harness.results.run_result import RunResult
 
 ENGINES = "reference,pinocchio,dart"
 CORE = ("reference", "rw", "pinocchio", "dart", "pybullet", "exudyn")
@@ -284,7 +284,7 @@ def test_agreement_matrix_flags_tightened_pair(shared_run, tmp_path):
 def test_default_tolerances_found_beside_the_scenario(tmp_path, monkeypatch):
     """A non-editable install has no scenarios/ beside the package: the file next to the run's
     scenario (or ./scenarios/tolerances.toml) is used instead."""
-    import harness.compare as compare
+    import harness.results.compare as compare
 
     monkeypatch.setattr(compare, "DEFAULT_TOLERANCES", tmp_path / "site-packages" / "scenarios" / "tolerances.toml")
     (tmp_path / "mine").mkdir()

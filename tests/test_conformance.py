@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from adapters.base import CORE_ENGINES, EXTRA_ENGINES, engine_class, is_available
-from harness.inverse_dynamics import joint_torques as ne_torques
-from harness.kinematics import body_poses, body_states, momentum_matrix
-from harness.metrics import system_quantities
-from harness.mission import initial_tree
-from harness.motion import JointMotion, Trapezoid
+from harness.model.inverse_dynamics import joint_torques as ne_torques
+from harness.model.kinematics import body_poses, body_states, momentum_matrix
+from harness.model.metrics import system_quantities
+from harness.mission.plan import initial_tree
+from harness.model.motion import JointMotion, Trapezoid
 
 ENGINES = [e for e in CORE_ENGINES + EXTRA_ENGINES if e != "reference"]
 # relative momentum drift allowed after the short (violent: 60 deg in 0.2 s) motion below at h = 1 ms.

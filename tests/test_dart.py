@@ -1,8 +1,8 @@
 """DART adapter: model equivalence, state round trip, DART's stepping semantics, first-order convergence of
 the prescribed-motion base response, and joint torques against an independent Newton-Euler computation.
 
-The independent references here use only harness.kinematics and plain numpy: a vectorised momentum map
-(checked against harness.kinematics.momentum_matrix) integrated with RK4 for the base, and a recursive
+The independent references here use only harness.model.kinematics and plain numpy: a vectorised momentum map
+(checked against harness.model.kinematics.momentum_matrix) integrated with RK4 for the base, and a recursive
 Newton-Euler hybrid dynamics (base wrench zero, joint accelerations given) for the torques.
 """
 from __future__ import annotations
@@ -14,11 +14,11 @@ dart = pytest.importorskip("dartpy")
 
 from adapters.base import EngineError, engine_class  # noqa: E402
 from adapters.dart import DartEngine  # noqa: E402
-from harness import kinematics as K  # noqa: E402
-from harness.conventions import axis_angle_matrix, matrix_to_quat, quat_multiply, quat_to_matrix, rotation_angle, rotation_vector, skew  # noqa: E402
-from harness.mission import initial_tree, stage_motion_profiles  # noqa: E402
-from harness.motion import JointMotion, Trapezoid  # noqa: E402
-from harness.tree import MultibodyTree, TreeState  # noqa: E402
+from harness.model import kinematics as K  # noqa: E402
+from harness.model.conventions import axis_angle_matrix, matrix_to_quat, quat_multiply, quat_to_matrix, rotation_angle, rotation_vector, skew  # noqa: E402
+from harness.mission.plan import initial_tree, stage_motion_profiles  # noqa: E402
+from harness.model.motion import JointMotion, Trapezoid  # noqa: E402
+from harness.model.tree import MultibodyTree, TreeState  # noqa: E402
 
 T_END = 1.0  # short test motion: 1 s trapezoids with 0.25 s ramps
 

@@ -10,10 +10,10 @@ pytest.importorskip("pydrake")
 
 from adapters.base import EngineError  # noqa: E402
 from adapters.drake import DrakeEngine  # noqa: E402
-from harness import kinematics as K  # noqa: E402
-from harness.conventions import rotation_angle  # noqa: E402
-from harness.inverse_dynamics import joint_torques as ne_joint_torques  # noqa: E402
-from harness.motion import JointMotion, Trapezoid  # noqa: E402
+from harness.model import kinematics as K  # noqa: E402
+from harness.model.conventions import rotation_angle  # noqa: E402
+from harness.model.inverse_dynamics import joint_torques as ne_joint_torques  # noqa: E402
+from harness.model.motion import JointMotion, Trapezoid  # noqa: E402
 
 from conftest import SAMPLES, assert_state_round_trip_and_body_frames, random_state  # noqa: E402  (stage1 and reference fixtures: tests/conftest.py)
 from engine_checks import (  # noqa: E402

@@ -1,6 +1,6 @@
 """Exudyn adapter: kinematic tree in minimal coordinates, RK44 with per-stage inverse-dynamics torques.
 
-Checked against engine-free references written here or in harness.kinematics: the canonical mass
+Checked against engine-free references written here or in harness.model.kinematics: the canonical mass
 matrix, the harness's forward kinematics, a fine momentum-map solution (DOP853, rtol 1e-12) and a
 recursive Newton-Euler inverse dynamics.
 """
@@ -22,11 +22,11 @@ exu = pytest.importorskip("exudyn")
 
 from adapters.base import EngineError, engine_class  # noqa: E402
 from adapters.exudyn import ExudynEngine  # noqa: E402
-from harness.conventions import DIAGONAL, matrix_to_quat, quat_multiply, quat_to_matrix, rotation_angle  # noqa: E402
-from harness.kinematics import body_poses, body_states, mass_matrix, momentum_matrix  # noqa: E402
-from harness.mission import initial_tree, stage_trees  # noqa: E402
-from harness.motion import JointMotion, Trapezoid  # noqa: E402
-from harness.tree import Body, Joint, MultibodyTree, TreeState  # noqa: E402
+from harness.model.conventions import DIAGONAL, matrix_to_quat, quat_multiply, quat_to_matrix, rotation_angle  # noqa: E402
+from harness.model.kinematics import body_poses, body_states, mass_matrix, momentum_matrix  # noqa: E402
+from harness.mission.plan import initial_tree, stage_trees  # noqa: E402
+from harness.model.motion import JointMotion, Trapezoid  # noqa: E402
+from harness.model.tree import Body, Joint, MultibodyTree, TreeState  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -426,9 +426,9 @@ def test_import_and_run_silent_with_warnings_as_errors(tmp_path):
     script = textwrap.dedent("""
         import numpy as np
         from adapters.exudyn import ExudynEngine
-        from harness.motion import JointMotion, Trapezoid
-        from harness.tree import Body, Joint, MultibodyTree, TreeState
-        from harness.conventions import DIAGONAL
+        from harness.model.motion import JointMotion, Trapezoid
+        from harness.model.tree import Body, Joint, MultibodyTree, TreeState
+        from harness.model.conventions import DIAGONAL
         bodies = (Body("B1", 800.0, np.zeros(3), np.eye(3) * 192.0), Body("B2", 1.5, np.array([0.0, -0.05, 0.0]), np.eye(3) * 0.005))
         tree = MultibodyTree(bodies, (Joint("m1", 1, 0, 1, DIAGONAL, np.array([0.0, 0.0, 0.675])),))
         motion = JointMotion(("m1",), np.zeros(1), {"m1": Trapezoid(0.0, 0.02, 0.005, 0.1)})

@@ -1,9 +1,9 @@
-"""Generated lattice assemblies (harness/generate.py): real modules docked face to face on the lattice."""
+"""Generated lattice assemblies (harness/mission/generate.py): real modules docked face to face on the lattice."""
 import numpy as np
 import pytest
 
-from harness.conventions import DIAGONAL
-from harness.generate import (
+from harness.model.conventions import DIAGONAL
+from harness.mission.generate import (
     DECK,
     EDGE,
     MODULE_MASS,
@@ -13,9 +13,9 @@ from harness.generate import (
     platform_centre,
     tree_layout,
 )
-from harness.kinematics import body_poses, body_states
-from harness.lattice import is_lattice_rotation
-from harness.topology import half_name, lattice_poses, structure
+from harness.model.kinematics import body_poses, body_states
+from harness.model.lattice import is_lattice_rotation
+from harness.model.topology import half_name, lattice_poses, structure
 
 SIZES = (1, 10, 64, 65, 130)
 

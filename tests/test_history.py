@@ -18,8 +18,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from harness import history as H
-from harness.history import History, HistoryError, ScenarioRecord, detect_steps, find_steps
+from harness.ops import history as H
+from harness.ops.history import History, HistoryError, ScenarioRecord, detect_steps, find_steps
 
 POSTGRES_ENV = "MSR_TEST_POSTGRES_URL"
 
@@ -149,7 +149,7 @@ def test_process_killed_mid_transaction_leaves_nothing(db_url, tmp_path):
     script = textwrap.dedent(f"""
         import os, signal, sys
         sys.path.insert(0, {os.path.dirname(__file__)!r})
-        from harness import history as H
+        from harness.ops import history as H
         from test_history import append, record, TRICKY
         orig = H._insert_values
         def half_then_die(conn, rows):
@@ -247,7 +247,7 @@ def test_find_steps_on_inserted_history(db_url):
         steps = find_steps(h, tolerances=_Tolerances())
     got = {(s.run_id, s.engine, s.stage, s.metric, s.kind) for s in steps}
     assert ("r3", "pinocchio", "all", "attitude_error_deg", "tolerance") in got
-    # the attitude columns are bounded by the attitude error's tolerance (as in harness.compare)
+    # the attitude columns are bounded by the attitude error's tolerance (as in harness.results.compare)
     assert ("r3", "pinocchio", "all", "max_base_attitude_deg", "tolerance") in got
     assert ("r3", "pinocchio", "all", "final_base_rate_deg_s", "tolerance") not in got
     assert ("r3", "pinocchio", "all", "checksum", "checksum") in got

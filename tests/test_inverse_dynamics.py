@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-import harness.inverse_dynamics as ID
-from harness.kinematics import body_poses, mass_matrix
-from harness.tree import TreeState
+import harness.model.inverse_dynamics as ID
+from harness.model.kinematics import body_poses, mass_matrix
+from harness.model.tree import TreeState
 
 
 @pytest.mark.parametrize("stage", [0, 1, 2])

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from harness.isolation import parse_engine_spec, run_isolated, run_scenario_isolated
-from harness.runner import run_engine
-from harness.scenario import load_scenario
+from harness.ops.isolation import parse_engine_spec, run_isolated, run_scenario_isolated
+from harness.sim.runner import run_engine
+from harness.mission.scenario import load_scenario
 
 from conftest import shortened_mission_text
 

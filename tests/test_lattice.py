@@ -3,8 +3,8 @@ import itertools
 import numpy as np
 import pytest
 
-from harness.conventions import DIAGONAL, axis_angle_matrix
-from harness.lattice import (
+from harness.model.conventions import DIAGONAL, axis_angle_matrix
+from harness.model.lattice import (
     ACTIVE_FACES,
     FACE_NORMALS,
     JOINT_STEP,

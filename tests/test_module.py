@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from harness.module import combine, make_module_spec, unit_volume
+from harness.model.module import combine, make_module_spec, unit_volume
 
 
 def test_halves_recombine_to_the_whole_module():

@@ -10,10 +10,10 @@ mujoco = pytest.importorskip("mujoco")
 
 from adapters.base import EngineError  # noqa: E402
 from adapters.mujoco import MujocoEngine  # noqa: E402
-from harness import kinematics as K  # noqa: E402
-from harness.conventions import quat_to_matrix, rotation_angle  # noqa: E402
-from harness.inverse_dynamics import joint_torques as ne_joint_torques  # noqa: E402
-from harness.motion import JointMotion  # noqa: E402
+from harness.model import kinematics as K  # noqa: E402
+from harness.model.conventions import quat_to_matrix, rotation_angle  # noqa: E402
+from harness.model.inverse_dynamics import joint_torques as ne_joint_torques  # noqa: E402
+from harness.model.motion import JointMotion  # noqa: E402
 
 from conftest import SAMPLES, assert_state_round_trip_and_body_frames, random_state  # noqa: E402  (stage1 and reference fixtures: tests/conftest.py)
 from engine_checks import (  # noqa: E402
@@ -60,7 +60,7 @@ def test_state_round_trip_and_body_frames(trees, stage):
 def test_free_joint_coordinates():
     """qpos = [x y z, qw qx qy qz], qvel = [world velocity of the body origin, body-frame angular velocity]:
     checked on a base whose CoM is off its frame origin, so origin and CoM velocities differ."""
-    from harness.tree import Body, MultibodyTree
+    from harness.model.tree import Body, MultibodyTree
 
     body = Body("B1", 2.0, np.array([0.3, -0.2, 0.1]), np.diag([0.5, 0.7, 0.9]))
     tree = MultibodyTree((body,), ())

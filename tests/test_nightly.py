@@ -15,8 +15,8 @@ import pandas as pd
 import pytest
 
 from harness.cli import main
-from harness.history import History
-from harness.nightly import STAGING_PREFIX, clean_stale_staging, load_config, run_nightly
+from harness.ops.history import History
+from harness.ops.nightly import STAGING_PREFIX, clean_stale_staging, load_config, run_nightly
 
 from conftest import shortened_mission_text
 from test_history import postgres_schema_url
@@ -207,13 +207,13 @@ def test_example_config_is_valid():
 def test_shipped_files_found_from_a_non_editable_install(tmp_path, monkeypatch):
     """scenarios/ is not installed into site-packages: the default nightly config and the bench's
     mission are then taken from the working directory (a checkout), as in a source tree."""
-    import harness.scenario as scenario_module
-    from harness.nightly import default_config
-    from harness.scenario import project_file
+    import harness.mission.scenario as scenario_module
+    from harness.ops.nightly import default_config
+    from harness.mission.scenario import project_file
 
     source = project_file("scenarios", "paper_mission.toml")
-    assert source.is_file() and source.parent.parent == Path(scenario_module.__file__).resolve().parent.parent
-    monkeypatch.setattr(scenario_module, "__file__", str(tmp_path / "site-packages" / "harness" / "scenario.py"))
+    assert source.is_file() and source.parent.parent == Path(scenario_module.__file__).resolve().parents[2]
+    monkeypatch.setattr(scenario_module, "__file__", str(tmp_path / "site-packages" / "harness" / "mission" / "scenario.py"))
     checkout = tmp_path / "checkout"
     (checkout / "scenarios").mkdir(parents=True)
     monkeypatch.chdir(checkout)

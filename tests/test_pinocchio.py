@@ -10,12 +10,12 @@ pin = pytest.importorskip("pinocchio")
 
 from adapters.base import EngineError, engine_class  # noqa: E402
 from adapters.pinocchio import PinocchioEngine, build_model, to_pinocchio, velocity_map  # noqa: E402
-from harness import kinematics as K  # noqa: E402
-from harness.conventions import axis_angle_matrix, rotation_vector  # noqa: E402
-from harness.mission import initial_tree, stage_motion_profiles  # noqa: E402
-from harness.motion import JointMotion, Trapezoid  # noqa: E402
-from harness.probe import probe_motion, probe_tree, serial_chain  # noqa: E402
-from harness.tree import MultibodyTree, TreeState  # noqa: E402
+from harness.model import kinematics as K  # noqa: E402
+from harness.model.conventions import axis_angle_matrix, rotation_vector  # noqa: E402
+from harness.mission.plan import initial_tree, stage_motion_profiles  # noqa: E402
+from harness.model.motion import JointMotion, Trapezoid  # noqa: E402
+from probe import probe_motion, probe_tree, serial_chain  # noqa: E402
+from harness.model.tree import MultibodyTree, TreeState  # noqa: E402
 
 
 
@@ -353,7 +353,7 @@ def test_momentum_is_conserved(scenario, stage1):
 
 
 def test_matches_the_momentum_map_reference(scenario, stage1):
-    from harness.reference import ReferenceEngine
+    from adapters.reference import ReferenceEngine
 
     tree, state0 = stage1
     state0 = state0.copy()
@@ -447,7 +447,7 @@ def test_breakpoint_pitfall(scenario, stage1):
 
 
 def test_probe_attitude_depends_only_on_the_path_and_matches_the_reference():
-    from harness.reference import ReferenceEngine
+    from adapters.reference import ReferenceEngine
 
     # zero momentum: the base attitude is a function of the joint path, not of the timing, so the
     # two acceleration times must give the same final attitude
@@ -466,7 +466,7 @@ def test_probe_attitude_depends_only_on_the_path_and_matches_the_reference():
 
 
 def test_probe_torques_match_the_reference():
-    from harness.reference import ReferenceEngine
+    from adapters.reference import ReferenceEngine
 
     tree = probe_tree()
     motion = probe_motion(tree)
@@ -484,7 +484,7 @@ def test_probe_torques_match_the_reference():
 
 @pytest.mark.parametrize("stage", [0, 1, 2])
 def test_urdf_model_has_the_same_mass_matrix(trees, stage):
-    urdf = pytest.importorskip("harness.urdf")
+    urdf = pytest.importorskip("harness.model.urdf")
     tree = trees[stage]
     text = urdf.tree_to_urdf(tree)
     model_u = pin.buildModelFromXML(text, pin.JointModelFreeFlyer())

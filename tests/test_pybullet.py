@@ -13,13 +13,13 @@ p = pytest.importorskip("pybullet")
 
 from adapters.base import EngineError, engine_class  # noqa: E402
 from adapters.pybullet import PyBulletEngine  # noqa: E402
-from harness.conventions import quat_multiply, quat_to_matrix, quat_wxyz, quat_xyzw, rotation_angle  # noqa: E402
-from harness.kinematics import body_poses, body_states, mass_matrix, momentum_matrix  # noqa: E402
-from harness.mission import initial_tree, stage_motion_profiles  # noqa: E402
-from harness.motion import JointMotion, Trapezoid  # noqa: E402
-from harness.scenario import load_scenario  # noqa: E402
-from harness.tree import Body, Joint, MultibodyTree, TreeState  # noqa: E402
-from harness.urdf import tree_to_urdf  # noqa: E402
+from harness.model.conventions import quat_multiply, quat_to_matrix, quat_wxyz, quat_xyzw, rotation_angle  # noqa: E402
+from harness.model.kinematics import body_poses, body_states, mass_matrix, momentum_matrix  # noqa: E402
+from harness.mission.plan import initial_tree, stage_motion_profiles  # noqa: E402
+from harness.model.motion import JointMotion, Trapezoid  # noqa: E402
+from harness.mission.scenario import load_scenario  # noqa: E402
+from harness.model.tree import Body, Joint, MultibodyTree, TreeState  # noqa: E402
+from harness.model.urdf import tree_to_urdf  # noqa: E402
 
 SCENARIO = str(Path(__file__).resolve().parents[1] / "scenarios" / "paper_mission.toml")
 
@@ -37,7 +37,7 @@ def stage1():
 
 
 def branched_tree(n: int, parents=None) -> MultibodyTree:
-    """A module chain (or a tree with the given 0-based parents) built directly from harness.tree."""
+    """A module chain (or a tree with the given 0-based parents) built directly from harness.model.tree."""
     I0 = np.array([[193.2, -0.045, -0.049], [-0.045, 193.0, -0.166], [-0.049, -0.166, 192.2]])
     Im = np.array([[0.0085, 0.0003, 0.0], [0.0003, 0.0044, 0.0002], [0.0, 0.0002, 0.0091]])
     bodies = [Body("B1", 802.25, np.zeros(3), I0)]
@@ -551,7 +551,7 @@ def test_private_client_and_no_files_in_cwd(stage1, tmp_path, monkeypatch):
 def test_link_limit_is_a_clear_error():
     from adapters.base import EngineError
     from adapters.pybullet import MAX_LINKS, PyBulletEngine
-    from harness.probe import serial_chain
+    from probe import serial_chain
 
     ok = serial_chain(MAX_LINKS)
     eng = PyBulletEngine(dt=1e-3)

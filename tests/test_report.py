@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from harness.cli import main as cli_main
-from harness.results import read_result
+from harness.results.run_result import read_result
 from harness.testing import paper_claims
 from reports.html import fmt_number, render_report
 from reports.plots import FIGURES
@@ -151,7 +151,7 @@ def test_agreement_tables(shared_run, page):
 
 
 def test_report_with_tightened_tolerances_shows_failures(shared_run, tmp_path):
-    from harness.compare import DEFAULT_TOLERANCES
+    from harness.results.compare import DEFAULT_TOLERANCES
 
     p = tmp_path / "tight.toml"
     p.write_text(DEFAULT_TOLERANCES.read_text().replace("[engines.dart.attitude_error_deg]\ntol = 0.05",

@@ -3,9 +3,9 @@ import pandas as pd
 import pytest
 
 from conftest import shortened_mission_text
-from harness.motion import Trapezoid
-from harness.runner import run_engine, sample_times, time_grid
-from harness.scenario import load_scenario
+from harness.model.motion import Trapezoid
+from harness.sim.runner import run_engine, sample_times, time_grid
+from harness.mission.scenario import load_scenario
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +80,7 @@ def test_reference_is_converged_in_its_tolerance(tiny, reference_run):
     loose = run_engine(tiny, "reference", engine_options={"rtol": 1e-10, "atol": 1e-12})
     a = pd.DataFrame(reference_run.rows)
     b = pd.DataFrame(loose.rows)
-    from harness.metrics import orientation_difference_deg
+    from harness.model.metrics import orientation_difference_deg
 
     d = orientation_difference_deg(a[["base_qw", "base_qx", "base_qy", "base_qz"]].to_numpy(),
                                    b[["base_qw", "base_qx", "base_qy", "base_qz"]].to_numpy())

@@ -12,13 +12,13 @@ from adapters.rw import dynamics as dyn
 from adapters.rw.adapter import RWEngine
 from adapters.rw.integrator import Stepper, base_rates
 from adapters.rw.matrices import build_model, com_positions, world_path_vectors
-from harness import kinematics as hk
-from harness.conventions import axis_angle_matrix, quat_to_matrix, quat_xyzw, rotation_angle
-from harness.mission import stage_motion_profiles, stage_trees
-from harness.motion import JointMotion, Trapezoid
-from harness.scenario import load_scenario
-from harness.topology import incidence_matrix, path_matrix
-from harness.tree import Body, Joint, MultibodyTree, TreeState
+from harness.model import kinematics as hk
+from harness.model.conventions import axis_angle_matrix, quat_to_matrix, quat_xyzw, rotation_angle
+from harness.mission.plan import stage_motion_profiles, stage_trees
+from harness.model.motion import JointMotion, Trapezoid
+from harness.mission.scenario import load_scenario
+from harness.model.topology import incidence_matrix, path_matrix
+from harness.model.tree import Body, Joint, MultibodyTree, TreeState
 
 pin = pytest.importorskip("pinocchio")
 

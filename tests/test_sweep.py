@@ -9,9 +9,9 @@ import pandas as pd
 import pytest
 
 from harness.cli import main
-from harness.runner import run_engine
-from harness.scenario import load_scenario
-from harness.sweep import (Param, SweepError, apply_params, claim_limits, crossings, dumps_toml, parse_param,
+from harness.sim.runner import run_engine
+from harness.mission.scenario import load_scenario
+from harness.ops.sweep import (Param, SweepError, apply_params, claim_limits, crossings, dumps_toml, parse_param,
                            run_sweep)
 
 from conftest import PAPER, shortened_mission_text
@@ -148,7 +148,7 @@ def test_sweep_cli_errors_are_one_line(short1, capsys):
 
 
 def test_bad_variant_is_a_failed_point_not_a_crash():
-    from harness.sweep import run_point
+    from harness.ops.sweep import run_point
 
     text = shortened_mission_text(1.0, 0.25).replace("accel_time = 0.25", "accel_time = 0.75", 1)
     (row,) = run_point({"index": 0, "params": {"stages.accel_time": 0.75}, "toml": text, "dt": None,

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from harness.feasibility import check_feasibility
-from harness.mission import initial_tree, stage_trees
-from harness.topology import (
+from harness.mission.feasibility import check_feasibility
+from harness.mission.plan import initial_tree, stage_trees
+from harness.model.topology import (
     Assembly,
     Port,
     TopologyError,

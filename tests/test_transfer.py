@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
 
-from harness.feasibility import check_feasibility
-from harness.kinematics import body_states
-from harness.metrics import system_quantities
-from harness.mission import initial_tree, stage_motion_profiles
-from harness.transfer import kinetic_energy, momentum_of_parts, part_motions, transfer_state
+from harness.mission.feasibility import check_feasibility
+from harness.model.kinematics import body_states
+from harness.model.metrics import system_quantities
+from harness.mission.plan import initial_tree, stage_motion_profiles
+from harness.model.transfer import kinetic_energy, momentum_of_parts, part_motions, transfer_state
 
 
 def _stage_end_state(paper, rng, rigid=False):

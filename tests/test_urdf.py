@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.conventions import quat_to_matrix, quat_wxyz, skew
-from harness.kinematics import body_states, mass_matrix
-from harness.mission import stage_trees
-from harness.scenario import load_scenario
-from harness.tree import TreeState
-from harness.urdf import principal_frame, tree_to_urdf
+from harness.model.conventions import quat_to_matrix, quat_wxyz, skew
+from harness.model.kinematics import body_states, mass_matrix
+from harness.mission.plan import stage_trees
+from harness.mission.scenario import load_scenario
+from harness.model.tree import TreeState
+from harness.model.urdf import principal_frame, tree_to_urdf
 
 SCENARIO = str(Path(__file__).resolve().parents[1] / "scenarios" / "paper_mission.toml")
 RTOL = 1e-9

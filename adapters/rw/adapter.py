@@ -20,8 +20,8 @@ from adapters.base import Engine, EngineError
 from adapters.rw.dynamics import com_velocities, kinematics, mixed_dynamics
 from adapters.rw.integrator import Stepper, quat_to_rotation
 from adapters.rw.matrices import RWModel, build_model
-from harness.motion import JointMotion
-from harness.tree import BodyStates, MultibodyTree, TreeState
+from harness.model.motion import JointMotion
+from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 
 class RWEngine(Engine):

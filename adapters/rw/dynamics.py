@@ -30,7 +30,7 @@ import numpy as np
 
 from adapters.rw import kernel
 from adapters.rw.matrices import RWModel, rotate_blocks, world_path_vectors
-from harness.conventions import skew
+from harness.model.conventions import skew
 
 
 _LEVI = np.zeros((3, 3, 3))

@@ -22,9 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.conventions import skew
-from harness.topology import incidence_matrix, path_matrix
-from harness.tree import MultibodyTree
+from harness.model.conventions import skew
+from harness.model.topology import incidence_matrix, path_matrix
+from harness.model.tree import MultibodyTree
 
 
 @dataclass(frozen=True)

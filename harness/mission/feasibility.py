@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.conventions import DIAGONAL, axis_angle_matrix
-from harness.lattice import angle_to_steps
-from harness.topology import (
+from harness.model.conventions import DIAGONAL, axis_angle_matrix
+from harness.model.lattice import angle_to_steps
+from harness.model.topology import (
     PLATFORM,
     Assembly,
     TopologyError,
@@ -39,7 +39,7 @@ class StagePlan:
 
 
 def _fail(scenario, field, message):
-    from harness.scenario import ScenarioError
+    from harness.mission.scenario import ScenarioError
 
     raise ScenarioError(scenario.path, field, message)
 

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.conventions import skew
-from harness.kinematics import body_poses, body_states, support, world_axes
-from harness.topology import Assembly, build_tree, module_angle_from_poses, part_world_poses
-from harness.tree import BodyStates, MultibodyTree, TreeState
+from harness.model.conventions import skew
+from harness.model.kinematics import body_poses, body_states, support, world_axes
+from harness.model.topology import Assembly, build_tree, module_angle_from_poses, part_world_poses
+from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 
 @dataclass

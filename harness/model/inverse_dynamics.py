@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.conventions import cross, cross3
-from harness.conventions import cross3 as _cross3
+from harness.model.conventions import cross, cross3
+from harness.model.conventions import cross3 as _cross3
 
-from harness.conventions import skew
-from harness.kinematics import body_poses
-from harness.tree import MultibodyTree, TreeState
+from harness.model.conventions import skew
+from harness.model.kinematics import body_poses
+from harness.model.tree import MultibodyTree, TreeState
 
 
 def _newton_euler_recursive(tree, R, p, w0, v0, alpha0, a0, qd, qdd, g):
@@ -64,7 +64,7 @@ def _newton_euler(tree, R, p, w0, v0, alpha0, a0, qd, qdd, g):
     Every sum over a body's ancestors (forward pass) or a joint's subtree (backward pass) is one
     product with the support mask S[j, i] (joint j on body i's path to the base).
     """
-    from harness.kinematics import _cached, support
+    from harness.model.kinematics import _cached, support
 
     S = _cached(tree, "support_float", lambda: support(tree).astype(float))
     parents, axes_local, coms, inertias, masses = _cached(tree, "ne_constants", lambda: (

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from harness.metrics import orientation_difference_deg
+from harness.model.metrics import orientation_difference_deg
 
 SUMMARY_COLUMNS = [
     "engine", "stage", "status", "message", "dt", "steps", "wall_time_s",

@@ -1,7 +1,7 @@
-"""Per-engine process isolation: each engine run in its own ``python -m harness.isolation`` child.
+"""Per-engine process isolation: each engine run in its own ``python -m harness.ops.isolation`` child.
 
 A segfault inside an engine's C++ code, an engine that hangs, or one that eats the memory of the
-process only costs that engine's result: the parent gets an :class:`harness.runner.EngineRun` with
+process only costs that engine's result: the parent gets an :class:`harness.sim.runner.EngineRun` with
 status ``crashed`` (killed by a signal or exited without a result) or ``timeout`` (killed after the
 wall-time limit), with a one-line message naming the signal and the last progress the child
 reported; the other engines' results are kept.  Ordinary failures inside the child keep the
@@ -34,7 +34,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from harness.runner import EngineRun
+from harness.sim.runner import EngineRun
 
 PROGRESS_TAG = "MSR-PROGRESS"
 CRASHED = "crashed"
@@ -70,7 +70,7 @@ def register_engine(name: str, target: str) -> None:
 def _child_env() -> dict:
     env = dict(os.environ)
     paths = [p for p in sys.path if p]
-    cwd_root = str(Path(__file__).resolve().parent.parent)
+    cwd_root = str(Path(__file__).resolve().parents[2])
     if cwd_root not in paths:
         paths.insert(0, cwd_root)
     old = env.get("PYTHONPATH")
@@ -111,11 +111,11 @@ def run_isolated(scenario_path, engine: str, dt: float | None = None, timeout: f
 
     ``timeout`` is the child's wall-time limit in seconds (None: no limit).  ``progress(engine,
     stage, n_stages, fraction)`` is not called live (the child's progress is in its log); it is
-    accepted for signature compatibility with :func:`harness.runner.run_engine`.
+    accepted for signature compatibility with :func:`harness.sim.runner.run_engine`.
     """
     name, target = parse_engine_spec(engine)
     work = Path(tempfile.mkdtemp(prefix="msr-iso-"))
-    cmd = [sys.executable, "-m", "harness.isolation", "--scenario", str(Path(scenario_path).resolve()),
+    cmd = [sys.executable, "-m", "harness.ops.isolation", "--scenario", str(Path(scenario_path).resolve()),
            "--engine", name, "--workdir", str(work), "--parent-pid", str(os.getpid())]
     if target:
         cmd += ["--target", target]
@@ -196,7 +196,7 @@ def run_scenario_isolated(path, engines, dt=None, timeouts=None, engine_options=
     ``timeouts`` maps engine name (or ``"default"``) to seconds.  ``scenario``: the already loaded
     scenario of ``path`` (saves loading it again).
     """
-    from harness.scenario import load_scenario
+    from harness.mission.scenario import load_scenario
 
     scenario = scenario if scenario is not None else load_scenario(path)
     dt = float(dt or scenario.dt)
@@ -246,7 +246,7 @@ def _write_atomic(path: Path, data: bytes) -> None:
 
 
 def child_main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m harness.isolation", description="run one engine (child process)")
+    p = argparse.ArgumentParser(prog="python -m harness.ops.isolation", description="run one engine (child process)")
     p.add_argument("--scenario", required=True)
     p.add_argument("--engine", required=True)
     p.add_argument("--target", default=None, help="module:Class to register under --engine")
@@ -260,14 +260,14 @@ def child_main(argv=None) -> int:
     if args.parent_pid is not None:
         _die_with_parent(args.parent_pid)
     work = Path(args.workdir)
-    from harness.runner import run_engine
+    from harness.sim.runner import run_engine
 
     run = EngineRun(engine=args.engine, dt=float(args.dt) if args.dt else float("nan"))
     try:
         if args.target:
             register_engine(args.engine, args.target)
         from adapters.base import engine_class
-        from harness.scenario import load_scenario
+        from harness.mission.scenario import load_scenario
 
         scenario = load_scenario(args.scenario)
         dt = float(args.dt or scenario.dt)

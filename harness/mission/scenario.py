@@ -13,16 +13,16 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.conventions import joint_name
-from harness.module import MassProperties, ModuleSpec, box_properties, make_module_spec
-from harness.topology import PLATFORM, Assembly, Dock, PartLibrary, Port, half_name, parse_port
+from harness.model.conventions import joint_name
+from harness.model.module import MassProperties, ModuleSpec, box_properties, make_module_spec
+from harness.model.topology import PLATFORM, Assembly, Dock, PartLibrary, Port, half_name, parse_port
 
 
 def project_file(*parts: str) -> Path:
     """A file the project ships beside its packages (``scenarios/...``): from the source tree in a
     source or editable install, else relative to the working directory (a non-editable install run
     from a checkout, where site-packages has no ``scenarios/``)."""
-    source = Path(__file__).resolve().parent.parent.joinpath(*parts)
+    source = Path(__file__).resolve().parents[2].joinpath(*parts)
     return source if source.is_file() else Path.cwd().joinpath(*parts)
 
 
@@ -219,7 +219,7 @@ def _module_spec(r: _Reader, defaults: dict) -> ModuleSpec:
 
 
 def load_scenario(path) -> Scenario:
-    from harness.feasibility import check_feasibility
+    from harness.mission.feasibility import check_feasibility
 
     scenario = parse_scenario(path)
     check_feasibility(scenario)
@@ -294,7 +294,7 @@ def parse_scenario(path) -> Scenario:
     for pname in list(ports_r.table):
         pr = ports_r.sub(pname)
         face = pr.get("face", required=True)
-        from harness.lattice import FACE_NORMALS
+        from harness.model.lattice import FACE_NORMALS
 
         if face not in FACE_NORMALS:
             pr.fail("face", f"unknown face {face!r}")

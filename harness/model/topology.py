@@ -14,8 +14,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from harness.conventions import DIAGONAL, joint_name
-from harness.lattice import (
+from harness.model.conventions import DIAGONAL, joint_name
+from harness.model.lattice import (
     ACTIVE_FACES,
     PASSIVE_FACES,
     docked_orientation,
@@ -23,8 +23,8 @@ from harness.lattice import (
     joint_rotation,
     rotations,
 )
-from harness.module import MassProperties, combine
-from harness.tree import Body, Joint, MultibodyTree, Part, TreeState
+from harness.model.module import MassProperties, combine
+from harness.model.tree import Body, Joint, MultibodyTree, Part, TreeState
 
 
 class TopologyError(ValueError):

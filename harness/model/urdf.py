@@ -28,8 +28,8 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from harness.conventions import roll_pitch_yaw
-from harness.tree import MultibodyTree
+from harness.model.conventions import roll_pitch_yaw
+from harness.model.tree import MultibodyTree
 
 #: joint limits written for every hinge (rad, N m, rad/s): wide enough never to act
 JOINT_LOWER = -1.0e4

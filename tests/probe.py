@@ -40,9 +40,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.conventions import joint_name
-from harness.motion import JointMotion, Trapezoid
-from harness.tree import Body, Joint, MultibodyTree
+from harness.model.conventions import joint_name
+from harness.model.motion import JointMotion, Trapezoid
+from harness.model.tree import Body, Joint, MultibodyTree
 
 BASE_MASS = 800.0
 BASE_INERTIA = 400.0 / 3.0  # 1 m uniform cube: m a^2 / 6

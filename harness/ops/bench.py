@@ -6,15 +6,15 @@ because absolute times vary between machines.
 
 Measurements (one row each in ``bench.csv``; ``measure`` says which):
 
-* ``mission``: the paper mission through the harness (:func:`harness.runner.run_engine`: sampling at
+* ``mission``: the paper mission through the harness (:func:`harness.sim.runner.run_engine`: sampling at
   100 Hz, metrics, torques, docking events with state transfer), run on a subclass of the engine
   whose ``load``/``step``/``state``/``body_states``/``joint_torques`` are timed: ``step_s``,
   ``engine_sampling_s`` (the engine's state, body states and torques the harness asks for at every
   sample), ``harness_s`` (the rest: metrics, sampling logic, state transfer, feasibility and tree
   building) and ``harness_share = harness_s / wall_s``; error versus ``reference`` from
-  :func:`harness.summary.summarize`.  ``mission_stepping``: the ``engine.step`` calls of that run
+  :func:`harness.results.summary.summarize`.  ``mission_stepping``: the ``engine.step`` calls of that run
   alone (the engine's cost per step on the paper mission);
-* ``scaling``: generated serial chains and branched trees (:mod:`harness.generate`) of N modules,
+* ``scaling``: generated serial chains and branched trees (:mod:`harness.mission.generate`) of N modules,
   every joint turning 120 deg, timed ``engine.step`` loops, several repeats (min and median in
   ``bench_summary.csv``); the scaling exponent per engine is the log-log slope of the minimum (over
   repeats) cost per step against N (``scaling_exponent_median`` uses the medians; ``*_last_pair`` the
@@ -53,11 +53,11 @@ import numpy as np
 import pandas as pd
 
 from adapters.base import EngineError, close_quietly, engine_class, failure_message, is_available, resolve_engines
-from harness.metrics import orientation_difference_deg
-from harness.motion import JointMotion, Trapezoid
-from harness.runner import time_grid
-from harness.scenario import project_file
-from harness.tree import MultibodyTree, TreeState
+from harness.model.metrics import orientation_difference_deg
+from harness.model.motion import JointMotion, Trapezoid
+from harness.sim.runner import time_grid
+from harness.mission.scenario import project_file
+from harness.model.tree import MultibodyTree, TreeState
 
 CSV_COLUMNS = [
     "engine", "options", "label", "measure", "case", "kind", "n_modules", "n_bodies", "dt", "accuracy_option",
@@ -178,7 +178,7 @@ class Case:
 
 
 def generated_case(kind: str, n: int, horizon: float, duration: float = 1.0, accel_time: float = 0.2) -> Case:
-    from harness.generate import generate
+    from harness.mission.generate import generate
 
     from dataclasses import replace
 
@@ -191,7 +191,7 @@ def generated_case(kind: str, n: int, horizon: float, duration: float = 1.0, acc
 
 def paper_stage_case(scenario, duration: float, accel_time: float) -> Case:
     """The paper mission's stage-1 tree and joint angles, done in ``duration`` seconds."""
-    from harness.mission import initial_tree
+    from harness.mission.plan import initial_tree
 
     tree, state = initial_tree(scenario)
     stage = scenario.stages[0]
@@ -397,12 +397,12 @@ def _timed_subclass(cls, times: dict):
 
 
 def timed_run_engine(scenario, spec: EngineSpec, dt: float):
-    """:func:`harness.runner.run_engine` on a timed subclass of the engine: (EngineRun, times).
+    """:func:`harness.sim.runner.run_engine` on a timed subclass of the engine: (EngineRun, times).
 
     The subclass is registered under a private name for the duration of the run (the runner builds
     its engine from the registry) and the run is renamed back to the engine's name."""
     import adapters.base as base
-    from harness.runner import EngineRun, run_engine
+    from harness.sim.runner import EngineRun, run_engine
 
     times = {m: [0.0, 0] for m in _TIMED_METHODS}
     try:
@@ -531,7 +531,7 @@ class Bench:
                             slow.add(spec.label)
 
     def run_accuracy(self) -> None:
-        from harness.scenario import load_scenario
+        from harness.mission.scenario import load_scenario
 
         s = self.settings
         case = paper_stage_case(load_scenario(s.scenario), s.accuracy_duration, s.accuracy_accel)
@@ -573,8 +573,8 @@ class Bench:
                 pass
 
     def run_mission(self) -> None:
-        from harness.runner import run_engine
-        from harness.scenario import load_scenario
+        from harness.sim.runner import run_engine
+        from harness.mission.scenario import load_scenario
 
         s = self.settings
         path = Path(s.scenario)
@@ -627,7 +627,7 @@ class Bench:
 
     def _stage_trees(self, scenario):
         if getattr(self, "_trees", None) is None or self._trees[0] is not scenario:
-            from harness.mission import stage_trees
+            from harness.mission.plan import stage_trees
 
             self._trees = (scenario, stage_trees(scenario))
         return self._trees[1]
@@ -635,7 +635,7 @@ class Bench:
     @staticmethod
     def _mission_errors(ref_run, run) -> dict:
         from harness.api import timeseries_frame
-        from harness.summary import summarize
+        from harness.results.summary import summarize
 
         ts = timeseries_frame([ref_run, run])
         if run.engine == "reference":  # an option variant of the reference: rename to compare
@@ -835,7 +835,7 @@ def _num(v, width, spec) -> str:
 
 
 def write_bench(out: Path, df: pd.DataFrame, summary: pd.DataFrame, info: dict) -> list[str]:
-    from harness.results import write_files_atomically
+    from harness.results.run_result import write_files_atomically
 
     files = {
         "bench.csv": df.to_csv(index=False, float_format="%.9g").encode(),
@@ -864,7 +864,7 @@ def _json_default(o):
 
 def run_bench(engines: str | None = None, quick: bool = False, out_dir=None, log=print, **settings) -> tuple:
     """Run the bench; returns (bench DataFrame, summary DataFrame, info dict)."""
-    from harness.provenance import git_revision, machine, package_versions
+    from harness.results.provenance import git_revision, machine, package_versions
 
     if not settings.get("scenario"):
         settings["scenario"] = str(project_file("scenarios", "paper_mission.toml"))
@@ -921,7 +921,7 @@ def cmd_bench(args) -> int:
                 budget_s=args.budget, measures=tuple(args.measures.split(",")) if args.measures else None,
                 scenario=args.scenario, kinds=tuple(args.kinds.split(",")) if args.kinds else None)
     from harness.cli import CLIError
-    from harness.generate import KINDS
+    from harness.mission.generate import KINDS
 
     for m in over["measures"] or ():
         if m not in ("mission", "scaling", "accuracy"):

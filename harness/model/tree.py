@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from harness.conventions import matrix_to_quat, quat_to_matrix
+from harness.model.conventions import matrix_to_quat, quat_to_matrix
 
 
 @dataclass(frozen=True)

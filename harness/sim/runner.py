@@ -2,7 +2,7 @@
 
 For each engine: load the initial tree; for each stage apply its events (the harness reads the
 engine's body states, builds the new tree from the parts' actual poses, transfers the state with
-:mod:`harness.transfer` and loads the engine again), then step through the stage on a time grid made
+:mod:`harness.model.transfer` and loads the engine again), then step through the stage on a time grid made
 of the engine step (``dt``), the output grid (default 100 Hz) and the profile breakpoints; samples are
 taken on the output grid and at each breakpoint (left and right limits, so peak torques at the end of
 an acceleration phase are not missed).  Times come from indices, never from accumulated sums.
@@ -16,11 +16,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from adapters.base import EngineError, close_quietly, engine_class, failure_message
-from harness.lattice import face_normal
-from harness.metrics import add_drifts, momentum_scales, sample_row
-from harness.mission import initial_tree, stage_motion_profiles
-from harness.topology import PLATFORM, TopologyError, part_world_poses
-from harness.transfer import transfer_state
+from harness.model.lattice import face_normal
+from harness.model.metrics import add_drifts, momentum_scales, sample_row
+from harness.mission.plan import initial_tree, stage_motion_profiles
+from harness.model.topology import PLATFORM, TopologyError, part_world_poses
+from harness.model.transfer import transfer_state
 
 DIVERGENCE_RATE = 1e3  # rad/s: any body spinning faster than this has diverged
 DOCK_POSITION_TOL = 1e-3  # m
@@ -159,7 +159,7 @@ def run_engine(scenario, name: str, dt: float | None = None, output_rate_hz: flo
 
 
 def _run_stages(scenario, engine, run: EngineRun, dt: float, out_dt: float, progress) -> None:
-    from harness.feasibility import check_feasibility
+    from harness.mission.feasibility import check_feasibility
 
     plans = check_feasibility(scenario)
     tree, state = initial_tree(scenario)

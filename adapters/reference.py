@@ -7,7 +7,7 @@ momentum map  A_base(x) nu_base = h(t) - A_joints(x) q'(t).  Only the base pose 
 accelerations jump, and through the docking events (handled by the harness like any engine).
 
 Torques come from the harness's own recursive Newton-Euler mixed dynamics
-(:mod:`harness.inverse_dynamics`) on the reference trajectory: not the R-W solver (under test) and
+(:mod:`harness.model.inverse_dynamics`) on the reference trajectory: not the R-W solver (under test) and
 not any engine.
 """
 from __future__ import annotations
@@ -16,18 +16,18 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from adapters.base import Engine, EngineError
-from harness.conventions import quat_multiply, quat_to_matrix
-from harness.inverse_dynamics import joint_torques as ne_joint_torques
-from harness.conventions import cross, skew
-from harness.kinematics import body_poses, momentum_matrix, support, world_axes
-from harness.tree import MultibodyTree, TreeState
+from harness.model.conventions import quat_multiply, quat_to_matrix
+from harness.model.inverse_dynamics import joint_torques as ne_joint_torques
+from harness.model.conventions import cross, skew
+from harness.model.kinematics import body_poses, momentum_matrix, support, world_axes
+from harness.model.tree import MultibodyTree, TreeState
 
 
 class ReferenceEngine(Engine):
     name = "reference"
     nominal_order = 8
     stepping = "adaptive"
-    torque_semantics = "recursive Newton-Euler mixed dynamics (harness.inverse_dynamics) on the reference trajectory"
+    torque_semantics = "recursive Newton-Euler mixed dynamics (harness.model.inverse_dynamics) on the reference trajectory"
 
     def __init__(self, dt: float = 1e-3, rtol: float = 1e-12, atol: float = 1e-14, **options):
         super().__init__(dt, **options)

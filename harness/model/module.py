@@ -17,7 +17,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from harness.lattice import JOINT_STEP
+from harness.model.lattice import JOINT_STEP
 
 
 @dataclass(frozen=True)

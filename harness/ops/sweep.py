@@ -12,13 +12,13 @@ Parameters (``--param NAME=START:STOP:N`` for N evenly spaced values, or ``NAME=
 * any other numeric field by its dotted TOML path (``module.sphere_radius``, ``stages[0].duration``,
   ``scenario.output_rate_hz``).
 
-Engines: registered names or ``name=module:Class`` specs (see :mod:`harness.isolation`).  An engine
+Engines: registered names or ``name=module:Class`` specs (see :mod:`harness.ops.isolation`).  An engine
 that takes its Dask worker process down (a segfault) makes that point's rows ``crashed`` once the
 scheduler gives up on the task (``distributed.scheduler.allowed-failures``); the other points stand.
 
 Each grid point rewrites the parsed TOML, writes it to a temporary scenario file and loads it (so a
 variant is validated like any scenario: a bad value is that point's ``failed`` status and one-line
-message), then runs every engine with :func:`harness.runner.run_engine` on a Dask worker: a
+message), then runs every engine with :func:`harness.sim.runner.run_engine` on a Dask worker: a
 ``distributed.LocalCluster`` of 2 worker processes by default, an existing scheduler with
 ``--scheduler ADDRESS``.  The default horizon is the scenario as written; ``--stages N`` keeps only
 its first N stages (shorter, for quick looks).
@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from harness.scenario import ScenarioError
+from harness.mission.scenario import ScenarioError
 
 DEFAULT_ENGINE = "pinocchio"
 CLAIM_ATTITUDE_DEG = 0.32
@@ -170,7 +170,7 @@ def apply_params(data: dict, params: dict, scenario_path) -> tuple[dict, float |
     """A copy of the parsed scenario with ``params`` (name -> value) applied; returns (data, dt)."""
     import copy
 
-    from harness.module import box_properties
+    from harness.model.module import box_properties
 
     d = copy.deepcopy(data)
     dt = None
@@ -244,7 +244,7 @@ def grid(params: list[Param]) -> list[dict]:
 
 
 def _name(spec: str) -> str:
-    from harness.isolation import parse_engine_spec
+    from harness.ops.isolation import parse_engine_spec
 
     return parse_engine_spec(spec)[0]
 
@@ -252,9 +252,9 @@ def _name(spec: str) -> str:
 def run_point(task: dict) -> list[dict]:
     """One grid point on every engine (runs on a Dask worker).  Never raises for a bad variant."""
     from harness.api import timeseries_frame
-    from harness.runner import run_engine
-    from harness.scenario import load_scenario
-    from harness.summary import summarize
+    from harness.sim.runner import run_engine
+    from harness.mission.scenario import load_scenario
+    from harness.results.summary import summarize
 
     base = {"point": task["index"], **{f"param:{k}": v for k, v in task["params"].items()}}
     out = []
@@ -268,7 +268,7 @@ def run_point(task: dict) -> list[dict]:
             return [dict(base, engine=_name(e), status="failed", message=msg) for e in task["engines"]]
         dt = task["dt"] or scenario.dt
         for spec in task["engines"]:
-            from harness.isolation import parse_engine_spec, register_engine
+            from harness.ops.isolation import parse_engine_spec, register_engine
 
             engine, target = parse_engine_spec(spec)
             if target:
@@ -371,14 +371,14 @@ class SweepResult:
 def run_sweep(scenario_path, params: list[Param], engines=None, scheduler: str | None = None, n_workers: int = 2,
               stages: int | None = None, out_dir=None, log=print) -> SweepResult:
     """Run the grid on Dask; write sweep.csv, limits.csv, sweep.json and index.html into ``out_dir``."""
-    from harness.scenario import load_scenario
+    from harness.mission.scenario import load_scenario
 
     scenario_path = Path(scenario_path)
     load_scenario(scenario_path)  # the scenario as written must be valid (one-line error otherwise)
     data = tomllib.loads(scenario_path.read_text())
     engines = list(engines or [DEFAULT_ENGINE])
     from adapters.base import ENGINES
-    from harness.isolation import parse_engine_spec
+    from harness.ops.isolation import parse_engine_spec
 
     for e in engines:
         try:
@@ -439,7 +439,7 @@ def run_sweep(scenario_path, params: list[Param], engines=None, scheduler: str |
             "limits": limits.drop(columns=[]).to_dict("records")}
     out_dir = Path(out_dir) if out_dir else None
     if out_dir is not None:
-        from harness.results import csv_bytes, write_files_atomically
+        from harness.results.run_result import csv_bytes, write_files_atomically
         from reports.sweep_html import render_sweep
 
         files = {"sweep.csv": csv_bytes(table), "limits.csv": csv_bytes(limits),

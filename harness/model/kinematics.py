@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.conventions import cross3 as _cross3
+from harness.model.conventions import cross3 as _cross3
 
-from harness.conventions import skew
-from harness.tree import BodyStates, MultibodyTree, TreeState
+from harness.model.conventions import skew
+from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 
 def _cached(tree: MultibodyTree, key: str, build):

@@ -17,7 +17,7 @@ Nightly config (TOML; relative paths are relative to the config file's directory
     rw = 7200
     [nightly.engine_options.pinocchio]     # optional options passed to an engine's constructor
 
-Each engine runs in its own child process (:mod:`harness.isolation`); a crash, hang or NaN is that
+Each engine runs in its own child process (:mod:`harness.ops.isolation`); a crash, hang or NaN is that
 engine's status and message, the others' rows are kept.  The run's report directory is written
 under a hidden staging name and renamed into place when complete; its rows go into the history in
 one transaction (all or nothing); then ``<output_root>/history.html`` is rebuilt.  The environment
@@ -34,7 +34,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from harness.scenario import ScenarioError, project_file
+from harness.mission.scenario import ScenarioError, project_file
 
 
 def default_config() -> Path:
@@ -43,7 +43,7 @@ def default_config() -> Path:
 
 STAGING_PREFIX = ".staging-"
 #: a nightly exits 1 when an engine did not finish or one of its steps is failing
-#: (:attr:`harness.history.StepGroup.failing`: beyond tolerance, beyond noise except timing, status
+#: (:attr:`harness.ops.history.StepGroup.failing`: beyond tolerance, beyond noise except timing, status
 #: change, non-determinism; a checksum change that comes with a changed input is reported only)
 
 
@@ -113,7 +113,7 @@ def load_config(path) -> NightlyConfig:
             fail(f"scenarios[{i}]", f"{s}: no such file")
     engines = n.get("engines", "core")
     from adapters.base import ENGINES, resolve_engines
-    from harness.isolation import parse_engine_spec
+    from harness.ops.isolation import parse_engine_spec
 
     if isinstance(engines, str) and engines in ("core", "all"):
         engines = resolve_engines(engines)[0]
@@ -241,12 +241,12 @@ class NightlyResult:
 def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print) -> NightlyResult:
     """Run every scenario on every engine (isolated), write the report dir and append the history."""
     from harness.api import timeseries_frame
-    from harness.history import History, ScenarioRecord, find_steps, group_steps, new_run_id, timeseries_checksum
-    from harness.isolation import run_scenario_isolated
-    from harness.provenance import git_revision, machine, package_versions
-    from harness.results import RunResult, csv_bytes
-    from harness.scenario import load_scenario
-    from harness.summary import summarize
+    from harness.ops.history import History, ScenarioRecord, find_steps, group_steps, new_run_id, timeseries_checksum
+    from harness.ops.isolation import run_scenario_isolated
+    from harness.results.provenance import git_revision, machine, package_versions
+    from harness.results.run_result import RunResult, csv_bytes
+    from harness.mission.scenario import load_scenario
+    from harness.results.summary import summarize
 
     url = history_url or os.environ.get("MSR_HISTORY_URL") or config.history
     # validate everything before the long part: scenarios, names, the database
@@ -321,7 +321,7 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
                        label=config.label)
     tolerances = "default"
     if config.tolerances:
-        from harness.compare import load_tolerances
+        from harness.results.compare import load_tolerances
 
         tolerances = load_tolerances(config.tolerances)
     frames = (history.runs(), history.engine_runs(), history.values())
@@ -354,7 +354,7 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
 
 
 def _redacted(url: str) -> str:
-    from harness.history import redact
+    from harness.ops.history import redact
 
     return redact(url)
 
@@ -363,7 +363,7 @@ def _redacted(url: str) -> str:
 
 
 def cmd_nightly(args) -> int:
-    from harness.history import HistoryError
+    from harness.ops.history import HistoryError
     from harness.cli import CLIError
 
     config = load_config(args.config or default_config())
@@ -383,7 +383,7 @@ def cmd_nightly(args) -> int:
 
 def cmd_history(args) -> int:
     from harness.cli import CLIError
-    from harness.history import History, HistoryError, find_steps
+    from harness.ops.history import History, HistoryError, find_steps
 
     url = args.db or os.environ.get("MSR_HISTORY_URL")
     out = Path(args.out) if args.out else None
@@ -407,7 +407,7 @@ def cmd_history(args) -> int:
     except Exception as exc:
         raise CLIError(f"{_redacted(url)}: cannot read the history: {type(exc).__name__}: {exc}".splitlines()[0]) from None
     steps = find_steps(frames=frames)
-    from harness.history import group_steps
+    from harness.ops.history import group_steps
     from reports.history_html import render_history
 
     _atomic_write(out, render_history(*frames, steps, title=f"msr-harness history ({_redacted(url)})").encode())
@@ -437,6 +437,6 @@ def register(subparsers) -> None:
     h.add_argument("--out", default=None, help="HTML file to write (default: <output_root>/history.html)")
     h.add_argument("--config", default=None, help="nightly config giving the defaults")
     h.set_defaults(func=cmd_history)
-    from harness.sweep import register as register_sweep
+    from harness.ops.sweep import register as register_sweep
 
     register_sweep(subparsers)

@@ -350,7 +350,7 @@ def change_floor(metric: str, centre: float) -> float:
 
 
 def tolerance_for(tolerances, engine: str, metric: str):
-    """The tolerance (value, reason) of an (engine, metric) from a :class:`harness.compare.Tolerances`,
+    """The tolerance (value, reason) of an (engine, metric) from a :class:`harness.results.compare.Tolerances`,
     with the attitude error bounding the attitude columns and the torque error the peak torque."""
     if tolerances is None:
         return None
@@ -365,7 +365,7 @@ def tolerance_for(tolerances, engine: str, metric: str):
 def load_default_tolerances():
     """scenarios/tolerances.toml when present and readable, else None."""
     try:
-        from harness.compare import load_tolerances
+        from harness.results.compare import load_tolerances
 
         return load_tolerances()
     except Exception:

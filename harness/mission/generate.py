@@ -1,9 +1,9 @@
 """Generated lattice assemblies for benchmarks: serial chains and branched trees of N real modules.
 
-Every generated case is built exactly like the paper mission: real modules (:mod:`harness.module`,
+Every generated case is built exactly like the paper mission: real modules (:mod:`harness.model.module`,
 the paper mission's 0.15 m, 1.5 kg module by default), docked face to face on the integer lattice
-(:class:`harness.topology.Assembly`, checked by :func:`harness.topology.lattice_poses`), turned into
-the engine-neutral tree by :func:`harness.topology.build_tree`.
+(:class:`harness.model.topology.Assembly`, checked by :func:`harness.model.topology.lattice_poses`), turned into
+the engine-neutral tree by :func:`harness.model.topology.build_tree`.
 
 Platform: the paper's 800 kg, 1.2 m uniform cube, placed so that its top face (z = -edge/2) is a deck
 of 8 x 8 lattice cells (cells x, y = 0..7 at z = 0).
@@ -27,10 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.lattice import FACE_NORMALS, docked_orientation, face_normal, rotations
-from harness.module import ModuleSpec, box_properties, make_module_spec
-from harness.motion import JointMotion, Trapezoid
-from harness.topology import (
+from harness.model.lattice import FACE_NORMALS, docked_orientation, face_normal, rotations
+from harness.model.module import ModuleSpec, box_properties, make_module_spec
+from harness.model.motion import JointMotion, Trapezoid
+from harness.model.topology import (
     PLATFORM,
     Assembly,
     Dock,
@@ -41,7 +41,7 @@ from harness.topology import (
     half_name,
     lattice_poses,
 )
-from harness.tree import MultibodyTree, TreeState
+from harness.model.tree import MultibodyTree, TreeState
 
 EDGE = 0.15
 SPHERE_RADIUS = 0.0975

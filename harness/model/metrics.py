@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.conventions import cross, matrix_to_quat, roll_pitch_yaw, rotation_angle
-from harness.tree import BodyStates, MultibodyTree
+from harness.model.conventions import cross, matrix_to_quat, roll_pitch_yaw, rotation_angle
+from harness.model.tree import BodyStates, MultibodyTree
 
 
 def body_quantities(tree: MultibodyTree, bs: BodyStates):

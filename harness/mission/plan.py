@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.feasibility import check_feasibility
-from harness.lattice import angle_to_steps
-from harness.topology import PLATFORM, Assembly, build_tree, lattice_poses
-from harness.tree import MultibodyTree, TreeState
+from harness.mission.feasibility import check_feasibility
+from harness.model.lattice import angle_to_steps
+from harness.model.topology import PLATFORM, Assembly, build_tree, lattice_poses
+from harness.model.tree import MultibodyTree, TreeState
 
 
 def lattice_world_poses(scenario, assembly: Assembly, steps: dict) -> dict:
@@ -48,7 +48,7 @@ def stage_trees(scenario) -> list[MultibodyTree]:
 
 def stage_motion_profiles(scenario, k: int, tree: MultibodyTree, t_start: float):
     """JointMotion of stage k in the tree's joint order (q0 = 0: the tree starts at its zero)."""
-    from harness.motion import JointMotion, Trapezoid
+    from harness.model.motion import JointMotion, Trapezoid
 
     stage = scenario.stages[k]
     profiles = {}

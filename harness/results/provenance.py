@@ -22,7 +22,7 @@ def package_versions() -> dict:
 
 
 def git_revision(path: Path | None = None) -> str:
-    path = Path(path or Path(__file__).resolve().parent.parent)
+    path = Path(path or Path(__file__).resolve().parents[2])
     try:
         rev = subprocess.run(["git", "-C", str(path), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
         if rev.returncode != 0:

@@ -19,7 +19,7 @@ Every metric is a column of ``summary.csv`` and is checked on every stage row:
 * any other numeric column (e.g. ``final_base_rate_deg_s``): ``|engine - reference| <= tol``.
 
 Bad files end in one :class:`ToleranceError` line naming the file and the field (a
-:class:`harness.scenario.ScenarioError`, so the CLI prints it and exits 2).
+:class:`harness.mission.scenario.ScenarioError`, so the CLI prints it and exits 2).
 """
 from __future__ import annotations
 
@@ -32,12 +32,12 @@ from pathlib import Path
 
 import pandas as pd
 
-from harness.scenario import ScenarioError
-from harness.summary import SUMMARY_COLUMNS
+from harness.mission.scenario import ScenarioError
+from harness.results.summary import SUMMARY_COLUMNS
 
 SCHEMA_VERSION = 1
 REFERENCE = "reference"
-DEFAULT_TOLERANCES = Path(__file__).resolve().parent.parent / "scenarios" / "tolerances.toml"
+DEFAULT_TOLERANCES = Path(__file__).resolve().parents[2] / "scenarios" / "tolerances.toml"
 
 ERROR_METRICS = ("attitude_error_deg", "final_attitude_error_deg", "torque_error_Nm", "torque_error_rel")
 DRIFT_METRICS = ("max_com_drift_m", "max_linear_momentum_drift", "max_angular_momentum_drift",

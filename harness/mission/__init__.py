@@ -1,0 +1,1 @@
+"""Mission sources (scenario files, generated assemblies), feasibility, and the compiled mission plan."""

@@ -1,0 +1,1 @@
+"""The engine-neutral model: conventions, lattice and modules, trees, kinematics, motions, metrics."""

@@ -1,0 +1,1 @@
+"""Operations over runs: engine isolation, nightly runs, history, sweeps, benchmarks."""

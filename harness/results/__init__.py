@@ -1,0 +1,1 @@
+"""Run results: summary, comparison with tolerances, claims, provenance, run directories."""
