@@ -11,9 +11,10 @@ Semantics (prescribed motion of a free-floating tree):
   response and the joint torques that produce the motion.
 * ``state()`` returns a :class:`TreeState`; ``body_states()`` the world-frame state of every body,
   read from the engine's own link states where it has them.
-* ``joint_torques(t, motion, side)`` the joint torques (N m, tree joint order) that produce the
-  prescribed motion at the current state at time ``t``; ``side`` ("left"/"right") chooses the
-  acceleration at a profile breakpoint.  An engine that can only report the torque it applied during
+* ``joint_torques(t, motion, piece_time)`` the joint torques (N m, tree joint order) that produce
+  the prescribed motion at the current state at time ``t``, with the motion's acceleration taken
+  from the smooth piece that contains ``piece_time`` (at a profile breakpoint the run loop asks for
+  both sides, ``motion.side_time(t, "left")`` and ``"right"``: the side is decided there, once).  An engine that can only report the torque it applied during
   the last step says so in ``torque_semantics``.
 
 A topology event is handled by the harness: it reads ``body_states()``, builds the new tree, transfers
@@ -88,7 +89,7 @@ class Engine(ABC):
         return body_states(self.tree, self.state())
 
     @abstractmethod
-    def joint_torques(self, t: float, motion: JointMotion, side: str = "left") -> np.ndarray: ...
+    def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray: ...
 
     def close(self) -> None:
         pass

@@ -114,7 +114,6 @@ class DartEngine(Engine):
     )
 
     #: time offset that selects the left/right profile piece at a breakpoint in joint_torques
-    _SIDE_EPS = 1e-9
 
     def __init__(self, dt: float = 1e-3, tracking: str = "velocity", **options):
         super().__init__(dt, **options)
@@ -226,11 +225,8 @@ class DartEngine(Engine):
             raise EngineError(f"dart: non-finite state after the step at t={t0:g}")
         self.last_step_torques = forces[6:].copy()
 
-    def joint_torques(self, t: float, motion: JointMotion, side: str = "left") -> np.ndarray:
-        if side not in ("left", "right"):
-            raise EngineError(f"dart: side must be 'left' or 'right', not {side!r}")
-        pt = t - self._SIDE_EPS if side == "left" else t + self._SIDE_EPS
-        qdd = motion.evaluate(t, piece_time=pt)[2]
+    def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
+        qdd = motion.evaluate(t, piece_time=piece_time)[2]
         try:
             self.skel.setCommands(np.concatenate([np.zeros(6), qdd]))
             self.skel.computeForwardDynamics()

@@ -190,7 +190,6 @@ class DrakeEngine(Engine):
     )
 
     #: time offset that selects the left/right profile piece at a breakpoint in joint_torques
-    _SIDE_EPS = 1e-9
 
     @classmethod
     def available(cls) -> bool:
@@ -338,15 +337,12 @@ class DrakeEngine(Engine):
         self.plant_context.SetDiscreteState(update.value())
         self.context.SetTime(t1)
 
-    def joint_torques(self, t: float, motion: JointMotion, side: str = "left") -> np.ndarray:
-        if side not in ("left", "right"):
-            raise EngineError(f"drake: side must be 'left' or 'right', not {side!r}")
-        pt = t - self._SIDE_EPS if side == "left" else t + self._SIDE_EPS
+    def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         q, v = self.layout.to_drake(self.state())
         previous = self.ctrl.motion
         try:
             self.ctrl.motion = motion
-            tau = self.ctrl.torques(np.concatenate([q, v]), t, pt)
+            tau = self.ctrl.torques(np.concatenate([q, v]), t, piece_time)
         except Exception as exc:
             raise EngineError(f"drake: inverse dynamics at t={t:g} failed: {exc}".splitlines()[0]) from None
         finally:

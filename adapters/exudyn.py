@@ -102,7 +102,6 @@ class ExudynEngine(Engine):
     name = "exudyn"
     nominal_order = 4  # exu.DynamicSolverType.RK44
     stepping = "step"
-    _SIDE_EPS = 1e-9  # s, as the other adapters
 
     def __init__(self, dt: float = 1e-3, **options):
         super().__init__(dt, **options)
@@ -327,14 +326,10 @@ class ExudynEngine(Engine):
         c = np.einsum("iab,ib->ia", R, np.array([b.com for b in self.tree.bodies], dtype=float))
         return BodyStates(R=R, origin=origin, com=origin + c, v=v_origin + np.cross(w, c), w=w)
 
-    def joint_torques(self, t: float, motion: JointMotion, side: str = "left") -> np.ndarray:
+    def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         if self._mbs is None:
             raise EngineError("exudyn: joint_torques() before load()")
-        if side not in ("left", "right"):
-            raise EngineError(f"exudyn: side must be 'left' or 'right', not {side!r}")
-        # the piece just before (left) or after (right) t; the harness snaps step ends to breakpoints
-        pt = t - self._SIDE_EPS if side == "left" else t + self._SIDE_EPS
-        qdd = motion.evaluate(t, pt)[2]
+        qdd = motion.evaluate(t, piece_time)[2]
         try:
             return self._inverse_dynamics(qdd)
         except Exception as exc:  # noqa: BLE001

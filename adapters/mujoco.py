@@ -113,7 +113,6 @@ class MujocoEngine(Engine):
     )
 
     #: time offset that selects the left/right profile piece at a breakpoint in joint_torques
-    _SIDE_EPS = 1e-9
 
     @classmethod
     def available(cls) -> bool:
@@ -283,11 +282,8 @@ class MujocoEngine(Engine):
         if bad or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             raise EngineError(f"mujoco: unstable state after the step at t={t0:g} ({', '.join(bad) or 'non-finite'})")
 
-    def joint_torques(self, t: float, motion: JointMotion, side: str = "left") -> np.ndarray:
-        if side not in ("left", "right"):
-            raise EngineError(f"mujoco: side must be 'left' or 'right', not {side!r}")
-        pt = t - self._SIDE_EPS if side == "left" else t + self._SIDE_EPS
-        qdd = motion.evaluate(t, piece_time=pt)[2]
+    def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
+        qdd = motion.evaluate(t, piece_time=piece_time)[2]
         m, d = self.model, self.data
         try:
             _mj.mj_fwdPosition(m, d)

@@ -250,30 +250,22 @@ class PinocchioEngine(Engine):
             raise EngineError(f"pinocchio: non-finite state after the step to t = {t1:.6g} s")
         self._q, self._v, self._t = q, v, t1
 
-    def accelerations(self, t: float, motion: JointMotion, side: str = "left") -> np.ndarray:
+    def accelerations(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         """Pinocchio acceleration [a_base (local); q''] at the current state and time ``t``."""
         self._require()
-        qdd = motion.evaluate(t, piece_time=self._side_time(t, motion, side))[2]
+        qdd = motion.evaluate(t, piece_time=piece_time)[2]
         a_b = self._base_acceleration(self._q, self._v, qdd)
         return np.concatenate([a_b, qdd])
 
-    def joint_torques(self, t: float, motion: JointMotion, side: str = "left") -> np.ndarray:
+    def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         try:
-            a = self.accelerations(t, motion, side)
+            a = self.accelerations(t, motion, piece_time)
             tau = pin.rnea(self.model, self.data, self._q, self._v, a)
         except EngineError:
             raise
         except Exception as exc:
             raise EngineError(f"pinocchio: inverse dynamics at t = {t:.6g} s failed: {one_line(exc)}") from None
         return np.array(tau[6:], dtype=float)
-
-    def _side_time(self, t: float, motion: JointMotion, side: str):
-        """Piece time of the step ending (left) or starting (right) at ``t``."""
-        if side == "left":
-            return motion.piece_time(t - self.dt, t)
-        if side == "right":
-            return motion.piece_time(t, t + self.dt)
-        raise EngineError(f"side must be 'left' or 'right', not {side!r}")
 
     def _require(self):
         if self.model is None:

@@ -493,15 +493,9 @@ class PyBulletEngine(Engine):
             )
         self._t = float(t1)
 
-    def joint_torques(self, t: float, motion: JointMotion, side: str = "left") -> np.ndarray:
+    def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         self._require()
-        if side == "left":
-            pt = motion.piece_time(t - self.dt, t)
-        elif side == "right":
-            pt = motion.piece_time(t, t + self.dt)
-        else:
-            raise EngineError(f"side must be 'left' or 'right', not {side!r}")
-        qdd = motion.evaluate(t, piece_time=pt)[2]
+        qdd = motion.evaluate(t, piece_time=piece_time)[2]
         try:
             return self._mixed(qdd)[1]
         except EngineError:

@@ -137,9 +137,8 @@ class ReferenceEngine(Engine):
     def state(self) -> TreeState:
         return self._state.copy()
 
-    def joint_torques(self, t: float, motion, side: str = "left") -> np.ndarray:
-        eps = 1e-9
-        q, qd, qdd = motion.evaluate(t, t - eps if side == "left" else t + eps)
+    def joint_torques(self, t: float, motion, piece_time: float) -> np.ndarray:
+        q, qd, qdd = motion.evaluate(t, piece_time)
         return ne_joint_torques(self.tree, self._state, qdd)
 
     @classmethod

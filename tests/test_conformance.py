@@ -82,7 +82,7 @@ def test_conformance(name, setup):
             s = system_quantities(tree, eng.body_states())
             scale = max(scale, s["lin_scale"] + s["ang_scale"])
             if i == 99 and not torques_checked:  # t = 0.1 s, inside the cruise phase
-                tau = eng.joint_torques(t1, motion, "left")
+                tau = eng.joint_torques(t1, motion, motion.side_time(t1, "left"))
                 ne = ne_torques(tree, eng.state(), motion.evaluate(t1, t1 - 1e-9)[2])
                 assert np.allclose(tau, ne, rtol=1e-6, atol=1e-9 * max(1.0, np.abs(ne).max())), (tau, ne)
                 torques_checked = True

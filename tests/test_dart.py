@@ -269,7 +269,7 @@ def test_step_semantics_and_step_torques(stage1):
     for k in range(40):
         eng.step(k * h, (k + 1) * h, motion)
     t0 = 40 * h
-    tau_expected = eng.joint_torques(t0 + 0.5 * h, motion)  # same piece, same state
+    tau_expected = eng.joint_torques(t0 + 0.5 * h, motion, motion.side_time(t0 + 0.5 * h, "left"))  # same piece, same state
     q0, v0 = eng.skel.getPositions().copy(), eng.skel.getVelocities().copy()
     eng.step(t0, t0 + h, motion)
     a0 = eng.skel.getAccelerations()
@@ -297,8 +297,6 @@ def test_errors_are_engine_errors(stage1):
     eng.load(tree, state)
     with pytest.raises(EngineError):
         eng.step(0.1, 0.1, motion)
-    with pytest.raises(EngineError):
-        eng.joint_torques(0.1, motion, side="middle")
     with pytest.raises(EngineError):
         DartEngine(tracking="exact")
     bad = state.copy()
@@ -429,7 +427,7 @@ def test_torques_match_newton_euler_at_the_same_state(stage1, t_fix):
     for k in range(int(round(t_fix / h))):
         eng.step(k * h, (k + 1) * h, motion)
     s = eng.state()
-    tau = eng.joint_torques(t_fix, motion)
+    tau = eng.joint_torques(t_fix, motion, motion.side_time(t_fix, "left"))
     qdd = motion.evaluate(t_fix, piece_time=t_fix - 1e-9)[2]
     tau_ne, acc_ne = newton_euler_hybrid(tree, s, qdd)
     scale = np.max(np.abs(tau_ne))
@@ -442,7 +440,7 @@ def test_breakpoint_sides(stage1):
     tree, state, motion = stage1
     eng = DartEngine(dt=1e-3)
     eng.load(tree, state)
-    left, right = eng.joint_torques(0.25, motion, "left"), eng.joint_torques(0.25, motion, "right")
+    left, right = eng.joint_torques(0.25, motion, motion.side_time(0.25, "left")), eng.joint_torques(0.25, motion, motion.side_time(0.25, "right"))
     s = eng.state()
     np.testing.assert_allclose(left, newton_euler_hybrid(tree, s, motion.evaluate(0.25, piece_time=0.2)[2])[0], atol=1e-9)
     np.testing.assert_allclose(right, newton_euler_hybrid(tree, s, motion.evaluate(0.25, piece_time=0.3)[2])[0], atol=1e-9)
@@ -469,7 +467,7 @@ def test_torques_match_reference_to_first_order(stage1, reference, t_fix):
         eng.load(tree, state)
         for k in range(int(round(t_fix / h))):
             eng.step(k * h, (k + 1) * h, motion)
-        diffs[h] = np.max(np.abs(eng.joint_torques(t_fix, motion) - tau_ref))
+        diffs[h] = np.max(np.abs(eng.joint_torques(t_fix, motion, motion.side_time(t_fix, "left")) - tau_ref))
     lead = ref_state.copy()
     lead.q = q + 0.5 * 1e-3 * qd
     predicted = np.max(np.abs(newton_euler_hybrid(tree, lead, qdd)[0] - tau_ref))

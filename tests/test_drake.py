@@ -31,7 +31,7 @@ def run(tree, state, motion, grid, **options):
     for t1 in grid:
         eng.step(t0, t1, motion)
         states[t1], body[t1] = eng.state(), eng.body_states()
-        torques[t1] = eng.joint_torques(t1, motion, "left")
+        torques[t1] = eng.joint_torques(t1, motion, motion.side_time(t1, "left"))
         t0 = t1
     return eng, states, body, torques
 
@@ -102,7 +102,7 @@ def test_gravity_is_the_trees(stage1):
     np.testing.assert_allclose(s.base_position, state.base_position + 0.5 * g * 0.2**2, rtol=0, atol=1e-10)
     np.testing.assert_allclose(s.base_linear_velocity, g * 0.2, rtol=0, atol=1e-10)
     np.testing.assert_allclose(s.q, 0.0, atol=1e-10)
-    assert np.max(np.abs(eng.joint_torques(0.2, still))) < 1e-10
+    assert np.max(np.abs(eng.joint_torques(0.2, still, still.side_time(0.2, "left")))) < 1e-10
     eng.close()
 
 
@@ -161,7 +161,7 @@ def test_torques_agree_with_mujoco(trees):
     d, m = DrakeEngine(), MujocoEngine()
     d.load(tree, st, 0.0)
     m.load(tree, st, 0.0)
-    tau_d, tau_m = d.joint_torques(0.5, motion), m.joint_torques(0.5, motion)
+    tau_d, tau_m = d.joint_torques(0.5, motion, motion.side_time(0.5, "left")), m.joint_torques(0.5, motion, motion.side_time(0.5, "left"))
     ne = ne_joint_torques(tree, st, motion.evaluate(0.5)[2])
     scale = np.max(np.abs(ne))
     assert np.max(np.abs(tau_d - tau_m)) <= 1e-9 * scale

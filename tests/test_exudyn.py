@@ -334,7 +334,7 @@ def test_torques_match_newton_euler(tree1, paper, t, side):
     pt = t - 0.0025 if side == "left" else t + 0.0025
     qdd = motion.evaluate(t, pt)[2]
     tau_ref = newton_euler_torques(tree1, eng.state(), qdd)
-    tau = eng.joint_torques(t, motion, side)
+    tau = eng.joint_torques(t, motion, motion.side_time(t, side))
     assert np.abs(tau_ref).max() > 0.1
     assert np.abs(tau - tau_ref).max() < 1e-6 * np.abs(tau_ref).max(), (tau, tau_ref)
 
@@ -342,11 +342,9 @@ def test_torques_match_newton_euler(tree1, paper, t, side):
 def test_torque_sides_differ_at_breakpoint(tree1, paper):
     motion = short_motion(paper, tree1)
     eng = run(tree1, TreeState.at_rest(tree1.n_joints), motion, 50, 0.25)
-    left, right = eng.joint_torques(0.25, motion, "left"), eng.joint_torques(0.25, motion, "right")
+    left, right = eng.joint_torques(0.25, motion, motion.side_time(0.25, "left")), eng.joint_torques(0.25, motion, motion.side_time(0.25, "right"))
     # accelerating (left) vs cruising (right): the inertial part of the torque drops out
     assert np.abs(left - right).max() > 0.5 * np.abs(left).max()
-    with pytest.raises(EngineError):
-        eng.joint_torques(0.25, motion, "middle")
 
 
 # ------------------------------------------------------------------------------- gravity, anchor
@@ -364,7 +362,7 @@ def test_gravity_is_applied_and_zero_by_default():
     # free fall of the (locked) arm: every point accelerates with g, the joints need no torque
     assert np.allclose(s.base_position, 0.5 * g * 0.2**2, rtol=1e-12, atol=1e-15)
     assert np.allclose(s.base_linear_velocity, g * 0.2, rtol=1e-12, atol=1e-15)
-    assert np.abs(eng.joint_torques(0.2, motion)).max() < 1e-10
+    assert np.abs(eng.joint_torques(0.2, motion, motion.side_time(0.2, "left"))).max() < 1e-10
 
 
 def test_reanchoring_passes_the_cardan_singularity(tree1, paper):
@@ -411,7 +409,7 @@ def test_no_files_and_no_warnings(tree1, paper, tmp_path, monkeypatch):
         motion = short_motion(paper, tree1)
         eng = run(tree1, TreeState.at_rest(tree1.n_joints), motion, 20, 0.02)
         eng.body_states()
-        eng.joint_torques(0.02, motion)
+        eng.joint_torques(0.02, motion, motion.side_time(0.02, "left"))
         ExudynEngine.versions()
         eng.close()
         eng = run(chain_tree(4), TreeState.at_rest(4), JointMotion(("m1", "m2", "m3", "m4"), np.zeros(4), {}), 5,
@@ -436,7 +434,7 @@ def test_import_and_run_silent_with_warnings_as_errors(tmp_path):
         eng.load(tree, TreeState.at_rest(1))
         for k in range(20):
             eng.step(k * 0.001, (k + 1) * 0.001, motion)
-        eng.body_states(); eng.joint_torques(0.02, motion); ExudynEngine.versions(); eng.close()
+        eng.body_states(); eng.joint_torques(0.02, motion, motion.side_time(0.02, "left")); ExudynEngine.versions(); eng.close()
     """)
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = subprocess.run([sys.executable, "-W", "error", "-c", script], cwd=tmp_path, env=env,

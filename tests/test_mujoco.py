@@ -34,7 +34,7 @@ def run(tree, state, motion, dt, samples=SAMPLES, **options):
         if k + 1 in wanted:
             t = wanted[k + 1]
             states[t], body[t] = eng.state(), eng.body_states()
-            torques[t] = eng.joint_torques(t, motion, "left")
+            torques[t] = eng.joint_torques(t, motion, motion.side_time(t, "left"))
     return eng, states, body, torques
 
 
@@ -112,7 +112,7 @@ def test_gravity_is_the_trees(stage1):
     np.testing.assert_allclose(s.base_position, state.base_position + 0.5 * g * 0.2**2, rtol=0, atol=1e-12)
     np.testing.assert_allclose(s.base_linear_velocity, g * 0.2, rtol=0, atol=1e-12)
     np.testing.assert_allclose(s.q, 0.0, atol=1e-12)
-    assert np.max(np.abs(eng.joint_torques(0.2, still))) < 1e-10
+    assert np.max(np.abs(eng.joint_torques(0.2, still, still.side_time(0.2, "left")))) < 1e-10
     eng.close()
 
 
@@ -148,13 +148,11 @@ def test_torques_left_and_right_of_a_breakpoint(stage1):
     tree, state, motion = stage1
     eng, states, _, _ = run(tree, state, motion, 1e-3, samples=(0.25,))
     s = states[0.25]
-    left, right = eng.joint_torques(0.25, motion, "left"), eng.joint_torques(0.25, motion, "right")
+    left, right = eng.joint_torques(0.25, motion, motion.side_time(0.25, "left")), eng.joint_torques(0.25, motion, motion.side_time(0.25, "right"))
     for tau, pt in ((left, 0.25 - 1e-9), (right, 0.25 + 1e-9)):
         ne = ne_joint_torques(tree, s, motion.evaluate(0.25, piece_time=pt)[2])
         assert np.max(np.abs(tau - ne)) <= 1e-8 * np.max(np.abs(ne))
     assert np.max(np.abs(left - right)) > 1e-2  # the acceleration jumps from ramp to cruise
-    with pytest.raises(EngineError):
-        eng.joint_torques(0.25, motion, "middle")
     eng.close()
 
 

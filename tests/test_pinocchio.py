@@ -191,9 +191,6 @@ def test_errors_are_engine_errors(trees):
         eng.load(tree, state)
     with pytest.raises(EngineError, match="joints"):
         eng.load(tree, TreeState.at_rest(tree.n_joints + 1))
-    eng.load(tree, TreeState.at_rest(tree.n_joints))
-    with pytest.raises(EngineError, match="side"):
-        eng.joint_torques(0.1, JointMotion(tuple(tree.joint_names), np.zeros(tree.n_joints), {}), side="middle")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -269,7 +266,7 @@ def test_torques_equal_an_independent_newton_euler(scenario, trees, which, g):
     t = 0.2  # inside the acceleration phase: q'' != 0
     eng = PinocchioEngine()
     eng.load(tree, state, t)
-    tau = eng.joint_torques(t, motion)
+    tau = eng.joint_torques(t, motion, motion.side_time(t, "left"))
     qdd = motion.evaluate(t)[2]
     assert np.any(qdd != 0)
     a_ref, tau_ref, wrench = newton_euler_mixed(tree, state, qdd)
@@ -279,7 +276,7 @@ def test_torques_equal_an_independent_newton_euler(scenario, trees, which, g):
     assert np.abs(tau - tau_ref).max() <= 1e-9 * scale
     # the base acceleration too (and the six base rows of RNEA vanish)
     q, v = eng.pinocchio_state()
-    a = eng.accelerations(t, motion)
+    a = eng.accelerations(t, motion, motion.side_time(t, "left"))
     assert np.abs(world_base_acceleration(state, a[:6], v[:6]) - a_ref).max() <= 1e-9 * (1 + np.abs(a_ref).max())
     rows = pin.rnea(eng.model, eng.data, q, v, a)[:6]
     assert np.abs(rows).max() <= 1e-9 * scale
@@ -291,12 +288,12 @@ def test_uniform_gravity_does_not_change_the_torques(scenario, trees):
     state = random_state(tree, np.random.default_rng(8), scale=0.3)
     eng = PinocchioEngine()
     eng.load(tree, state)
-    tau0 = eng.joint_torques(0.1, motion)
-    a0 = eng.accelerations(0.1, motion)
+    tau0 = eng.joint_torques(0.1, motion, motion.side_time(0.1, "left"))
+    a0 = eng.accelerations(0.1, motion, motion.side_time(0.1, "left"))
     g = np.array([0.0, 0.0, -9.81])
     eng.load(with_gravity(tree, g), state)
-    tau_g = eng.joint_torques(0.1, motion)
-    a_g = eng.accelerations(0.1, motion)
+    tau_g = eng.joint_torques(0.1, motion, motion.side_time(0.1, "left"))
+    a_g = eng.accelerations(0.1, motion, motion.side_time(0.1, "left"))
     # a free-floating tree falls as a whole: same torques, base acceleration shifted by g
     assert np.abs(tau_g - tau0).max() <= 1e-9 * np.abs(tau0).max()
     assert np.allclose(state.base_rotation @ (a_g[:3] - a0[:3]), g, rtol=0, atol=1e-9)
@@ -308,8 +305,8 @@ def test_torque_side_at_a_breakpoint(scenario, trees):
     motion = short_motion(scenario, tree)
     eng = PinocchioEngine(dt=1e-3)
     eng.load(tree, random_state(tree, np.random.default_rng(9), scale=0.1), 0.25)
-    left = eng.joint_torques(0.25, motion, "left")
-    right = eng.joint_torques(0.25, motion, "right")
+    left = eng.joint_torques(0.25, motion, motion.side_time(0.25, "left"))
+    right = eng.joint_torques(0.25, motion, motion.side_time(0.25, "right"))
     qdd_left = motion.evaluate(0.25, piece_time=0.2)[2]
     qdd_right = motion.evaluate(0.25, piece_time=0.3)[2]
     assert np.any(qdd_left != qdd_right) and not np.any(qdd_right)
@@ -473,7 +470,7 @@ def test_probe_torques_match_the_reference():
     taus = []
     for eng, dt in ((PinocchioEngine(dt=1e-3), 1e-3), (ReferenceEngine(dt=1e-3), 0.05)):
         run(eng, tree, TreeState.at_rest(2), motion, 0.25, dt)
-        taus.append(eng.joint_torques(0.25, motion))
+        taus.append(eng.joint_torques(0.25, motion, motion.side_time(0.25, "left")))
     assert np.abs(taus[0]).min() > 0.1
     assert np.abs(taus[0] - taus[1]).max() <= 1e-9 * np.abs(taus[1]).max()
 

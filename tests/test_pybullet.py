@@ -361,7 +361,7 @@ def test_gravity_is_applied(stage1):
             e.step(k * 1e-3, (k + 1) * 1e-3, hold)
         c1 = m @ e.body_states().com / m.sum()
         assert c1 - c0 == pytest.approx([0.0, 0.0, -9.81 * 1e-6 * n * (n + 1) / 2], abs=1e-12)
-        assert np.abs(e.joint_torques(n * 1e-3, hold)).max() < 1e-9
+        assert np.abs(e.joint_torques(n * 1e-3, hold, hold.side_time(n * 1e-3, "left"))).max() < 1e-9
         assert np.abs(e.applied_torques()).max() < 1e-6
     finally:
         e.close()
@@ -434,7 +434,7 @@ def test_torque_control_is_the_same_dynamics(stage1):
                 st = ev.state()
                 qdd = motion.evaluate(t1, motion.piece_time(t1 - h, t1))[2]
                 tau_pin = pin_mixed_torques(tree, st, qdd)
-                tau_id = ev.joint_torques(t1, motion, "left")
+                tau_id = ev.joint_torques(t1, motion, motion.side_time(t1, "left"))
                 scale = np.abs(tau_pin).max()
                 worst_same = max(worst_same, np.abs(tau_app - tau_cmd).max() / scale)
                 worst_id = max(worst_id, np.abs(tau_id - tau_pin).max() / scale)
@@ -455,14 +455,12 @@ def test_joint_torques_side_at_breakpoint(stage1):
     tree, state, motion = stage1
     e = run(tree, state, motion, 0.25, 1e-3)
     try:
-        left = e.joint_torques(0.25, motion, "left")
-        right = e.joint_torques(0.25, motion, "right")
+        left = e.joint_torques(0.25, motion, motion.side_time(0.25, "left"))
+        right = e.joint_torques(0.25, motion, motion.side_time(0.25, "right"))
         st = e.state()
         assert np.allclose(left, pin_mixed_torques(tree, st, motion.evaluate(0.25, 0.2495)[2]), rtol=1e-12, atol=1e-12)
         assert np.allclose(right, pin_mixed_torques(tree, st, motion.evaluate(0.25, 0.2505)[2]), rtol=1e-12, atol=1e-12)
         assert np.abs(left - right).max() > 1.0
-        with pytest.raises(EngineError):
-            e.joint_torques(0.25, motion, "middle")
     finally:
         e.close()
 

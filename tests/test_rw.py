@@ -441,8 +441,8 @@ def test_engine_interface():
     pm = pin_model(tree)
     data = pm.createData()
     for t, side in ((0.3, "left"), (0.3, "right")):
-        tau = eng.joint_torques(t, motion, side)
-        acc = eng.base_acceleration(t, motion, side)
+        tau = eng.joint_torques(t, motion, motion.side_time(t, side))
+        acc = eng.base_acceleration(t, motion, motion.side_time(t, side))
         qdd = motion.evaluate(t, piece_time=t - 0.005 if side == "left" else t + 0.005)[2]
         pq, pv, _ = pin_state(st)
         gen = pin.rnea(pm, data, pq, pv, world_to_pin_acceleration(st, np.concatenate([acc, qdd])))
@@ -453,11 +453,9 @@ def test_engine_interface():
     eng2.load(tree, st0, 0.0)
     for i in range(25):
         eng2.step(i * 0.01, (i + 1) * 0.01, motion)
-    left, right = eng2.joint_torques(0.25, motion, "left"), eng2.joint_torques(0.25, motion, "right")
+    left, right = eng2.joint_torques(0.25, motion, motion.side_time(0.25, "left")), eng2.joint_torques(0.25, motion, motion.side_time(0.25, "right"))
     assert np.linalg.norm(left - right) > 1e-3 * np.linalg.norm(left)
-    assert np.allclose(eng.joint_torques(0.3, motion, "left"), eng.joint_torques(0.3, motion, "right"), rtol=0, atol=1e-12)
-    with pytest.raises(EngineError):
-        eng.joint_torques(0.3, motion, "middle")
+    assert np.allclose(eng.joint_torques(0.3, motion, motion.side_time(0.3, "left")), eng.joint_torques(0.3, motion, motion.side_time(0.3, "right")), rtol=0, atol=1e-12)
     other = JointMotion(("x",) * tree.n_joints, np.zeros(tree.n_joints), {})
     with pytest.raises(EngineError):
         eng.step(0.3, 0.31, other)
@@ -488,7 +486,7 @@ def test_engine_applies_tree_gravity():
     s = eng.state()
     assert np.allclose(s.base_position, st.base_position + 0.5 * st.base_linear_velocity + 0.125 * GRAVITY, rtol=0, atol=1e-12)
     assert np.allclose(s.base_linear_velocity, st.base_linear_velocity + 0.5 * GRAVITY, rtol=0, atol=1e-12)
-    assert np.allclose(eng.joint_torques(0.5, held), 0.0, rtol=0, atol=1e-10)
+    assert np.allclose(eng.joint_torques(0.5, held, held.side_time(0.5, "left")), 0.0, rtol=0, atol=1e-10)
 
 
 # ---------------------------------------------------------------------------------------------

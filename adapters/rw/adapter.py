@@ -8,9 +8,6 @@
   same equations, same results to round-off; the RK4 stages are the kernel's in both);
 * ``joint_torques`` solves the actuated rows of eq. (28) at the current state (mixed dynamics);
 * ``body_states`` comes from the formulation's own kinematics (eq. 1, 4, 14, 16), not the harness's.
-
-``side`` in :meth:`RWEngine.joint_torques` picks the acceleration at a profile breakpoint the way the
-integrator does: "left" is the piece of the step [t - dt, t], "right" that of [t, t + dt].
 """
 from __future__ import annotations
 
@@ -114,17 +111,10 @@ class RWEngine(Engine):
         kin = self._kinematics(self._q, self._qd)
         return BodyStates(R=kin.R, origin=kin.a.copy(), com=kin.r, v=com_velocities(self.model, kin), w=kin.omega)
 
-    def _side_time(self, t: float, motion: JointMotion, side: str) -> float:
-        if side == "left":
-            return motion.piece_time(t - self.dt, t)
-        if side == "right":
-            return motion.piece_time(t, t + self.dt)
-        raise EngineError(f"rw: side must be 'left' or 'right', not {side!r}")
-
-    def joint_torques(self, t: float, motion: JointMotion, side: str = "left") -> np.ndarray:
+    def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         """Torques of the actuated rows of eq. (28) at the current base state and the motion at t."""
         self._check(motion)
-        q, qd, qdd = motion.evaluate(t, piece_time=self._side_time(t, motion, side))
+        q, qd, qdd = motion.evaluate(t, piece_time=piece_time)
         try:
             _, tau = mixed_dynamics(self.model, self._kinematics(q, qd), qdd, self._gravity)
         except (FloatingPointError, ValueError, ZeroDivisionError, np.linalg.LinAlgError) as exc:
@@ -133,10 +123,10 @@ class RWEngine(Engine):
             raise EngineError(f"rw: non-finite joint torques at t = {t:.6g} s")
         return tau
 
-    def base_acceleration(self, t: float, motion: JointMotion, side: str = "left") -> np.ndarray:
+    def base_acceleration(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         """[v0', w0'] (world) of the mixed dynamics at the current base state and the motion at t."""
         self._check(motion)
-        q, qd, qdd = motion.evaluate(t, piece_time=self._side_time(t, motion, side))
+        q, qd, qdd = motion.evaluate(t, piece_time=piece_time)
         acc, _ = mixed_dynamics(self.model, self._kinematics(q, qd), qdd, self._gravity, torques=False)
         return acc
 

@@ -13,6 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: instants closer than this (s) to a breakpoint count as the breakpoint when a side is chosen
+SIDE_TOL = 1e-9
+
 
 @dataclass(frozen=True)
 class Trapezoid:
@@ -90,6 +93,8 @@ class JointMotion:
             groups.setdefault(key, np.zeros(len(self.joint_names)))[index[name]] = p.delta
         units = [(Trapezoid(s, T, ta, 1.0), d) for (s, T, ta), d in groups.items()]
         object.__setattr__(self, "_units", units)
+        ends = [b for b in (self.start, self.end) if np.isfinite(b)]
+        object.__setattr__(self, "_bounds", tuple(sorted(set(self.breakpoints) | set(ends))))
         object.__setattr__(self, "_q0", np.asarray(self.q0, dtype=float))
 
     def evaluate(self, t: float, piece_time: float | None = None):
@@ -117,3 +122,18 @@ class JointMotion:
     def piece_time(self, t0: float, t1: float) -> float:
         """Time that selects the profile pieces for a step [t0, t1]: its midpoint."""
         return 0.5 * (t0 + t1)
+
+    def side_time(self, t: float, side: str) -> float:
+        """Time that selects the smooth piece just before (``side="left"``) or just after
+        (``"right"``) the instant ``t``: the midpoint between ``t`` and the nearest breakpoint (or
+        stage bound) on that side.  Away from breakpoints both sides give the piece containing t; at
+        a breakpoint they give the two pieces that meet there.  The one place where a side is turned
+        into a piece: engines receive the resulting time."""
+        bounds = self._bounds
+        if side == "left":
+            i = bisect.bisect_left(bounds, t - SIDE_TOL) - 1
+            return 0.5 * (bounds[i] + t) if i >= 0 else t - 1.0
+        if side == "right":
+            i = bisect.bisect_right(bounds, t + SIDE_TOL)
+            return 0.5 * (t + bounds[i]) if i < len(bounds) else t + 1.0
+        raise ValueError(f"side must be 'left' or 'right', not {side!r}")

@@ -270,7 +270,7 @@ def simulate(spec: EngineSpec, case: Case, dt: float, sample_dt: float, budget_s
             if not np.all(np.isfinite(quat)) or not np.all(np.isfinite(st.base_angular_velocity)):
                 raise EngineError(f"non-finite base state at t = {t1:.4f} s")
             for side in sides:
-                tau = np.asarray(engine.joint_torques(t1, motion, side), dtype=float)
+                tau = np.asarray(engine.joint_torques(t1, motion, motion.side_time(t1, side)), dtype=float)
                 if not np.all(np.isfinite(tau)):
                     raise EngineError(f"non-finite joint torque at t = {t1:.4f} s")
                 sim.samples[(round(t1, 9), side)] = (quat, tau)

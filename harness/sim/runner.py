@@ -211,7 +211,7 @@ def _run_stages(scenario, engine, run: EngineRun, dt: float, out_dt: float, prog
             for j, qi in zip(tree.joints, q_now):
                 qdeg[f"q_{j.name}_deg"] = math.degrees(j.offset + float(qi))
             for side in samples[key]:
-                tau = engine.joint_torques(t, motion, side or "left")
+                tau = engine.joint_torques(t, motion, motion.side_time(t, side or "left"))
                 if not np.all(np.isfinite(tau)):
                     raise Diverged(f"non-finite joint torque at t = {t:.4f} s (stage {k + 1})")
                 row = {"engine": run.engine, "stage": k + 1, "t": float(t), "side": side}
