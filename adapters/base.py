@@ -22,7 +22,6 @@ the state and calls ``load`` again.
 """
 from __future__ import annotations
 
-import importlib
 from abc import ABC, abstractmethod
 from typing import ClassVar
 
@@ -80,6 +79,14 @@ class Engine(ABC):
     @abstractmethod
     def step(self, t0: float, t1: float, motion: JointMotion) -> None: ...
 
+    def advance(self, t0: float, ends, motion: JointMotion) -> None:
+        """Steps from ``t0`` through the end points ``ends`` (increasing) in turn: the run loop's call
+        between two samples.  Engines that can advance several steps per call override it."""
+        for t1 in ends:
+            t1 = float(t1)
+            self.step(t0, t1, motion)
+            t0 = t1
+
     @abstractmethod
     def state(self) -> TreeState: ...
 
@@ -102,61 +109,3 @@ class Engine(ABC):
     @classmethod
     def versions(cls) -> dict:
         return {}
-
-
-# name -> "module:Class"; imported lazily so that a missing engine never hides the others
-ENGINES: dict[str, str] = {
-    "reference": "adapters.reference:ReferenceEngine",
-    "rw": "adapters.rw.adapter:RWEngine",
-    "pinocchio": "adapters.pinocchio:PinocchioEngine",
-    "dart": "adapters.dart:DartEngine",
-    "pybullet": "adapters.pybullet:PyBulletEngine",
-    "exudyn": "adapters.exudyn:ExudynEngine",
-    "mujoco": "adapters.mujoco:MujocoEngine",
-    "drake": "adapters.drake:DrakeEngine",
-}
-CORE_ENGINES = ("reference", "rw", "pinocchio", "dart", "pybullet", "exudyn")
-EXTRA_ENGINES = ("mujoco", "drake")
-
-
-def engine_class(name: str) -> type[Engine]:
-    if name not in ENGINES:
-        raise EngineError(f"unknown engine {name!r} (known: {', '.join(ENGINES)})")
-    module, cls = ENGINES[name].split(":")
-    try:
-        engine = getattr(importlib.import_module(module), cls)
-    except ImportError as exc:
-        raise EngineError(f"engine {name} is not available: {exc}") from None
-    if not engine.available():
-        raise EngineError(f"engine {name} is not installed (pip install 'msr-harness[extra-engines]')")
-    return engine
-
-
-def is_available(name: str) -> bool:
-    try:
-        return engine_class(name).available()
-    except EngineError:
-        return False
-
-
-def resolve_engines(spec: str | list | None) -> tuple[list[str], list[str]]:
-    """Engine names from a CLI spec ('all', 'core', or a comma list); returns (names, notes)."""
-    notes = []
-    if spec is None or spec == "core":
-        names = list(CORE_ENGINES)
-    elif spec == "all" or spec == ["all"]:
-        names = list(CORE_ENGINES)
-        for extra in EXTRA_ENGINES:
-            if is_available(extra):
-                names.append(extra)
-            else:
-                notes.append(f"{extra} is not installed (pip install 'msr-harness[extra-engines]')")
-    else:
-        names = [n.strip() for n in (spec.split(",") if isinstance(spec, str) else spec) if n.strip()]
-    for n in names:
-        if n not in ENGINES:
-            raise EngineError(f"unknown engine {n!r} (known: {', '.join(ENGINES)})")
-    if "reference" in names:
-        names.remove("reference")
-        names.insert(0, "reference")
-    return names, notes

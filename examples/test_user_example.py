@@ -68,4 +68,4 @@ def test_report_written(result):
     # the paper's claims, as the report's table shows them (not asserted: with the scenario's
     # 1.5 kg modules the base turns about 3.5 deg, beyond the paper's 0.32 deg)
     for c in paper_claims(result):
-        print(f"  {c['engine']:<10s} {c['claim']}: {c['value']} (paper {c['paper']}) {'pass' if c['passed'] else 'FAIL'}")
+        print(f"  {c['engine']:<10s} {c['claim']}: {c['value']} (claimed {c['bound']}) {'pass' if c['passed'] else 'FAIL'}")

@@ -1,4 +1,4 @@
-"""Command-line interface: ``msr-harness validate|export|run|...``.
+"""Command-line interface: ``msr-harness validate|export|run|report|check|bench|nightly|history|sweep``.
 
 Bad input ends in one line ``error: FILE: field: what is wrong`` and exit code 2, with no traceback
 and no output file written.  Set MSR_DEBUG=1 to see tracebacks of internal errors.
@@ -11,14 +11,13 @@ import sys
 from pathlib import Path
 
 from adapters.base import EngineError
-from harness.mission.scenario import ScenarioError
+from harness.errors import InputError, UsageError
 from harness.model.topology import TopologyError
+from harness.ops import bench, nightly, sweep
+from reports import cli as report_cli
 
 EXIT_BAD_INPUT = 2
-
-
-class CLIError(Exception):
-    """A one-line user-facing error (exit code 2)."""
+CLIError = UsageError  # the name sub-commands raise
 
 
 def _progress_printer(stream):
@@ -35,48 +34,46 @@ def _progress_printer(stream):
 
 
 def cmd_validate(args) -> int:
-    from harness.mission.feasibility import check_feasibility
-    from harness.mission.plan import stage_trees
-    from harness.mission.scenario import load_scenario
+    from harness.mission.plan import compile_mission
 
-    sc = load_scenario(args.scenario)
-    plans = check_feasibility(sc)
-    trees = stage_trees(sc)
-    print(f"{sc.path}: ok — scenario {sc.name!r}")
+    plan = compile_mission(args.scenario)
+    sc = plan.source
+    print(f"{plan.path}: ok — scenario {sc.name!r}")
     print(f"  modules: {len(sc.modules)} x {next(iter(sc.modules.values())).mass:g} kg (edge {sc.edge:g} m), "
           f"platform {sc.platform.mass:g} kg, total mass {sc.total_mass:.6g} kg")
-    for plan, tree, stage in zip(plans, trees, sc.stages):
-        L = " ".join(str(v) for v in plan.inboard_list)
-        moving = ", ".join(f"m{m} {d:+g} deg" for m, d in stage.motion_deg.items()) or "none"
-        print(f"  stage {plan.index + 1} ({stage.name}): {plan.n_bodies} bodies, {tree.n_joints} hinges, L = ({L}); "
-              f"motion {moving}; events {len(stage.events)}; closest module approach {plan.min_distance_cells:.3f} cells")
+    for stage in plan.stages:
+        lat = stage.lattice
+        L = " ".join(str(v) for v in lat.inboard_list)
+        moving = ", ".join(f"m{m} {d:+g} deg" for m, d in sc.stages[stage.index].motion_deg.items()) or "none"
+        print(f"  stage {stage.number} ({stage.name}): {lat.n_bodies} bodies, {stage.tree.n_joints} hinges, L = ({L}); "
+              f"motion {moving}; events {len(stage.events)}; closest module approach {lat.min_distance_cells:.3f} cells")
     return 0
 
 
 def cmd_export(args) -> int:
-    from harness.mission.plan import stage_trees
-    from harness.mission.scenario import load_scenario
+    from harness.mission.plan import compile_mission, start_trees
     from harness.model.urdf import tree_to_urdf
-
-    sc = load_scenario(args.scenario)
-    if args.format != "urdf":
-        raise CLIError(f"unsupported format {args.format!r} (supported: urdf)")
-    if not 1 <= args.stage <= len(sc.stages):
-        raise CLIError(f"{sc.path}: --stage: must be between 1 and {len(sc.stages)}, got {args.stage}")
-    tree = stage_trees(sc)[args.stage - 1]
-    text = tree_to_urdf(tree, name=f"{sc.name}_stage{args.stage}")
     from harness.results.run_result import write_files_atomically
 
+    if args.format != "urdf":
+        raise CLIError(f"--format: unsupported format {args.format!r} (supported: urdf)")
     out = Path(args.output)
     if out.is_dir():
         raise CLIError(f"{out}: -o: is a directory")
+    plan = compile_mission(args.scenario)
+    if not 1 <= args.stage <= len(plan.stages):
+        raise CLIError(f"{plan.path}: --stage: must be between 1 and {len(plan.stages)}, got {args.stage}")
+    tree = start_trees(plan)[args.stage - 1]
+    text = tree_to_urdf(tree, name=f"{plan.name}_stage{args.stage}")
     write_files_atomically(out.parent if str(out.parent) else Path("."), {out.name: text.encode()})
     print(f"wrote {out} ({tree.n_bodies} links, {tree.n_joints} revolute joints, total mass {tree.total_mass:.6g} kg)")
     return 0
 
 
 def cmd_run(args) -> int:
+    from adapters.registry import parse_engine_list
     from harness.api import run_scenario
+    from harness.mission.plan import compile_mission
 
     if args.dt is not None and not args.dt > 0:
         raise CLIError(f"--dt: must be positive, got {args.dt:g}")
@@ -85,7 +82,9 @@ def cmd_run(args) -> int:
         raise CLIError(f"--jobs: must be at least 1, got {args.jobs}")
     if args.timeout is not None and not args.timeout > 0:
         raise CLIError(f"--timeout: must be positive, got {args.timeout:g}")
-    result = run_scenario(args.scenario, engines=args.engines, dt=args.dt, out_dir=out,
+    parse_engine_list(args.engines)  # bad engine lists end here, before any work
+    plan = compile_mission(args.scenario)
+    result = run_scenario(plan, engines=args.engines, dt=args.dt, out_dir=out,
                           progress=_progress_printer(sys.stderr), isolate=not args.in_process, timeout=args.timeout,
                           jobs=args.jobs)
     df = result.summary
@@ -114,7 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.set_defaults(func=cmd_export)
     r = sub.add_parser("run", help="run a scenario on engines and write summary.csv, timeseries.csv, run.json")
     r.add_argument("scenario")
-    r.add_argument("--engines", default="all", help="comma list (reference,rw,pinocchio,dart,pybullet,exudyn,mujoco,drake), 'core' or 'all'")
+    r.add_argument("--engines", default="all",
+                   help="comma list of engine specs (name, name:key=value, label=module:Class), 'core' or 'all'")
     r.add_argument("--dt", type=float, default=None, help="engine time step (s); default: the scenario's")
     r.add_argument("--out", default="out", help="output directory")
     r.add_argument("--in-process", action="store_true",
@@ -124,21 +124,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                    help="engines run at a time in isolated runs (default: the number of CPUs)")
     r.set_defaults(func=cmd_run)
-    for register in _extra_commands():
-        register(sub)
+    for module in (report_cli, bench, nightly, sweep):
+        module.register(sub)
     return p
-
-
-def _extra_commands():
-    """Sub-commands living in their own modules (reports, benchmarks, nightly)."""
-    regs = []
-    for mod in ("reports.cli", "harness.ops.bench", "harness.ops.nightly"):
-        try:
-            m = __import__(mod, fromlist=["register"])
-        except ImportError:
-            continue
-        regs.append(m.register)
-    return regs
 
 
 def main(argv=None) -> int:
@@ -146,7 +134,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ScenarioError, TopologyError, CLIError, EngineError, FileNotFoundError) as exc:
+    except (InputError, TopologyError, UsageError, EngineError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

@@ -1,4 +1,4 @@
-"""Assertion helpers for users' tests (and the project's own): engines agree, paper claims hold.
+"""Assertion helpers for users' tests (and the project's own): engines agree, the mission's claims hold.
 
 Each raises ``AssertionError`` whose message names the engine(s), the stage, both values and the
 tolerance.
@@ -10,8 +10,8 @@ import math
 
 import pandas as pd
 
-PAPER_MAX_ATTITUDE_DEG = 0.32
-PAPER_FINAL_RATE_DEG_S = 0.05
+from harness.mission.claims import PAPER_FINAL_RATE_DEG_S, PAPER_MAX_ATTITUDE_DEG  # noqa: F401 (public names)
+from harness.results.claims import evaluate_claims, failed_claims_text
 
 
 def _stage_rows(result, engine: str) -> pd.DataFrame:
@@ -42,47 +42,26 @@ def assert_engines_agree(result, metric: str, engines=None, tol: float = 0.0) ->
         raise AssertionError("engines disagree: " + "; ".join(failures))
 
 
-def paper_claims(result) -> list[dict]:
-    """The paper's claims evaluated per engine: list of dicts (claim, paper, engine, stage, value, passed).
-
-    ``stage`` is the stage the value comes from (where the maximum occurs, or the stage whose end is
-    checked; "all" for an engine that did not complete).
-    """
-    out = []
-    for engine in result.engines:
-        whole = result.summary[(result.summary["engine"] == engine) & (result.summary["stage"].astype(str) == "all")]
-        if not whole.empty and whole["status"].iloc[0] != "ok":  # before the stage rows: it may have none
-            out.append(dict(claim="run completed", paper="ok", engine=engine, stage="all", value=whole["status"].iloc[0],
-                            passed=False))
-            continue
-        rows = _stage_rows(result, engine)
-        att_col = rows["max_base_attitude_deg"].astype(float)
-        att = float(att_col.max())
-        att_stage = str(rows.loc[att_col.idxmax(), "stage"]) if att_col.notna().any() else "all"
-        out.append(dict(claim="max base attitude (deg)", paper=f"<= {PAPER_MAX_ATTITUDE_DEG}", engine=engine,
-                        stage=att_stage, value=att, passed=att <= PAPER_MAX_ATTITUDE_DEG))
-        for _, r in rows.iterrows():
-            rate = float(r["final_base_rate_deg_s"])
-            out.append(dict(claim=f"base rate at end of stage {r['stage']} (deg/s)", paper=f"<= {PAPER_FINAL_RATE_DEG_S}",
-                            engine=engine, stage=str(r["stage"]), value=rate, passed=rate <= PAPER_FINAL_RATE_DEG_S))
-        drifts = rows[["max_linear_momentum_drift_rel", "max_angular_momentum_drift_rel"]].astype(float).max(axis=1)
-        drift = float(drifts.max())
-        drift_stage = str(rows.loc[drifts.idxmax(), "stage"]) if drifts.notna().any() else "all"
-        out.append(dict(claim="momentum conserved (max relative drift)", paper="conserved (< 1e-6)", engine=engine,
-                        stage=drift_stage, value=drift, passed=drift < 1e-6))
-    return out
+def mission_claims(result) -> list[dict]:
+    """The mission's claims (its scenario's ``[claims]``; the paper mission states the paper's)
+    evaluated per engine: dicts (claim, bound, engine, stage, value, passed).  ``stage`` is the stage
+    the value comes from (where the maximum occurs, or the stage whose end is checked; "all" for an
+    engine that did not complete)."""
+    return evaluate_claims(result)
 
 
-def assert_paper_claims(result, engines=None) -> None:
-    """Every paper claim holds for ``engines`` (default: all); the message names engine, stage, the
-    measured value and the paper's bound."""
-    claims = [c for c in paper_claims(result) if engines is None or c["engine"] in engines]
-    bad = [c for c in claims if not c["passed"]]
-    if bad:
-        raise AssertionError("paper claims fail: " + "; ".join(
-            f"{c['engine']} stage {c['stage']}: {c['claim']} = {c['value']:.6g} (paper {c['paper']})"
-            if isinstance(c["value"], float) else f"{c['engine']}: {c['claim']} = {c['value']} (paper {c['paper']})"
-            for c in bad))
+paper_claims = mission_claims
+
+
+def assert_claims(result, engines=None) -> None:
+    """Every claim of the mission holds for ``engines`` (default: all); the message names engine,
+    stage, the measured value and the claimed bound."""
+    claims = [c for c in mission_claims(result) if engines is None or c["engine"] in engines]
+    if any(not c["passed"] for c in claims):
+        raise AssertionError("claims fail: " + failed_claims_text(claims))
+
+
+assert_paper_claims = assert_claims
 
 
 def assert_within_tolerances(result, tolerances=None) -> None:

@@ -21,7 +21,7 @@ from jinja2 import Environment, FileSystemLoader, StrictUndefined
 from markupsafe import Markup
 
 from harness.results import compare
-from harness.testing import paper_claims
+from harness.results.claims import claims_of, evaluate_claims
 from reports import plots
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
@@ -101,18 +101,18 @@ def engines_context(result) -> tuple[list[dict], list[dict]]:
 
 
 def claims_context(result) -> dict:
-    claims = paper_claims(result)
+    claims = evaluate_claims(result)
     engines = list(dict.fromkeys(c["engine"] for c in claims))
     rows: dict[str, dict] = {}
     for c in claims:
-        row = rows.setdefault(c["claim"], dict(claim=c["claim"], paper=c["paper"], cells={}))
+        row = rows.setdefault(c["claim"], dict(claim=c["claim"], paper=c["bound"], cells={}))
         v = c["value"]
         row["cells"][c["engine"]] = dict(value=fmt_number(v, 4) if isinstance(v, (int, float)) else str(v),
                                          passed=bool(c["passed"]))
     out = []
     for row in rows.values():
         out.append(dict(claim=row["claim"], paper=row["paper"], cells=[row["cells"].get(e) for e in engines]))
-    return dict(engines=engines, rows=out)
+    return dict(engines=engines, rows=out, source=claims_of(result).source)
 
 
 def assumptions_context(result) -> dict:

@@ -38,9 +38,9 @@ def _fmt(v) -> str:
     return _esc(v)
 
 
-def param_figure(table, limits, param, params):
-    from harness.ops.sweep import CLAIMS
-
+def param_figure(table, limits, param, params, claims: dict):
+    """``claims``: metric -> {"claim": text, "limit": upper bound} (sweep.json's ``claims``)."""
+    CLAIMS = {m: (c["claim"], c["limit"]) for m, c in claims.items()}
     col = f"param:{param.name}"
     others = [f"param:{q.name}" for q in params if q.name != param.name]
     ok = table[table["status"] == "ok"]
@@ -60,7 +60,7 @@ def param_figure(table, limits, param, params):
     for ci, m in enumerate(metrics, start=1):
         limit = CLAIMS[m][1]
         fig.add_hline(y=limit, line=dict(color="#c00000", dash="dash", width=1), row=1, col=ci,
-                      annotation_text=f"paper: {limit:g}", annotation_position="top left")
+                      annotation_text=f"claim: {limit:g}", annotation_position="top left")
         lim = limits[(limits["parameter"] == param.name) & (limits["metric"] == m) & limits["boundary"].notna()]
         if len(lim):
             fig.add_trace(go.Scatter(x=lim["boundary"], y=[limit] * len(lim), mode="markers", name="claim boundary",
@@ -71,7 +71,7 @@ def param_figure(table, limits, param, params):
     fig.update_yaxes(title_text="deg", row=1, col=1)
     if len(metrics) > 1:
         fig.update_yaxes(title_text="deg/s", row=1, col=2)
-    fig.update_layout(title=dict(text=f"Paper claims versus {param.name}", x=0.01), height=460, template="plotly_white",
+    fig.update_layout(title=dict(text=f"Claims versus {param.name}", x=0.01), height=460, template="plotly_white",
                       margin=dict(l=70, r=20, t=80, b=50))
     return fig
 
@@ -85,7 +85,7 @@ def render_sweep(table, limits, params, info) -> str:
     parts += [f"<li>{_esc(t)}</li>" for t in limits["text"]]
     parts.append("</ul>")
     for i, p in enumerate(params):
-        fig = param_figure(table, limits, p, params)
+        fig = param_figure(table, limits, p, params, info.get("claims", {}))
         parts.append(fig.to_html(full_html=False, include_plotlyjs=False, div_id=f"sweep-{i}", config=PLOT_CONFIG,
                                  default_height="460px", default_width="100%"))
     shown = [c for c in table.columns if c.startswith("param:")] + [c for c in (

@@ -1,4 +1,3 @@
-import re
 from pathlib import Path
 
 import pytest
@@ -8,11 +7,12 @@ PAPER = ROOT / "scenarios" / "paper_mission.toml"
 
 
 def shortened_mission_text(duration: float = 2.0, accel: float = 0.5) -> str:
-    """The paper mission with shorter stages (same events and angles), for fast tests."""
-    text = PAPER.read_text()
-    text = re.sub(r"^duration = 10\.0", f"duration = {duration}", text, flags=re.M)
-    text = re.sub(r"^accel_time = 0\.5", f"accel_time = {accel}", text, flags=re.M)
-    return text
+    """The paper mission with shorter stages (same events and angles), for fast tests: its parsed
+    TOML rewritten (harness.mission.variants), as sweeps and the bench do."""
+    from harness.mission.variants import apply_params, dumps_toml, read_toml
+
+    data, _ = apply_params(read_toml(PAPER), {"stages.duration": duration, "stages.accel_time": accel}, PAPER)
+    return dumps_toml(data)
 
 
 @pytest.fixture(scope="session")
@@ -29,7 +29,7 @@ def short_mission(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def paper():
-    from harness.mission.scenario import load_scenario
+    from harness.mission.plan import load_scenario
 
     return load_scenario(PAPER)
 

@@ -82,7 +82,7 @@ def test_quick_writes_csv_summary_json_html(quick):
     np.testing.assert_allclose(parts, mi["wall_s"], rtol=1e-8)  # bench.csv writes 9 significant digits
     assert (mi["step_s"] > 0).all() and (mi["engine_sampling_s"] > 0).all()
     # the timed engine classes were registered for the runs only
-    from adapters.base import ENGINES
+    from adapters.registry import ENGINES
 
     assert not any(k.startswith("_bench_timed") for k in ENGINES)
 

@@ -37,6 +37,14 @@ class FlakyEngine(PinocchioEngine):
         if t0 >= FAIL_AT:
             raise EngineError(f"simulated solver failure at t = {t0:.3f} s")
         super().step(t0, t1, motion)
+
+
+class BrokenEngine(PinocchioEngine):
+    """An engine that cannot build any model: it fails before its first sample."""
+    name = "broken"
+
+    def load(self, tree, state, t=0.0):
+        raise EngineError("broken: cannot build the model (library refused it)")
 '''
 
 
@@ -50,9 +58,9 @@ _FLAKY: dict = {}  # one run per session, also when tests/test_report.py imports
 
 @pytest.fixture(scope="session")
 def flaky_run(tmp_path_factory):
-    """A run of dart, an engine that fails at t = 1.5 s (stage 2) and one that cannot be imported
+    """A run of dart, an engine that fails at t = 1.5 s (stage 2) and one that cannot build its model
     (no rows at all), no reference."""
-    from adapters import base
+    from adapters.registry import ENGINES as ENGINE_REGISTRY
     from harness.api import run_scenario
 
     key = str(tmp_path_factory.getbasetemp())
@@ -64,8 +72,8 @@ def flaky_run(tmp_path_factory):
     mission.write_text(shortened_mission_text(1.0, 0.25))
     with pytest.MonkeyPatch.context() as mp:
         mp.syspath_prepend(str(d))
-        mp.setitem(base.ENGINES, "flaky", "msr_test_flaky_engine:FlakyEngine")
-        mp.setitem(base.ENGINES, "broken", "msr_test_no_such_module:Engine")
+        mp.setitem(ENGINE_REGISTRY, "flaky", "msr_test_flaky_engine:FlakyEngine")
+        mp.setitem(ENGINE_REGISTRY, "broken", "msr_test_flaky_engine:BrokenEngine")
         result = run_scenario(mission, engines="dart,flaky,broken", out_dir=d / "run")
     sys.modules.pop("msr_test_flaky_engine", None)
     _FLAKY[key] = result
@@ -215,8 +223,7 @@ def test_failed_engine_is_a_violation(flaky_run, capsys):
     assert cli_main(["check", str(flaky_run.out_dir)]) == 1
     lines = capsys.readouterr().out.strip().splitlines()
     assert "flaky: status failed (expected ok): simulated solver failure at t = 1.500 s" in lines
-    assert ("broken: status failed (expected ok): engine broken is not available: "
-            "No module named 'msr_test_no_such_module'") in lines
+    assert "broken: status failed (expected ok): broken: cannot build the model (library refused it)" in lines
     # without a reference in the run, dart's errors are not measured: violations, not silent passes
     assert "dart stage 1: attitude_error_deg = nan deg > tolerance 0.05 deg (no reference in this run)" in lines
 

@@ -9,7 +9,7 @@ measured and explained in their own test files).
 import numpy as np
 import pytest
 
-from adapters.base import CORE_ENGINES, EXTRA_ENGINES, engine_class, is_available
+from adapters.registry import CORE_ENGINES, EXTRA_ENGINES, engine_class, is_available
 from harness.model.inverse_dynamics import joint_torques as ne_torques
 from harness.model.kinematics import body_poses, body_states, momentum_matrix
 from harness.model.metrics import system_quantities

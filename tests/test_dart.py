@@ -12,7 +12,8 @@ import pytest
 
 dart = pytest.importorskip("dartpy")
 
-from adapters.base import EngineError, engine_class  # noqa: E402
+from adapters.base import EngineError  # noqa: E402
+from adapters.registry import engine_class  # noqa: E402
 from adapters.dart import DartEngine  # noqa: E402
 from harness.model import kinematics as K  # noqa: E402
 from harness.model.conventions import axis_angle_matrix, matrix_to_quat, quat_multiply, quat_to_matrix, rotation_angle, rotation_vector, skew  # noqa: E402

@@ -20,7 +20,8 @@ from scipy.spatial.transform import Rotation
 
 exu = pytest.importorskip("exudyn")
 
-from adapters.base import EngineError, engine_class  # noqa: E402
+from adapters.base import EngineError  # noqa: E402
+from adapters.registry import engine_class  # noqa: E402
 from adapters.exudyn import ExudynEngine  # noqa: E402
 from harness.model.conventions import DIAGONAL, matrix_to_quat, quat_multiply, quat_to_matrix, rotation_angle  # noqa: E402
 from harness.model.kinematics import body_poses, body_states, mass_matrix, momentum_matrix  # noqa: E402

@@ -201,7 +201,7 @@ def test_cli_bad_config_is_one_line(tmp_path, short1, capsys):
 def test_example_config_is_valid():
     cfg = load_config(TESTS.parent / "scenarios" / "nightly.toml")
     assert [p.name for p in cfg.scenarios] == ["paper_mission.toml"]
-    assert "reference" in cfg.engines and cfg.timeouts["default"] > 0
+    assert "reference" in [s.label for s in cfg.engines] and cfg.timeouts["default"] > 0
 
 
 def test_shipped_files_found_from_a_non_editable_install(tmp_path, monkeypatch):

@@ -8,7 +8,8 @@ import pytest
 
 pin = pytest.importorskip("pinocchio")
 
-from adapters.base import EngineError, engine_class  # noqa: E402
+from adapters.base import EngineError  # noqa: E402
+from adapters.registry import engine_class  # noqa: E402
 from adapters.pinocchio import PinocchioEngine, build_model, to_pinocchio, velocity_map  # noqa: E402
 from harness.model import kinematics as K  # noqa: E402
 from harness.model.conventions import axis_angle_matrix, rotation_vector  # noqa: E402

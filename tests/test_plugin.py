@@ -53,7 +53,7 @@ def test_paper_claims_message(msr_run):
         assert_paper_claims(result, engines=["reference"])
     msg = str(exc.value)
     att = next(c for c in paper_claims(result) if c["engine"] == "reference" and c["claim"].startswith("max base"))
-    assert f"reference stage {{att['stage']}}: max base attitude (deg) = {{att['value']:.6g}} (paper <= 0.32)" in msg
+    assert f"reference stage {{att['stage']}}: max base attitude (deg) = {{att['value']:.6g}} (claimed <= 0.32)" in msg
     assert "dart" not in msg
 
 

@@ -11,13 +11,14 @@ import pytest
 
 p = pytest.importorskip("pybullet")
 
-from adapters.base import EngineError, engine_class  # noqa: E402
+from adapters.base import EngineError  # noqa: E402
+from adapters.registry import engine_class  # noqa: E402
 from adapters.pybullet import PyBulletEngine  # noqa: E402
 from harness.model.conventions import quat_multiply, quat_to_matrix, quat_wxyz, quat_xyzw, rotation_angle  # noqa: E402
 from harness.model.kinematics import body_poses, body_states, mass_matrix, momentum_matrix  # noqa: E402
 from harness.mission.plan import initial_tree, stage_motion_profiles  # noqa: E402
 from harness.model.motion import JointMotion, Trapezoid  # noqa: E402
-from harness.mission.scenario import load_scenario  # noqa: E402
+from harness.mission.plan import load_scenario  # noqa: E402
 from harness.model.tree import Body, Joint, MultibodyTree, TreeState  # noqa: E402
 from harness.model.urdf import tree_to_urdf  # noqa: E402
 

@@ -111,7 +111,7 @@ def test_figures_overlay_every_engine_and_mark_stages(shared_run):
 def test_paper_claims_table_is_computed_from_the_run(shared_run, page):
     t = tables(page)["claims-table"]
     header = [c for c, _ in t[0]]
-    assert header == ["claim", "paper", "reference", "pinocchio", "dart"]
+    assert header == ["claim", "bound", "reference", "pinocchio", "dart"]
     rows = {r[0][0]: r for r in t[1:]}
     claims = paper_claims(shared_run)
     assert len(rows) == len({c["claim"] for c in claims}) == 5
@@ -168,7 +168,7 @@ def test_failed_engine_shown_and_others_unaffected(flaky_run):
     alert = html[html.index('id="failures"'):html.index("</section>", html.index('id="failures"'))]
     assert "2 engines did not complete" in alert
     assert "flaky" in alert and "simulated solver failure at t = 1.500 s" in alert and "completed stages: 1" in alert
-    assert "broken" in alert and "engine broken is not available: No module named" in alert
+    assert "broken" in alert and "broken: cannot build the model" in alert
     assert "report section failed" not in html
     # dart's figures are all there and the failed engine's completed stage is still plotted
     from reports.plots import fig_attitude
@@ -178,7 +178,7 @@ def test_failed_engine_shown_and_others_unaffected(flaky_run):
     ts = flaky_run.timeseries
     assert set(ts[ts["engine"] == "flaky"]["stage"]) == {1, 2}  # stage 1 complete, stage 2 up to the failure
     claims = tables(html)["claims-table"]
-    assert [c for c, _ in claims[0]] == ["claim", "paper", "dart", "flaky", "broken"]
+    assert [c for c, _ in claims[0]] == ["claim", "bound", "dart", "flaky", "broken"]
     rows = {r[0][0]: r for r in claims[1:]}
     assert rows["run completed"][3:] == [("failed FAIL", "fail"), ("failed FAIL", "fail")]
     assert rows["max base attitude (deg)"][2][1] == "fail" and rows["base rate at end of stage 3 (deg/s)"][2][1] == "pass"

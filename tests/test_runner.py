@@ -4,15 +4,17 @@ import pytest
 
 from conftest import shortened_mission_text
 from harness.model.motion import Trapezoid
-from harness.sim.runner import run_engine, sample_times, time_grid
-from harness.mission.scenario import load_scenario
+from harness.mission.plan import compile_mission
+from harness.sim.grid import samples as sample_times
+from harness.sim.grid import step_ends as time_grid
+from harness.sim.runner import run_engine
 
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     p = tmp_path_factory.mktemp("tiny") / "tiny.toml"
     p.write_text(shortened_mission_text(1.0, 0.25))
-    return load_scenario(p)
+    return compile_mission(p)
 
 
 @pytest.fixture(scope="module")
@@ -50,13 +52,13 @@ def test_time_grid_hits_breakpoints_and_output_times_from_indices():
 
 
 def test_reference_run_samples_and_conserves_momentum(tiny, reference_run):
-    df = pd.DataFrame(reference_run.rows)
+    df = reference_run.frame()
     assert set(df["stage"]) == {1, 2, 3}
     # 100 Hz grid plus left/right rows at interior breakpoints (2 per stage)
     for s in (1, 2, 3):
         part = df[df["stage"] == s]
         assert len(part) == 101 + 2
-        assert sorted(part[part["side"] == "left"]["t"].round(9).tolist())[:1] == [round(tiny.stage_start(s - 1) + 0.25, 9)]
+        assert sorted(part[part["side"] == "left"]["t"].round(9).tolist())[:1] == [round(tiny.stages[s - 1].start + 0.25, 9)]
     assert df["linear_momentum_drift_rel"].max() < 1e-12
     assert df["angular_momentum_drift_rel"].max() < 1e-12
     assert df["com_drift_m"].max() < 1e-12
@@ -77,9 +79,9 @@ def test_reference_run_samples_and_conserves_momentum(tiny, reference_run):
 
 
 def test_reference_is_converged_in_its_tolerance(tiny, reference_run):
-    loose = run_engine(tiny, "reference", engine_options={"rtol": 1e-10, "atol": 1e-12})
-    a = pd.DataFrame(reference_run.rows)
-    b = pd.DataFrame(loose.rows)
+    loose = run_engine(tiny, "reference:rtol=1e-10,atol=1e-12")
+    a = reference_run.frame()
+    b = loose.frame()
     from harness.model.metrics import orientation_difference_deg
 
     d = orientation_difference_deg(a[["base_qw", "base_qx", "base_qy", "base_qz"]].to_numpy(),

@@ -16,7 +16,7 @@ from harness.model import kinematics as hk
 from harness.model.conventions import axis_angle_matrix, quat_to_matrix, quat_xyzw, rotation_angle
 from harness.mission.plan import stage_motion_profiles, stage_trees
 from harness.model.motion import JointMotion, Trapezoid
-from harness.mission.scenario import load_scenario
+from harness.mission.plan import load_scenario
 from harness.model.topology import incidence_matrix, path_matrix
 from harness.model.tree import Body, Joint, MultibodyTree, TreeState
 

@@ -9,10 +9,11 @@ import pandas as pd
 import pytest
 
 from harness.cli import main
+from harness.mission.claims import PAPER_CLAIMS
+from harness.mission.plan import compile_mission, load_scenario
+from harness.mission.variants import apply_params, dumps_toml
+from harness.ops.sweep import Param, SweepError, claim_limits, crossings, parse_param, run_sweep, sweep_claims
 from harness.sim.runner import run_engine
-from harness.mission.scenario import load_scenario
-from harness.ops.sweep import (Param, SweepError, apply_params, claim_limits, crossings, dumps_toml, parse_param,
-                           run_sweep)
 
 from conftest import PAPER, shortened_mission_text
 
@@ -88,7 +89,7 @@ def test_crossings_interpolate_and_know_the_direction():
     assert crossings([1, 2], [0.1, 0.2], 0.32) == []
     table = pd.DataFrame({"point": [0, 1], "param:x": [1.0, 2.0], "engine": "e", "status": "ok",
                           "max_base_attitude_deg": [0.1, 0.2], "max_final_base_rate_deg_s": [0.0, 0.1]})
-    lim = claim_limits(table, [Param("x", (1.0, 2.0))]).set_index("metric")
+    lim = claim_limits(table, [Param("x", (1.0, 2.0))], sweep_claims(PAPER_CLAIMS)).set_index("metric")
     assert lim.loc["max_base_attitude_deg", "holds"] == "everywhere"
     assert lim.loc["max_final_base_rate_deg_s", "boundary"] == pytest.approx(1.5)
 
@@ -103,8 +104,8 @@ def test_module_mass_sweep_on_a_local_dask_cluster(short1, tmp_path, capsys):
     att = t["max_base_attitude_deg"].to_numpy()
     assert np.all(np.diff(att) > 0)  # heavier modules turn the base further
     # the grid point at the scenario's own mass is the scenario itself: same numbers, bit for bit
-    direct = run_engine(load_scenario(short1), "pinocchio")
-    assert att[2] == max(r["base_attitude_deg"] for r in direct.rows)
+    direct = run_engine(compile_mission(short1), "pinocchio")
+    assert att[2] == direct.columns["base_attitude_deg"].max()
     # where the 0.32 deg claim stops holding: between 0.1 and 0.15 kg, linearly interpolated
     lim = res.limits[(res.limits["metric"] == "max_base_attitude_deg")].iloc[0]
     assert lim["holds"] == "below" and lim["x_below"] == 0.1 and lim["x_above"] == 0.15
@@ -117,7 +118,7 @@ def test_module_mass_sweep_on_a_local_dask_cluster(short1, tmp_path, capsys):
     assert csv["max_base_attitude_deg"].tolist() == att.tolist()
     assert pd.read_csv(out / "limits.csv")["text"].str.contains("holds for modules.mass <=").any()
     page = (out / "index.html").read_text()
-    assert "Paper claims versus modules.mass" in page and "claim boundary" in page
+    assert "Claims versus modules.mass" in page and "claim boundary" in page
 
 
 def test_sweep_cli_on_an_existing_scheduler(short1, tmp_path, capsys):

@@ -12,7 +12,7 @@ import pytest
 from harness.model.conventions import quat_to_matrix, quat_wxyz, skew
 from harness.model.kinematics import body_states, mass_matrix
 from harness.mission.plan import stage_trees
-from harness.mission.scenario import load_scenario
+from harness.mission.plan import load_scenario
 from harness.model.tree import TreeState
 from harness.model.urdf import principal_frame, tree_to_urdf
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from harness.errors import ScenarioError
 from harness.model.conventions import DIAGONAL, axis_angle_matrix
 from harness.model.lattice import angle_to_steps
 from harness.model.topology import (
@@ -25,22 +26,21 @@ from harness.model.topology import (
 
 
 @dataclass(frozen=True)
-class StagePlan:
+class LatticeStage:
     """The ideal (lattice) course of one stage."""
 
     index: int
     assembly: Assembly  # after the stage's events
     steps_start: dict  # module -> joint angle in 120-deg steps at the stage start
     steps_end: dict
-    cells_end: dict  # module -> integer cell at the stage end
+    cells_end: dict  # module -> integer cell (x, y, z) of its centre at the stage end, in module edges
+    orientations_end: dict  # module -> its active half's integer rotation matrix (platform frame) at the stage end
     inboard_list: tuple
     n_bodies: int
     min_distance_cells: float  # closest approach of two module centres during the sweep
 
 
 def _fail(scenario, field, message):
-    from harness.mission.scenario import ScenarioError
-
     raise ScenarioError(scenario.path, field, message)
 
 
@@ -107,7 +107,7 @@ def _check_deck(scenario, centres_cells: np.ndarray, k: int):
         _fail(scenario, f"stages[{k}].motion", f"module {m} sweeps through the platform during stage {k + 1}")
 
 
-def check_feasibility(scenario, sweep_samples: int = 24) -> list[StagePlan]:
+def check_feasibility(scenario, sweep_samples: int = 24) -> list[LatticeStage]:
     """Raise ScenarioError at the first infeasible point; return the ideal plan per stage."""
     ports = scenario.platform.ports
     assembly = scenario.initial
@@ -164,7 +164,10 @@ def check_feasibility(scenario, sweep_samples: int = 24) -> list[StagePlan]:
                 diff = centres[:, None, :] - centres[None, :, :]
                 dist = np.linalg.norm(diff, axis=-1) + np.eye(len(ids)) * 1e9
                 dmin = min(dmin, float(dist.min()))
+        orientations = {m: tuple(tuple(int(v) for v in row) for row in poses[half_name(m, "active")].R)
+                        for m in scenario.module_ids}
+        cells = {m: tuple(int(v) for v in c) for m, c in cells.items()}
         plans.append(
-            StagePlan(k, assembly, start, dict(steps), cells, st.inboard_list, len(st.clusters), dmin)
+            LatticeStage(k, assembly, start, dict(steps), cells, orientations, st.inboard_list, len(st.clusters), dmin)
         )
     return plans

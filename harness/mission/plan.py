@@ -1,16 +1,101 @@
-"""From a scenario to trees: the initial tree, and the tree after a stage's events.
+"""The mission plan: compiled once from a mission source, then only read.
 
-Both are built from the parts' *current world poses* (at t = 0: the ideal lattice poses), so a tree's
-zero configuration is always the configuration it starts in.
+``plan = compile_mission(source)`` turns a source (a scenario file or a parsed
+:class:`~harness.mission.scenario.Scenario`; generated cases through :func:`single_stage_plan`) into
+a :class:`MissionPlan`: the initial tree and state, and per stage its times, events, the ideal tree
+in which its motion runs, the motion in that tree's joint order, the facts ``validate`` prints, the
+timeseries schema and the claims.  Lattice feasibility runs here, once.  Every consumer reads the
+plan: the run loop (``run_engine(plan, engine)``), isolated engine processes (which receive it
+pickled), the bench, the nightly, sweeps and the report.  Engines never see the scenario.
+
+Trees are built from the parts' world poses on the lattice, so a tree's zero configuration is the
+configuration it is built in.  A stage with events runs in the tree built after them (the run loop
+rebuilds that tree from each engine's actual poses at the event, :mod:`harness.mission.lattice_events`);
+a stage without events continues in the previous stage's tree, its motion starting from the joint
+values the previous stage ended at.
 """
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
 import numpy as np
 
-from harness.mission.feasibility import check_feasibility
+from harness.mission.claims import Claims
+from harness.mission.feasibility import LatticeStage, check_feasibility
+from harness.mission.lattice_events import LatticeEvents
+from harness.mission.scenario import Scenario, parse_scenario
+from harness.model.conventions import joint_name
 from harness.model.lattice import angle_to_steps
+from harness.model.metrics import SAMPLE_COLUMNS
+from harness.model.motion import JointMotion, Trapezoid
 from harness.model.topology import PLATFORM, Assembly, build_tree, lattice_poses
 from harness.model.tree import MultibodyTree, TreeState
+
+
+@dataclass(frozen=True, eq=False)
+class StagePlan:
+    """One stage of a mission (``index`` 0-based; reports number stages from 1)."""
+
+    index: int
+    name: str
+    start: float  # s
+    end: float  # s
+    events: tuple  # the source's events (their str() in reports)
+    tree: MultibodyTree  # the ideal tree the stage's motion runs in
+    motion: JointMotion  # in ``tree``'s joint order
+    transition: LatticeEvents | None = None  # applies the events to an engine's state (None: no events)
+    lattice: LatticeStage | None = None  # the lattice course of the stage (lattice sources)
+
+    @property
+    def number(self) -> int:
+        return self.index + 1
+
+    @property
+    def duration(self) -> float:
+        return self.end - self.start
+
+    @property
+    def moving(self) -> dict[str, float]:
+        """Joint -> displacement over the stage (rad, or m for a prismatic joint)."""
+        q0, _, _ = self.motion.evaluate(self.start)
+        q1, _, _ = self.motion.evaluate(self.end)
+        return {n: float(b - a) for n, a, b in zip(self.motion.joint_names, q0, q1) if b != a}
+
+
+@dataclass(frozen=True, eq=False)
+class MissionPlan:
+    name: str
+    source: object  # the Scenario (or a description of a generated case)
+    path: Path | None  # absolute, resolved path of the source file
+    dt: float  # the source's engine time step (s)
+    output_rate_hz: float
+    tree: MultibodyTree  # at t = 0
+    state: TreeState  # at t = 0
+    stages: tuple[StagePlan, ...]
+    joints: tuple[str, ...]  # every joint of the mission, in column order
+    initial_angles: dict  # joint -> absolute angle at t = 0 (rad)
+    claims: Claims = field(default_factory=Claims)
+    description: dict = field(default_factory=dict)  # the run.json "scenario" block
+    checksum: str = ""  # of the source text
+
+    @property
+    def duration(self) -> float:
+        return self.stages[-1].end if self.stages else 0.0
+
+    @property
+    def columns(self) -> list[str]:
+        """The timeseries schema (timeseries.csv's header)."""
+        return (["engine", "stage", "t", "side"] + list(SAMPLE_COLUMNS) + [f"q_{j}_deg" for j in self.joints]
+                + [f"tau_{j}" for j in self.joints])
+
+    @property
+    def max_bodies(self) -> int:
+        return max([self.tree.n_bodies] + [s.tree.n_bodies for s in self.stages])
+
+
+# ---------------------------------------------------------------------------------------------- lattice
 
 
 def lattice_world_poses(scenario, assembly: Assembly, steps: dict) -> dict:
@@ -27,31 +112,114 @@ def initial_tree(scenario) -> tuple[MultibodyTree, TreeState]:
     """Stage-1 tree at t = 0 and its initial state (scenario's initial base velocity)."""
     steps = {m: angle_to_steps(scenario.initial_angles_deg.get(m, 0.0)) for m in scenario.module_ids}
     parts = lattice_world_poses(scenario, scenario.initial, steps)
-    angles = {m: np.radians(scenario.initial_angles_deg.get(m, 0.0)) for m in scenario.module_ids}
+    angles = {m: math.radians(scenario.initial_angles_deg.get(m, 0.0)) for m in scenario.module_ids}
     tree, state = build_tree(scenario.initial, parts, scenario.library(), angles, scenario.gravity, label="initial")
     state.base_linear_velocity = np.array(scenario.initial_base_velocity, dtype=float)
     state.base_angular_velocity = np.array(scenario.initial_base_angular_velocity, dtype=float)
     return tree, state
 
 
+def lattice_stage_tree(scenario, lattice: LatticeStage) -> MultibodyTree:
+    """The ideal tree of a stage whose zero is the stage's start configuration on the lattice."""
+    parts = lattice_world_poses(scenario, lattice.assembly, lattice.steps_start)
+    angles = {m: math.radians(120.0 * s) for m, s in lattice.steps_start.items()}
+    tree, _ = build_tree(lattice.assembly, parts, scenario.library(), angles, scenario.gravity,
+                         label=f"stage {lattice.index + 1}")
+    return tree
+
+
 def stage_trees(scenario) -> list[MultibodyTree]:
-    """The ideal tree in which each stage's motion runs (after its events), built on the lattice."""
-    plans = check_feasibility(scenario)
-    trees = []
-    for plan in plans:
-        parts = lattice_world_poses(scenario, plan.assembly, plan.steps_start)
-        angles = {m: np.radians(120.0 * s) for m, s in plan.steps_start.items()}
-        tree, _ = build_tree(plan.assembly, parts, scenario.library(), angles, scenario.gravity, label=f"stage {plan.index + 1}")
-        trees.append(tree)
-    return trees
+    """The ideal tree of every stage with its zero at the stage start (after its events): what
+    ``export`` writes.  Checks feasibility; use :func:`start_trees` with a compiled plan instead."""
+    return [lattice_stage_tree(scenario, lat) for lat in check_feasibility(scenario)]
 
 
-def stage_motion_profiles(scenario, k: int, tree: MultibodyTree, t_start: float):
-    """JointMotion of stage k in the tree's joint order (q0 = 0: the tree starts at its zero)."""
-    from harness.model.motion import JointMotion, Trapezoid
+def start_trees(plan: MissionPlan) -> list[MultibodyTree]:
+    """Per stage, the tree with its zero at the stage start: the plan's own tree where the stage has
+    events (or is the first), else rebuilt from the lattice (for export)."""
+    out = []
+    for s in plan.stages:
+        if s.transition is not None or s.index == 0 or s.lattice is None:
+            out.append(s.tree)
+        else:
+            out.append(lattice_stage_tree(plan.source, s.lattice))
+    return out
 
-    stage = scenario.stages[k]
-    profiles = {}
-    for m, deg in stage.motion_deg.items():
-        profiles[f"m{m}"] = Trapezoid(t_start, stage.duration, stage.accel_time, float(np.radians(deg)))
-    return JointMotion(tuple(tree.joint_names), np.zeros(tree.n_joints), profiles, t_start, t_start + stage.duration)
+
+def _trapezoid_motion(stage, tree: MultibodyTree, q0: np.ndarray, start: float) -> JointMotion:
+    profiles = {joint_name(m): Trapezoid(start, stage.duration, stage.accel_time, math.radians(deg))
+                for m, deg in stage.motion_deg.items()}
+    return JointMotion(tuple(tree.joint_names), q0, profiles, start, start + stage.duration)
+
+
+def stage_motion_profiles(scenario, k: int, tree: MultibodyTree, t_start: float) -> JointMotion:
+    """Stage k's trapezoids in ``tree``'s joint order, starting at ``t_start`` from the tree's zero."""
+    return _trapezoid_motion(scenario.stages[k], tree, np.zeros(tree.n_joints), t_start)
+
+
+def scenario_description(scenario) -> dict:
+    return {"path": str(scenario.path), "name": scenario.name, "hash": scenario.raw_hash,
+            "assumptions": scenario.assumptions,
+            "module_mass_kg": {m: s.mass for m, s in scenario.modules.items()},
+            "module_edge_m": scenario.edge,
+            "platform_mass_kg": scenario.platform.mass,
+            "platform_size_m": list(scenario.platform.size),
+            "platform_inertia_kg_m2": scenario.platform.props.inertia.tolist(),
+            "stages": [s.name for s in scenario.stages],
+            "stage_starts_s": [scenario.stage_start(k) for k in range(len(scenario.stages))],
+            "duration_s": scenario.duration}
+
+
+def compile_scenario(scenario) -> MissionPlan:
+    """The plan of a parsed lattice scenario (feasibility checked here, once)."""
+    lattice = check_feasibility(scenario)
+    tree0, state0 = initial_tree(scenario)
+    library = scenario.library()
+    initial_angles = {joint_name(m): math.radians(scenario.initial_angles_deg.get(m, 0.0)) for m in scenario.module_ids}
+    stages = []
+    tree, q_end = tree0, np.zeros(tree0.n_joints)
+    for k, (stage, lat) in enumerate(zip(scenario.stages, lattice)):
+        start = scenario.stage_start(k)
+        transition = None
+        if stage.events:
+            tree = lattice_stage_tree(scenario, lat)
+            q0 = np.zeros(tree.n_joints)
+            transition = LatticeEvents(stage.events, lat.assembly, library, scenario.gravity, scenario.edge,
+                                       np.asarray(scenario.platform.centre, dtype=float), scenario.platform.ports,
+                                       f"stage {k + 1}")
+        else:
+            q0 = q_end
+        motion = _trapezoid_motion(stage, tree, q0, start)
+        q_end = motion.evaluate(start + stage.duration)[0]
+        stages.append(StagePlan(k, stage.name, start, start + stage.duration, stage.events, tree, motion, transition, lat))
+    path = Path(scenario.path).resolve() if scenario.path else None
+    desc = scenario_description(scenario)
+    desc["path"] = str(path)
+    return MissionPlan(scenario.name, scenario, path, scenario.dt, scenario.output_rate_hz, tree0, state0, tuple(stages),
+                       tuple(joint_name(m) for m in scenario.module_ids), initial_angles, scenario.claims, desc,
+                       scenario.raw_hash)
+
+
+def compile_mission(source) -> MissionPlan:
+    """The plan of a mission source: a scenario path, a parsed Scenario, or a plan (returned as is)."""
+    if isinstance(source, MissionPlan):
+        return source
+    scenario = source if isinstance(source, Scenario) else parse_scenario(source)
+    return compile_scenario(scenario)
+
+
+def load_scenario(path) -> Scenario:
+    """A scenario file parsed and checked for lattice feasibility (what the check finds is kept by
+    :func:`compile_mission`; prefer it where the plan is used)."""
+    return compile_mission(path).source
+
+
+def single_stage_plan(name: str, tree: MultibodyTree, state: TreeState, motion: JointMotion, end: float,
+                      output_rate_hz: float = 100.0, dt: float = 1e-3, claims: Claims | None = None,
+                      description: dict | None = None) -> MissionPlan:
+    """A one-stage plan without events for a tree built elsewhere (generated assemblies, bench cases)."""
+    start = motion.start
+    stage = StagePlan(0, "stage 1", start, end, (), tree, motion)
+    angles = {j.name: j.offset for j in tree.joints}
+    return MissionPlan(name, description or {"name": name}, None, dt, output_rate_hz, tree, state, (stage,),
+                       tuple(tree.joint_names), angles, claims or Claims(), description or {"name": name})

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from harness.errors import ScenarioError
+from harness.mission.claims import DEFAULT_MOMENTUM_DRIFT_REL, Claims, ColumnBound
 from harness.model.conventions import joint_name
 from harness.model.module import MassProperties, ModuleSpec, box_properties, make_module_spec
 from harness.model.topology import PLATFORM, Assembly, Dock, PartLibrary, Port, half_name, parse_port
@@ -24,14 +26,6 @@ def project_file(*parts: str) -> Path:
     from a checkout, where site-packages has no ``scenarios/``)."""
     source = Path(__file__).resolve().parents[2].joinpath(*parts)
     return source if source.is_file() else Path.cwd().joinpath(*parts)
-
-
-class ScenarioError(ValueError):
-    def __init__(self, file, field_name: str, message: str):
-        self.file = str(file)
-        self.field = field_name
-        self.message = message
-        super().__init__(f"{self.file}: {field_name}: {message}")
 
 
 @dataclass(frozen=True)
@@ -83,6 +77,7 @@ class Scenario:
     dt: float
     assumptions: dict = field(default_factory=dict)
     raw_hash: str = ""
+    claims: Claims = field(default_factory=Claims)
 
     @property
     def module_ids(self) -> tuple[int, ...]:
@@ -218,20 +213,52 @@ def _module_spec(r: _Reader, defaults: dict) -> ModuleSpec:
     return make_module_spec(edge, radius, mass, act, pas)
 
 
-def load_scenario(path) -> Scenario:
-    from harness.mission.feasibility import check_feasibility
-
-    scenario = parse_scenario(path)
-    check_feasibility(scenario)
-    return scenario
+def _claims(top: _Reader) -> Claims:
+    """The ``[claims]`` table (see :mod:`harness.mission.claims`); the default claims without one."""
+    if not top.has("claims"):
+        top.get("claims")
+        return Claims()
+    c = top.sub("claims")
+    source = c.get("source", "scenario")
+    if not isinstance(source, str):
+        c.fail("source", "expected a string")
+    att = c.number("max_base_attitude_deg", nonnegative=True)
+    rate = c.number("final_base_rate_deg_s", nonnegative=True)
+    drift = c.number("momentum_drift_rel", DEFAULT_MOMENTUM_DRIFT_REL, positive=True)
+    bounds = []
+    cols = c.sub("columns")
+    for name in list(cols.table):
+        value = cols.table[name]
+        if isinstance(value, dict):
+            b = cols.sub(name)
+            lo, hi = b.number("min"), b.number("max")
+            b.finish()
+            if lo is None and hi is None:
+                cols.fail(name, "expected max and/or min")
+            if lo is not None and hi is not None and lo > hi:
+                cols.fail(name, f"min {lo:g} is above max {hi:g}")
+        else:
+            lo, hi = None, cols.number(name)
+        bounds.append(ColumnBound(name, lo, hi))
+    cols.finish()
+    c.finish()
+    return Claims(att, rate, drift, tuple(bounds), source)
 
 
 def parse_scenario(path) -> Scenario:
+    """A scenario file parsed and validated (feasibility is checked when it is compiled)."""
     path = Path(path)
     try:
         raw_bytes = path.read_bytes()
     except OSError as exc:
         raise ScenarioError(path, "file", f"cannot read: {exc.strerror}") from None
+    return parse_scenario_bytes(raw_bytes, path)
+
+
+def parse_scenario_bytes(raw_bytes: bytes, path) -> Scenario:
+    """A scenario from its TOML text; ``path`` names it in errors and anchors its relative files (a
+    rewritten variant of a file keeps the original's path)."""
+    path = Path(path)
     try:
         data = tomllib.loads(raw_bytes.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -407,6 +434,7 @@ def parse_scenario(path) -> Scenario:
             motion_deg[int(key[1:])] = float(val)
         sr.finish()
         stages.append(Stage(str(sname), duration, accel, tuple(events), motion_deg))
+    claims = _claims(top)
     top.finish()
     return Scenario(
         path=path,
@@ -425,4 +453,5 @@ def parse_scenario(path) -> Scenario:
         dt=dt,
         assumptions=dict(assumptions),
         raw_hash=hashlib.sha256(raw_bytes).hexdigest()[:16],
+        claims=claims,
     )

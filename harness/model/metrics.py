@@ -1,4 +1,7 @@
-"""Engine-independent metrics, computed once for every engine from body states (world frame).
+"""Engine-independent metrics, computed once for every engine from recorded body states (world frame).
+
+The run loop records each engine's body states at the output samples; the metrics of a stage are
+computed here in one pass over those arrays (``S`` samples x ``N`` bodies), never per sample in Python.
 
 Column names: SI units; degrees only in columns ending ``_deg`` (rates: ``_deg_s``).
 """
@@ -6,8 +9,24 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.model.conventions import cross, matrix_to_quat, roll_pitch_yaw, rotation_angle
+from harness.model.conventions import cross
 from harness.model.tree import BodyStates, MultibodyTree
+
+#: per-sample metric columns of timeseries.csv, in order (after engine, stage, t, side)
+SAMPLE_COLUMNS = (
+    "base_attitude_deg", "base_roll_deg", "base_pitch_deg", "base_yaw_deg",
+    "base_rate_deg_s", "base_wx_deg_s", "base_wy_deg_s", "base_wz_deg_s",
+    "base_qw", "base_qx", "base_qy", "base_qz",
+    "base_x_m", "base_y_m", "base_z_m", "base_vx_m_s", "base_vy_m_s", "base_vz_m_s",
+    "com_x_m", "com_y_m", "com_z_m", "com_vx_m_s", "com_vy_m_s", "com_vz_m_s",
+    "linear_momentum_x", "linear_momentum_y", "linear_momentum_z",
+    "angular_momentum_x", "angular_momentum_y", "angular_momentum_z",
+    "kinetic_energy_J",
+    "com_drift_m", "linear_momentum_drift", "angular_momentum_drift",
+    "linear_momentum_drift_rel", "angular_momentum_drift_rel",
+)
+DRIFT_COLUMNS = SAMPLE_COLUMNS[-5:]
+XYZ = "xyz"
 
 
 def body_quantities(tree: MultibodyTree, bs: BodyStates):
@@ -17,79 +36,132 @@ def body_quantities(tree: MultibodyTree, bs: BodyStates):
 
 
 def system_quantities(tree: MultibodyTree, bs: BodyStates) -> dict:
-    """Total mass, CoM, CoM velocity, momenta (angular about the system CoM) and the momentum scales."""
-    m, Iw = body_quantities(tree, bs)
+    """Total mass, CoM, CoM velocity, momenta (angular about the system CoM) and the momentum scales
+    at one instant."""
+    cols = _system(tree, bs.R[None], bs.com[None], bs.v[None], bs.w[None])
+    return {k: v[0] for k, v in cols.items()}
+
+
+def _system(tree: MultibodyTree, R, com, v, w) -> dict:
+    """Vectorised over samples: R (S,N,3,3), com/v/w (S,N,3)."""
+    m = np.array([b.mass for b in tree.bodies])
+    inertia = np.array([b.inertia for b in tree.bodies])
     M = m.sum()
-    c = (m[:, None] * bs.com).sum(0) / M
-    vc = (m[:, None] * bs.v).sum(0) / M
-    P = (m[:, None] * bs.v).sum(0)
-    r = bs.com - c
-    Jw = np.einsum("iab,ib->ia", Iw, bs.w)
-    rxv = cross(r, bs.v)
-    L = (Jw + m[:, None] * rxv).sum(0)
-    lin_scale = float(np.sum(m * np.linalg.norm(bs.v, axis=1)))
-    ang_scale = float(np.sum(np.linalg.norm(Jw, axis=1) + m * np.linalg.norm(rxv, axis=1)))
-    ke = float(0.5 * np.sum(m * np.einsum("ia,ia->i", bs.v, bs.v)) + 0.5 * np.sum(np.einsum("ia,ia->i", bs.w, Jw)))
-    return dict(mass=M, com=c, com_velocity=vc, P=P, L=L, lin_scale=lin_scale, ang_scale=ang_scale, kinetic_energy=ke)
+    c = np.einsum("n,sna->sa", m, com) / M
+    P = np.einsum("n,sna->sa", m, v)
+    vc = P / M
+    r = com - c[:, None, :]
+    Iw = np.einsum("snab,nbc,sndc->snad", R, inertia, R)
+    Jw = np.einsum("snab,snb->sna", Iw, w)
+    rxv = cross(r, v)
+    L = (Jw + m[None, :, None] * rxv).sum(1)
+    lin_scale = np.sum(m * np.linalg.norm(v, axis=-1), axis=1)
+    ang_scale = np.sum(np.linalg.norm(Jw, axis=-1) + m * np.linalg.norm(rxv, axis=-1), axis=1)
+    ke = 0.5 * np.einsum("n,sna,sna->s", m, v, v) + 0.5 * np.einsum("sna,sna->s", w, Jw)
+    return dict(mass=np.full(len(R), M), com=c, com_velocity=vc, P=P, L=L, lin_scale=lin_scale, ang_scale=ang_scale,
+                kinetic_energy=ke)
 
 
-def sample_row(tree: MultibodyTree, bs: BodyStates, R0: np.ndarray) -> dict:
-    """Per-instant metrics except the drift columns (which need the run's initial values)."""
-    Rrel = bs.R[0] @ R0.T
-    rpy = np.degrees(roll_pitch_yaw(Rrel))
-    qt = matrix_to_quat(bs.R[0])
-    s = system_quantities(tree, bs)
-    w = bs.w[0]
-    row = {
-        "base_attitude_deg": float(np.degrees(rotation_angle(Rrel))),
-        "base_roll_deg": rpy[0],
-        "base_pitch_deg": rpy[1],
-        "base_yaw_deg": rpy[2],
-        "base_rate_deg_s": float(np.degrees(np.linalg.norm(w))),
-        "base_wx_deg_s": float(np.degrees(w[0])),
-        "base_wy_deg_s": float(np.degrees(w[1])),
-        "base_wz_deg_s": float(np.degrees(w[2])),
-        "base_qw": qt[0],
-        "base_qx": qt[1],
-        "base_qy": qt[2],
-        "base_qz": qt[3],
+def rotation_angles(R: np.ndarray) -> np.ndarray:
+    """Angles (rad) of rotation matrices (...,3,3), accurate for small angles."""
+    vee = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    s = 0.5 * np.linalg.norm(vee, axis=-1)
+    c = 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0)
+    return np.arctan2(s, c)
+
+
+def roll_pitch_yaw_many(R: np.ndarray) -> np.ndarray:
+    """Z-Y-X Tait-Bryan angles (...,3) (rad) of R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    pitch = np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
+    roll = np.arctan2(R[..., 2, 1], R[..., 2, 2])
+    yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    return np.stack([roll, pitch, yaw], axis=-1)
+
+
+def matrices_to_quats(R: np.ndarray) -> np.ndarray:
+    """Unit quaternions (...,4), (w, x, y, z) with w >= 0, of rotation matrices (...,3,3) (Shepperd's
+    method, the branch chosen per matrix as :func:`harness.model.conventions.matrix_to_quat` does)."""
+    R = np.asarray(R, dtype=float)
+    r00, r11, r22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    tr = r00 + r11 + r22
+    d21, d02, d10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
+    s01, s02, s12 = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s0 = 2.0 * np.sqrt(np.maximum(tr + 1.0, 0.0))
+        q0 = np.stack([0.25 * s0, d21 / s0, d02 / s0, d10 / s0], axis=-1)
+        s1 = 2.0 * np.sqrt(np.maximum(1.0 + r00 - r11 - r22, 0.0))
+        q1 = np.stack([d21 / s1, 0.25 * s1, s01 / s1, s02 / s1], axis=-1)
+        s2 = 2.0 * np.sqrt(np.maximum(1.0 + r11 - r00 - r22, 0.0))
+        q2 = np.stack([d02 / s2, s01 / s2, 0.25 * s2, s12 / s2], axis=-1)
+        s3 = 2.0 * np.sqrt(np.maximum(1.0 + r22 - r00 - r11, 0.0))
+        q3 = np.stack([d10 / s3, s02 / s3, s12 / s3, 0.25 * s3], axis=-1)
+    b0 = (tr > 0)[..., None]
+    b1 = ((r00 > r11) & (r00 > r22))[..., None]
+    b2 = (r11 > r22)[..., None]
+    q = np.where(b0, q0, np.where(b1, q1, np.where(b2, q2, q3)))
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] >= 0, q, -q)
+
+
+def stage_metrics(tree: MultibodyTree, R, com, v, w, R0: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-sample metrics of one stage (every column of :data:`SAMPLE_COLUMNS` but the drifts) from the
+    bodies' recorded world states: R (S,N,3,3), com, v, w (S,N,3).  ``R0``: the base orientation at
+    the run's first sample (attitude is measured from it).  Also returns the momentum scales
+    ``_lin_scale``/``_ang_scale`` per sample (for the relative drifts)."""
+    Rb = R[:, 0]
+    Rrel = Rb @ np.asarray(R0).T
+    rpy = np.degrees(roll_pitch_yaw_many(Rrel))
+    qt = matrices_to_quats(Rb)
+    s = _system(tree, R, com, v, w)
+    wb = w[:, 0]
+    out = {
+        "base_attitude_deg": np.degrees(rotation_angles(Rrel)),
+        "base_roll_deg": rpy[:, 0], "base_pitch_deg": rpy[:, 1], "base_yaw_deg": rpy[:, 2],
+        "base_rate_deg_s": np.degrees(np.linalg.norm(wb, axis=1)),
     }
-    for k, axis in enumerate("xyz"):
-        row[f"base_{axis}_m"] = float(bs.com[0][k])  # the base body's centre of mass (paper Fig. 26)
-    for k, axis in enumerate("xyz"):
-        row[f"base_v{axis}_m_s"] = float(bs.v[0][k])
-    for k, axis in enumerate("xyz"):
-        row[f"com_{axis}_m"] = s["com"][k]
-    for k, axis in enumerate("xyz"):
-        row[f"com_v{axis}_m_s"] = s["com_velocity"][k]
-    for k, axis in enumerate("xyz"):
-        row[f"linear_momentum_{axis}"] = s["P"][k]
-    for k, axis in enumerate("xyz"):
-        row[f"angular_momentum_{axis}"] = s["L"][k]
-    row["kinetic_energy_J"] = s["kinetic_energy"]
-    row["_lin_scale"] = s["lin_scale"]
-    row["_ang_scale"] = s["ang_scale"]
-    return row
+    for k, a in enumerate(XYZ):
+        out[f"base_w{a}_deg_s"] = np.degrees(wb[:, k])
+    for k, a in enumerate("wxyz"):
+        out[f"base_q{a}"] = qt[:, k]
+    for k, a in enumerate(XYZ):
+        out[f"base_{a}_m"] = com[:, 0, k]  # the base body's centre of mass (paper Fig. 26)
+    for k, a in enumerate(XYZ):
+        out[f"base_v{a}_m_s"] = v[:, 0, k]
+    for k, a in enumerate(XYZ):
+        out[f"com_{a}_m"] = s["com"][:, k]
+    for k, a in enumerate(XYZ):
+        out[f"com_v{a}_m_s"] = s["com_velocity"][:, k]
+    for k, a in enumerate(XYZ):
+        out[f"linear_momentum_{a}"] = s["P"][:, k]
+    for k, a in enumerate(XYZ):
+        out[f"angular_momentum_{a}"] = s["L"][:, k]
+    out["kinetic_energy_J"] = s["kinetic_energy"]
+    out["_lin_scale"] = s["lin_scale"]
+    out["_ang_scale"] = s["ang_scale"]
+    return out
 
 
-def add_drifts(rows: list[dict]) -> None:
-    """Drift from t = 0 of CoM and momenta; relative drifts use the run's peak momentum scales."""
-    if not rows:
+def add_drift_columns(cols: dict[str, np.ndarray]) -> None:
+    """Drift from the run's first sample of the CoM and the momenta, in place; relative drifts use the
+    run's peak momentum scales (removed from ``cols`` afterwards)."""
+    lin = cols.pop("_lin_scale")
+    ang = cols.pop("_ang_scale")
+    n = len(cols["com_x_m"])
+    if n == 0:
+        for c in DRIFT_COLUMNS:
+            cols[c] = np.zeros(0)
         return
-    first = rows[0]
-    c0 = np.array([first[f"com_{a}_m"] for a in "xyz"])
-    P0 = np.array([first[f"linear_momentum_{a}"] for a in "xyz"])
-    L0 = np.array([first[f"angular_momentum_{a}"] for a in "xyz"])
-    for r in rows:
-        r["com_drift_m"] = float(np.linalg.norm(np.array([r[f"com_{a}_m"] for a in "xyz"]) - c0))
-        r["linear_momentum_drift"] = float(np.linalg.norm(np.array([r[f"linear_momentum_{a}"] for a in "xyz"]) - P0))
-        r["angular_momentum_drift"] = float(np.linalg.norm(np.array([r[f"angular_momentum_{a}"] for a in "xyz"]) - L0))
 
+    def drift(prefix, suffix=""):
+        x = np.stack([cols[f"{prefix}{a}{suffix}"] for a in XYZ], axis=1)
+        return np.linalg.norm(x - x[0], axis=1)
 
-def momentum_scales(rows: list[dict]) -> tuple[float, float]:
-    lin = max((r["_lin_scale"] for r in rows), default=0.0)
-    ang = max((r["_ang_scale"] for r in rows), default=0.0)
-    return lin, ang
+    cols["com_drift_m"] = drift("com_", "_m")
+    cols["linear_momentum_drift"] = drift("linear_momentum_")
+    cols["angular_momentum_drift"] = drift("angular_momentum_")
+    lin_scale, ang_scale = float(np.max(lin)), float(np.max(ang))
+    cols["linear_momentum_drift_rel"] = cols["linear_momentum_drift"] / lin_scale if lin_scale > 0 else np.zeros(n)
+    cols["angular_momentum_drift_rel"] = cols["angular_momentum_drift"] / ang_scale if ang_scale > 0 else np.zeros(n)
 
 
 def orientation_difference_deg(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:

@@ -42,9 +42,7 @@ import argparse
 import json
 import math
 import os
-import re
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,12 +50,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from adapters.base import EngineError, close_quietly, engine_class, failure_message, is_available, resolve_engines
+from adapters.base import Engine, EngineError, close_quietly, failure_message
+from adapters.registry import EngineSpec, is_available, parse_engine_list, parse_spec
+from harness.errors import UsageError
+from harness.mission.scenario import project_file
 from harness.model.metrics import orientation_difference_deg
 from harness.model.motion import JointMotion, Trapezoid
-from harness.sim.runner import time_grid
-from harness.mission.scenario import project_file
 from harness.model.tree import MultibodyTree, TreeState
+from harness.sim.grid import step_ends as time_grid
 
 CSV_COLUMNS = [
     "engine", "options", "label", "measure", "case", "kind", "n_modules", "n_bodies", "dt", "accuracy_option",
@@ -89,66 +89,15 @@ PIN = "pinocchio"
 # engines
 
 
-@dataclass(frozen=True)
-class EngineSpec:
-    name: str
-    options: tuple = ()  # ((key, value), ...)
-
-    @property
-    def label(self) -> str:
-        return self.name if not self.options else self.name + ":" + ",".join(f"{k}={v}" for k, v in self.options)
-
-    @property
-    def options_text(self) -> str:
-        return ",".join(f"{k}={v}" for k, v in self.options)
-
-    @property
-    def kwargs(self) -> dict:
-        return dict(self.options)
-
-
-def _value(text: str):
-    for conv in (int, float):
-        try:
-            return conv(text)
-        except ValueError:
-            pass
-    return text
-
-
-def parse_engine_spec(text: str) -> EngineSpec:
-    """``name`` or ``name:key=value,key=value`` (e.g. ``mujoco:integrator=euler``)."""
-    name, _, rest = text.strip().partition(":")
-    opts = []
-    if rest:
-        for item in rest.split(","):
-            k, eq, v = item.partition("=")
-            if not eq or not k.strip():
-                raise EngineError(f"engine option {item!r} of {name!r}: expected key=value")
-            opts.append((k.strip(), _value(v.strip())))
-    resolve_engines([name])  # raises EngineError for an unknown name
-    return EngineSpec(name, tuple(opts))
-
-
 def engine_specs(spec: str | None, quick: bool) -> tuple[list[EngineSpec], list[str]]:
-    """The engines to measure; ``all``/None adds the option variants (full bench only)."""
-    notes = []
-    if spec is None or spec in ("all", "core"):
-        names, notes = resolve_engines(spec or "all")
-        specs = [EngineSpec(n) for n in names]
-        if spec != "core" and not quick:
-            for v in VARIANTS:
-                s = parse_engine_spec(v)
-                if is_available(s.name):
-                    specs.append(s)
-    else:
-        # split on commas that start a new engine (options also use commas: key=value pairs follow ':')
-        items = re.split(r",(?=[A-Za-z_]+(?::|,|$))", spec)
-        specs = [parse_engine_spec(i) for i in items if i.strip()]
-    if not any(s.name == "reference" for s in specs):
-        specs.insert(0, EngineSpec("reference"))
-        notes.append("reference added: every error is measured against it")
-    specs.sort(key=lambda s: s.name != "reference")
+    """The engines to measure (reference always first); ``all``/None adds the option variants
+    (full bench only)."""
+    specs, notes = parse_engine_list(spec or "all", with_reference=True)
+    if (spec is None or spec == "all") and not quick:
+        for v in VARIANTS:
+            s = parse_spec(v)
+            if is_available(s.name):
+                specs.append(s)
     return specs, notes
 
 
@@ -247,7 +196,7 @@ def simulate(spec: EngineSpec, case: Case, dt: float, sample_dt: float, budget_s
     """
     sim = Sim()
     try:
-        cls = engine_class(spec.name)
+        cls = spec.engine_class()
     except EngineError as exc:
         sim.status, sim.message = "unavailable", str(exc)
         return sim
@@ -367,61 +316,69 @@ SAMPLING_METHODS = ("state", "body_states", "joint_torques")
 _TIMED_METHODS = ("load", "step") + SAMPLING_METHODS
 
 
-def _timed_subclass(cls, times: dict):
-    """A subclass of an engine class whose load/step/state/body_states/joint_torques add their wall
-    time to ``times[method] = [seconds, calls]`` (outermost call only: a body_states that calls state
-    counts once)."""
-    depth = [0]
+class TimedEngine(Engine):
+    """An engine instance with its calls timed: ``times[method] = [seconds, calls]`` (``step`` counts
+    the steps of ``advance`` calls too).  The run loop drives it like any engine."""
 
-    def wrap(method):
-        inner = getattr(cls, method)
+    def __init__(self, inner: Engine):
+        self.inner = inner
+        self.times = {m: [0.0, 0] for m in _TIMED_METHODS}
+        self.name, self.label = inner.name, getattr(inner, "label", inner.name)
+        self.stepping, self.nominal_order = inner.stepping, inner.nominal_order
+        self.torque_semantics = inner.torque_semantics
+        self.dt = inner.dt
 
-        def timed(self, *args, **kwargs):
-            if depth[0]:
-                return inner(self, *args, **kwargs)
-            depth[0] += 1
-            if method == "load":
-                times["stepping"] = getattr(self, "stepping", "step")
-            t = time.perf_counter()
-            try:
-                return inner(self, *args, **kwargs)
-            finally:
-                times[method][0] += time.perf_counter() - t
-                times[method][1] += 1
-                depth[0] -= 1
+    def _timed(self, method, calls, fn, *args):
+        t = time.perf_counter()
+        try:
+            return fn(*args)
+        finally:
+            self.times[method][0] += time.perf_counter() - t
+            self.times[method][1] += calls
 
-        timed.__name__ = method
-        return timed
+    def load(self, tree, state, t=0.0):
+        return self._timed("load", 1, self.inner.load, tree, state, t)
 
-    return type(f"Timed{cls.__name__}", (cls,), {m: wrap(m) for m in _TIMED_METHODS})
+    def step(self, t0, t1, motion):
+        return self._timed("step", 1, self.inner.step, t0, t1, motion)
+
+    def advance(self, t0, ends, motion):
+        return self._timed("step", len(ends), self.inner.advance, t0, ends, motion)
+
+    def state(self):
+        return self._timed("state", 1, self.inner.state)
+
+    def body_states(self):
+        return self._timed("body_states", 1, self.inner.body_states)
+
+    def joint_torques(self, t, motion, piece_time):
+        return self._timed("joint_torques", 1, self.inner.joint_torques, t, motion, piece_time)
+
+    def versions(self):
+        return self.inner.versions()
+
+    def close(self):
+        self.inner.close()
 
 
-def timed_run_engine(scenario, spec: EngineSpec, dt: float):
-    """:func:`harness.sim.runner.run_engine` on a timed subclass of the engine: (EngineRun, times).
-
-    The subclass is registered under a private name for the duration of the run (the runner builds
-    its engine from the registry) and the run is renamed back to the engine's name."""
-    import adapters.base as base
+def timed_run_engine(plan, spec: EngineSpec, dt: float):
+    """:func:`harness.sim.runner.run_engine` on the engine wrapped in a :class:`TimedEngine`:
+    (EngineRun, times)."""
     from harness.sim.runner import EngineRun, run_engine
 
     times = {m: [0.0, 0] for m in _TIMED_METHODS}
     try:
-        cls = engine_class(spec.name)
-    except EngineError as exc:
-        return EngineRun(engine=spec.name, dt=dt, status="unavailable", message=str(exc)), times
-    timed = _timed_subclass(cls, times)
-    key = f"_bench_timed_{spec.name}"
-    setattr(sys.modules[__name__], timed.__name__, timed)
-    base.ENGINES[key] = f"{__name__}:{timed.__name__}"
+        engine = spec.make(dt)
+    except Exception as exc:  # a bad option value: that engine's rows fail, the bench goes on
+        return EngineRun(engine=spec.label, dt=dt, status="failed", message=failure_message(exc)), times
+    timed = TimedEngine(engine)
+    timed.label = spec.label
+    times["stepping"] = engine.stepping
     try:
-        run = run_engine(scenario, key, dt=dt, engine_options=spec.kwargs)
+        run = run_engine(plan, timed, dt=dt)
     finally:
-        base.ENGINES.pop(key, None)
-        delattr(sys.modules[__name__], timed.__name__)
-    run.engine = spec.name
-    run.message = run.message.replace(key, spec.name)
-    for r in run.rows:
-        r["engine"] = spec.name
+        close_quietly(engine)
+    times.update(timed.times)
     return run, times
 
 
@@ -531,7 +488,7 @@ class Bench:
                             slow.add(spec.label)
 
     def run_accuracy(self) -> None:
-        from harness.mission.scenario import load_scenario
+        from harness.mission.plan import load_scenario
 
         s = self.settings
         case = paper_stage_case(load_scenario(s.scenario), s.accuracy_duration, s.accuracy_accel)
@@ -561,7 +518,7 @@ class Bench:
 
     def _adaptive(self, spec: EngineSpec) -> bool:
         try:
-            e = engine_class(spec.name)(dt=1e-3, **spec.kwargs)
+            e = spec.make(1e-3)
         except Exception:
             return False
         try:
@@ -573,71 +530,56 @@ class Bench:
                 pass
 
     def run_mission(self) -> None:
-        from harness.sim.runner import run_engine
-        from harness.mission.scenario import load_scenario
+        from harness.mission.plan import compile_mission
+        from harness.mission.variants import with_stage_timing
 
         s = self.settings
         path = Path(s.scenario)
-        tmpdir = None
-        if s.mission_stage_duration is not None:
-            tmpdir = tempfile.TemporaryDirectory(prefix="msr-bench-")
-            text = path.read_text()
-            text = re.sub(r"^duration = [0-9.]+", f"duration = {s.mission_stage_duration}", text, flags=re.M)
-            text = re.sub(r"^accel_time = [0-9.]+", f"accel_time = {s.mission_stage_accel}", text, flags=re.M)
-            path = Path(tmpdir.name) / path.name
-            path.write_text(text)
-        try:
-            scenario = load_scenario(path)
-            name = scenario.name if s.mission_stage_duration is None else f"{scenario.name}_{s.mission_stage_duration:g}s_stages"
-            dt = scenario.dt
-            self.log(f"mission {name}: {scenario.duration:g} s at dt {dt * 1e3:g} ms (run_engine, engine calls timed inside it)")
-            ref_run = None
-            n_bodies = max((len(t.bodies) for t in self._stage_trees(scenario)), default=0)
-            for spec in self.specs:
-                run, times = timed_run_engine(scenario, spec, dt)
-                err = {}
-                if spec.name == "reference" and not spec.options:
-                    ref_run = run
-                elif ref_run is not None and run.rows and ref_run.rows:
-                    err = self._mission_errors(ref_run, run)
-                status, message = run.status, run.message
-                if status == "ok" and err:
-                    bad = agreement(err, max((r["base_attitude_deg"] for r in ref_run.rows), default=np.nan))
-                    if bad:
-                        status, message = "disagrees", bad
-                stepping = times.get("stepping", "")
-                step_s, load_s = times["step"][0], times["load"][0]
-                sampling_s = sum(times[m][0] for m in SAMPLING_METHODS)
-                row = self._row(spec, "mission", name, "paper", len(scenario.modules), n_bodies, dt, 1, scenario.duration,
-                                run.steps, run.wall_time_s, load_s, status, message, run.nominal_order, stepping, err)
-                row_step = self._row(spec, "mission_stepping", name, "paper", len(scenario.modules), n_bodies, dt, 1,
-                                     scenario.duration, times["step"][1], step_s, load_s, run.status,
-                                     "engine.step calls inside run_engine", run.nominal_order, stepping)
-                if run.wall_time_s > 0 and times["step"][1]:
-                    harness_s = run.wall_time_s - step_s - load_s - sampling_s
-                    for r in (row, row_step):
-                        r.update(step_s=step_s, engine_sampling_s=sampling_s, harness_s=harness_s,
-                                 harness_share=harness_s / run.wall_time_s)
-                self._print_row(row)
-                self._print_row(row_step)
-            self.info["mission"] = {"scenario": str(s.scenario), "name": name, "duration_s": scenario.duration, "dt": dt}
-        finally:
-            if tmpdir is not None:
-                tmpdir.cleanup()
-
-    def _stage_trees(self, scenario):
-        if getattr(self, "_trees", None) is None or self._trees[0] is not scenario:
-            from harness.mission.plan import stage_trees
-
-            self._trees = (scenario, stage_trees(scenario))
-        return self._trees[1]
+        if s.mission_stage_duration is None:
+            plan = compile_mission(path)
+        else:
+            plan = compile_mission(with_stage_timing(path, s.mission_stage_duration, s.mission_stage_accel))
+        scenario = plan.source
+        name = scenario.name if s.mission_stage_duration is None else f"{scenario.name}_{s.mission_stage_duration:g}s_stages"
+        dt = scenario.dt
+        self.log(f"mission {name}: {scenario.duration:g} s at dt {dt * 1e3:g} ms (run_engine, engine calls timed inside it)")
+        ref_run = None
+        n_bodies = plan.max_bodies
+        for spec in self.specs:
+            run, times = timed_run_engine(plan, spec, dt)
+            err = {}
+            if spec.name == "reference" and not spec.options:
+                ref_run = run
+            elif ref_run is not None and run.n_rows and ref_run.n_rows:
+                err = self._mission_errors(plan, ref_run, run)
+            status, message = run.status, run.message
+            if status == "ok" and err:
+                bad = agreement(err, float(np.max(ref_run.columns["base_attitude_deg"])))
+                if bad:
+                    status, message = "disagrees", bad
+            stepping = times.get("stepping", "")
+            step_s, load_s = times["step"][0], times["load"][0]
+            sampling_s = sum(times[m][0] for m in SAMPLING_METHODS)
+            row = self._row(spec, "mission", name, "paper", len(scenario.modules), n_bodies, dt, 1, scenario.duration,
+                            run.steps, run.wall_time_s, load_s, status, message, run.nominal_order, stepping, err)
+            row_step = self._row(spec, "mission_stepping", name, "paper", len(scenario.modules), n_bodies, dt, 1,
+                                 scenario.duration, times["step"][1], step_s, load_s, run.status,
+                                 "engine.step calls inside run_engine", run.nominal_order, stepping)
+            if run.wall_time_s > 0 and times["step"][1]:
+                harness_s = run.wall_time_s - step_s - load_s - sampling_s
+                for r in (row, row_step):
+                    r.update(step_s=step_s, engine_sampling_s=sampling_s, harness_s=harness_s,
+                             harness_share=harness_s / run.wall_time_s)
+            self._print_row(row)
+            self._print_row(row_step)
+        self.info["mission"] = {"scenario": str(s.scenario), "name": name, "duration_s": scenario.duration, "dt": dt}
 
     @staticmethod
-    def _mission_errors(ref_run, run) -> dict:
-        from harness.api import timeseries_frame
+    def _mission_errors(plan, ref_run, run) -> dict:
+        from harness.results.run_result import timeseries_frame
         from harness.results.summary import summarize
 
-        ts = timeseries_frame([ref_run, run])
+        ts = timeseries_frame([ref_run, run], plan.columns)
         if run.engine == "reference":  # an option variant of the reference: rename to compare
             return {}
         summ = summarize(ts, [ref_run, run])
@@ -646,7 +588,7 @@ class Bench:
             return {}
         w = whole.iloc[0]
         ref_ts = ts[ts["engine"] == "reference"]
-        taus = [c for c in ts.columns if c.startswith("tau_m")]
+        taus = [c for c in ts.columns if c.startswith("tau_")]
         ref_peak = float(np.nanmax(np.abs(ref_ts[taus].to_numpy()))) if taus else np.nan
         run_peak = float(np.nanmax(np.abs(ts[ts["engine"] == run.engine][taus].to_numpy()))) if taus else np.nan
         return dict(attitude_error_deg=float(w["final_attitude_error_deg"]), max_attitude_error_deg=float(w["attitude_error_deg"]),
@@ -920,19 +862,18 @@ def cmd_bench(args) -> int:
     over = dict(ns=args.ns, dts=tuple(d * 1e-3 for d in args.dts_ms) if args.dts_ms else None, repeats=args.repeats,
                 budget_s=args.budget, measures=tuple(args.measures.split(",")) if args.measures else None,
                 scenario=args.scenario, kinds=tuple(args.kinds.split(",")) if args.kinds else None)
-    from harness.cli import CLIError
     from harness.mission.generate import KINDS
 
     for m in over["measures"] or ():
         if m not in ("mission", "scaling", "accuracy"):
-            raise CLIError(f"--measures: unknown measure {m!r} (mission, scaling, accuracy)")
+            raise UsageError(f"--measures: unknown measure {m!r} (mission, scaling, accuracy)")
     for k in over["kinds"] or ():
         if k not in KINDS:
-            raise CLIError(f"--kinds: unknown kind {k!r} ({', '.join(KINDS)})")
+            raise UsageError(f"--kinds: unknown kind {k!r} ({', '.join(KINDS)})")
     if args.repeats is not None and args.repeats < 1:
-        raise CLIError(f"--repeats: must be at least 1, got {args.repeats}")
+        raise UsageError(f"--repeats: must be at least 1, got {args.repeats}")
     if args.budget is not None and not args.budget > 0:
-        raise CLIError(f"--budget: must be positive, got {args.budget:g}")
+        raise UsageError(f"--budget: must be positive, got {args.budget:g}")
     engine_specs(args.engines, args.quick)  # unknown engines or malformed options: one line, exit 2
     t0 = time.perf_counter()
     df, summary, info = run_bench(args.engines, quick=args.quick, out_dir=out, **over)

@@ -7,21 +7,23 @@ wall-time limit), with a one-line message naming the signal and the last progres
 reported; the other engines' results are kept.  Ordinary failures inside the child keep the
 runner's statuses (``failed``, ``diverged`` for non-finite states).
 
-Engine specs: a registered name (``pinocchio``) or ``name=module:Class`` (``module:Class`` alone
-takes the class's ``name``).  The child adds such a spec to :data:`adapters.base.ENGINES` before
-running, and inherits the parent's ``sys.path``, so a test helper module (``tests/fake_engines.py``)
-can provide engines that only exist for the test.
+The child receives the compiled mission plan, pickled: it never reads or checks the scenario again.
+Engine specs follow :mod:`adapters.registry` (``name``, ``name:key=value``, ``label=module:Class``);
+the child inherits the parent's ``sys.path``, so a test helper module (``tests/fake_engines.py``) can
+provide engines that only exist for the test.
 
-Protocol with the child (all files in a private temporary directory):
+Protocol with the child (all files in private temporary directories):
 
-* ``header.json``: written first, versions / torque semantics / nominal order of the engine class, so
-  a crashed engine's row still says which version crashed;
+* ``plan.pkl``: the pickled :class:`harness.mission.plan.MissionPlan`, written once by the parent;
+* ``header.json``: written first by the child, versions / torque semantics / nominal order of the
+  engine class, so a crashed engine's row still says which version crashed;
 * ``result.pkl``: the pickled ``EngineRun``, written to a temporary name then renamed;
 * ``log.txt``: the child's stdout and stderr (engines print to both), with ``MSR-PROGRESS`` lines.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import faulthandler
 import json
 import os
@@ -32,39 +34,15 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from harness.sim.runner import EngineRun
+from adapters.registry import EngineSpec, parse_spec
+from harness.sim.runner import EngineRun, run_engine
 
 PROGRESS_TAG = "MSR-PROGRESS"
 CRASHED = "crashed"
 TIMEOUT = "timeout"
-
-
-def parse_engine_spec(spec: str) -> tuple[str, str | None]:
-    """``name`` -> (name, None); ``name=module:Class`` -> (name, 'module:Class'); ``module:Class`` ->
-    (Class's ``name`` attribute or the spec's class name lower-cased, 'module:Class')."""
-    spec = spec.strip()
-    if "=" in spec:
-        name, target = (s.strip() for s in spec.split("=", 1))
-        if not name or ":" not in target:
-            raise ValueError(f"bad engine spec {spec!r} (expected name, name=module:Class or module:Class)")
-        return name, target
-    if ":" in spec:
-        module, cls = spec.split(":", 1)
-        if not module or not cls:
-            raise ValueError(f"bad engine spec {spec!r} (expected name, name=module:Class or module:Class)")
-        return cls.lower(), spec
-    if not spec:
-        raise ValueError("empty engine spec")
-    return spec, None
-
-
-def register_engine(name: str, target: str) -> None:
-    """Make ``name`` resolvable by :func:`adapters.base.engine_class` in this process."""
-    from adapters.base import ENGINES
-
-    ENGINES[name] = target
 
 
 def _child_env() -> dict:
@@ -104,27 +82,54 @@ def _signal_name(num: int) -> str:
         return f"signal {num}"
 
 
-def run_isolated(scenario_path, engine: str, dt: float | None = None, timeout: float | None = None,
-                 engine_options: dict | None = None, output_rate_hz: float | None = None,
-                 progress=None) -> EngineRun:
-    """Run one engine on a scenario file in a child process; never raises for engine trouble.
+def _kill_group(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        try:
+            proc.kill()
+        except ProcessLookupError:
+            pass
 
-    ``timeout`` is the child's wall-time limit in seconds (None: no limit).  ``progress(engine,
-    stage, n_stages, fraction)`` is not called live (the child's progress is in its log); it is
-    accepted for signature compatibility with :func:`harness.sim.runner.run_engine`.
-    """
-    name, target = parse_engine_spec(engine)
+
+def _dead_child_run(spec: EngineSpec, dt: float, work: Path, wall: float, rc: int, timed_out: bool,
+                    timeout: float | None) -> EngineRun:
+    """The EngineRun of a child that left no result: crashed or timed out, with what it said last."""
+    log_text = (work / "log.txt").read_text(errors="replace")
+    run = EngineRun(engine=spec.label, dt=float(dt), options=spec.kwargs)
+    header = work / "header.json"
+    if header.is_file():
+        h = json.loads(header.read_text())
+        run.versions = h.get("versions", {})
+        run.torque_semantics = h.get("torque_semantics", "")
+        run.nominal_order = h.get("nominal_order")
+    run.wall_time_s = wall
+    where = _last_progress(log_text)
+    detail = _last_error_line(log_text)
+    if timed_out:
+        run.status = TIMEOUT
+        run.message = f"no result after the {timeout:g} s wall-time limit; engine process killed ({where})"
+    elif rc < 0:
+        run.status = CRASHED
+        run.message = f"engine process killed by {_signal_name(-rc)} ({where})" + (f": {detail}" if detail else "")
+    else:
+        run.status = CRASHED
+        run.message = f"engine process exited with code {rc} without a result ({where})" + (f": {detail}" if detail else "")
+    run.message = run.message.splitlines()[0][:500]
+    return run
+
+
+def run_isolated(plan_file, spec, dt: float, timeout: float | None = None, output_rate_hz: float | None = None) -> EngineRun:
+    """Run one engine (an :class:`~adapters.registry.EngineSpec` or its text) on the pickled plan in
+    ``plan_file`` in a child process; never raises for engine trouble.  ``timeout``: the child's
+    wall-time limit in seconds (None: no limit)."""
+    spec = spec if isinstance(spec, EngineSpec) else parse_spec(str(spec))
     work = Path(tempfile.mkdtemp(prefix="msr-iso-"))
-    cmd = [sys.executable, "-m", "harness.ops.isolation", "--scenario", str(Path(scenario_path).resolve()),
-           "--engine", name, "--workdir", str(work), "--parent-pid", str(os.getpid())]
-    if target:
-        cmd += ["--target", target]
-    if dt is not None:
-        cmd += ["--dt", repr(float(dt))]
+    cmd = [sys.executable, "-m", "harness.ops.isolation", "--plan", str(Path(plan_file).resolve()),
+           "--engine", str(spec), "--label", spec.label, "--workdir", str(work), "--parent-pid", str(os.getpid()),
+           "--dt", repr(float(dt))]
     if output_rate_hz is not None:
         cmd += ["--output-rate", repr(float(output_rate_hz))]
-    if engine_options:
-        cmd += ["--options", json.dumps(engine_options)]
     t0 = time.perf_counter()
     timed_out = False
     try:
@@ -142,84 +147,40 @@ def run_isolated(scenario_path, engine: str, dt: float | None = None, timeout: f
                 proc.wait()
                 raise
         wall = time.perf_counter() - t0
-        log_text = (work / "log.txt").read_text(errors="replace")
         result_file = work / "result.pkl"
         if not timed_out and rc == 0 and result_file.is_file():
             with open(result_file, "rb") as f:
                 run = pickle.load(f)
-            run.engine = name
+            run.engine = spec.label
             return run
-        run = EngineRun(engine=name, dt=float(dt) if dt is not None else float("nan"))
-        header = work / "header.json"
-        if header.is_file():
-            h = json.loads(header.read_text())
-            run.versions = h.get("versions", {})
-            run.torque_semantics = h.get("torque_semantics", "")
-            run.nominal_order = h.get("nominal_order")
-            run.dt = h.get("dt", run.dt)
-        run.wall_time_s = wall
-        where = _last_progress(log_text)
-        if timed_out:
-            run.status = TIMEOUT
-            run.message = f"no result after the {timeout:g} s wall-time limit; engine process killed ({where})"
-        elif rc < 0:
-            detail = _last_error_line(log_text)
-            run.status = CRASHED
-            run.message = f"engine process killed by {_signal_name(-rc)} ({where})" + (f": {detail}" if detail else "")
-        else:
-            detail = _last_error_line(log_text)
-            run.status = CRASHED
-            run.message = f"engine process exited with code {rc} without a result ({where})" + (f": {detail}" if detail else "")
-        run.message = run.message.splitlines()[0][:500]
-        return run
+        return _dead_child_run(spec, dt, work, wall, rc, timed_out, timeout)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
 
-def _kill_group(proc: subprocess.Popen) -> None:
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        try:
-            proc.kill()
-        except ProcessLookupError:
-            pass
-
-
-def run_scenario_isolated(path, engines, dt=None, timeouts=None, engine_options=None, output_rate_hz=None,
-                          on_engine_done=None, scenario=None):
-    """Every engine of ``engines`` (specs, see :func:`parse_engine_spec`) in its own child process.
-
-    Returns ``(scenario, runs, info)``: the loaded scenario (validated in the parent, so bad input
-    fails once with its one-line message before any child starts), the ``EngineRun`` list (reference
-    first when present) and the run.json ``info`` dict as :func:`harness.api.run_scenario` writes it.
-    ``timeouts`` maps engine name (or ``"default"``) to seconds.  ``scenario``: the already loaded
-    scenario of ``path`` (saves loading it again).
-    """
-    from harness.mission.scenario import load_scenario
-
-    scenario = scenario if scenario is not None else load_scenario(path)
-    dt = float(dt or scenario.dt)
-    specs = list(engines)
-    names = [parse_engine_spec(s)[0] for s in specs]
-    if "reference" in names:  # errors vs reference need it first in the summary
-        i = names.index("reference")
-        specs.insert(0, specs.pop(i))
-        names.insert(0, names.pop(i))
+def run_plan_isolated(plan, specs, dt: float | None = None, timeouts: dict | None = None,
+                      output_rate_hz: float | None = None, jobs: int = 1, on_engine_done=None) -> list[EngineRun]:
+    """Every engine of ``specs`` (EngineSpec objects) on ``plan``, each in its own child process,
+    ``jobs`` at a time, in the order given.  ``timeouts`` maps an engine's label, its name or
+    ``"default"`` to seconds.  The plan is pickled once for all children."""
+    dt = float(dt or plan.dt)
     timeouts = dict(timeouts or {})
-    runs = []
-    for spec, name in zip(specs, names):
-        limit = timeouts.get(name, timeouts.get("default"))
-        run = run_isolated(path, spec, dt=dt, timeout=limit, engine_options=(engine_options or {}).get(name),
-                           output_rate_hz=output_rate_hz)
-        runs.append(run)
-        if on_engine_done is not None:
-            on_engine_done(run)
-    from harness.api import run_info
+    work = Path(tempfile.mkdtemp(prefix="msr-plan-"))
+    try:
+        plan_file = work / "plan.pkl"
+        plan_file.write_bytes(pickle.dumps(plan, protocol=pickle.HIGHEST_PROTOCOL))
 
-    settings = {"isolation": "one child process per engine", "timeouts_s": timeouts}
-    info = run_info(scenario, runs, names, dt, output_rate_hz, (), settings)
-    return scenario, runs, info
+        def one(spec):
+            limit = timeouts.get(spec.label, timeouts.get(spec.name, timeouts.get("default")))
+            run = run_isolated(plan_file, spec, dt, timeout=limit, output_rate_hz=output_rate_hz)
+            if on_engine_done is not None:
+                on_engine_done(run)
+            return run
+
+        with ThreadPoolExecutor(max_workers=max(1, int(jobs))) as pool:
+            return list(pool.map(one, specs))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
 
 
 # ---------------------------------------------------------------------------------------------- child
@@ -247,35 +208,28 @@ def _write_atomic(path: Path, data: bytes) -> None:
 
 def child_main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m harness.ops.isolation", description="run one engine (child process)")
-    p.add_argument("--scenario", required=True)
-    p.add_argument("--engine", required=True)
-    p.add_argument("--target", default=None, help="module:Class to register under --engine")
+    p.add_argument("--plan", required=True, help="pickled mission plan")
+    p.add_argument("--engine", required=True, help="engine spec (adapters.registry grammar)")
+    p.add_argument("--label", default=None, help="the engine's name in the results (default: the spec's label)")
     p.add_argument("--workdir", required=True)
-    p.add_argument("--dt", type=float, default=None)
+    p.add_argument("--dt", type=float, required=True)
     p.add_argument("--output-rate", type=float, default=None)
-    p.add_argument("--options", default=None, help="engine options as JSON")
     p.add_argument("--parent-pid", type=int, default=None, help="die with this process (Linux)")
     args = p.parse_args(argv)
     faulthandler.enable()
     if args.parent_pid is not None:
         _die_with_parent(args.parent_pid)
     work = Path(args.workdir)
-    from harness.sim.runner import run_engine
-
-    run = EngineRun(engine=args.engine, dt=float(args.dt) if args.dt else float("nan"))
+    run = EngineRun(engine=args.engine, dt=args.dt)
     try:
-        if args.target:
-            register_engine(args.engine, args.target)
-        from adapters.base import engine_class
-        from harness.mission.scenario import load_scenario
-
-        scenario = load_scenario(args.scenario)
-        dt = float(args.dt or scenario.dt)
-        run.dt = dt
+        spec = dataclasses.replace(parse_spec(args.engine), alias=args.label)
+        run = EngineRun(engine=spec.label, dt=args.dt, options=spec.kwargs)
+        with open(args.plan, "rb") as f:
+            plan = pickle.load(f)
         try:
-            cls = engine_class(args.engine)
+            cls = spec.engine_class()
             header = {"versions": cls.versions(), "torque_semantics": cls.torque_semantics,
-                      "nominal_order": cls.nominal_order, "dt": dt}
+                      "nominal_order": cls.nominal_order, "dt": args.dt}
             _write_atomic(work / "header.json", json.dumps(header, default=str).encode())
         except Exception:
             pass  # run_engine reports the same failure as the engine's status
@@ -283,9 +237,7 @@ def child_main(argv=None) -> int:
         def progress(engine, stage, n_stages, fraction):
             print(f"{PROGRESS_TAG} {stage}/{n_stages} {fraction:.6f}", file=sys.stderr, flush=True)
 
-        options = json.loads(args.options) if args.options else None
-        run = run_engine(scenario, args.engine, dt=dt, output_rate_hz=args.output_rate, progress=progress,
-                         engine_options=options)
+        run = run_engine(plan, spec, dt=args.dt, output_rate_hz=args.output_rate, progress=progress)
     except Exception as exc:
         run.status, run.message = "failed", f"{type(exc).__name__}: {exc}".splitlines()[0]
     _write_atomic(work / "result.pkl", pickle.dumps(run, protocol=pickle.HIGHEST_PROTOCOL))

@@ -5,7 +5,7 @@ Nightly config (TOML; relative paths are relative to the config file's directory
 
     [nightly]
     scenarios = ["paper_mission.toml"]     # scenario files
-    engines = "core"                       # 'core', 'all' or a list of specs (name or name=module:Class)
+    engines = "core"                       # 'core', 'all' or a list of engine specs (adapters.registry grammar)
     dt = 0.001                             # optional; default: each scenario's own dt
     output_root = "../out/nightly"         # each run writes <output_root>/<run_id>/<scenario>/
     history = "../out/nightly/history.sqlite"   # file path, sqlite:///FILE or postgresql://...
@@ -34,7 +34,9 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from harness.mission.scenario import ScenarioError, project_file
+from adapters.registry import parse_engine_list, with_options
+from harness.errors import ScenarioError, UsageError
+from harness.mission.scenario import project_file
 
 
 def default_config() -> Path:
@@ -55,7 +57,7 @@ class ConfigError(ScenarioError):
 class NightlyConfig:
     path: Path
     scenarios: list[Path]
-    engines: list[str]
+    engines: list  # adapters.registry.EngineSpec
     dt: float | None
     output_root: Path
     history: str
@@ -66,7 +68,7 @@ class NightlyConfig:
     report: bool = True
 
     def as_dict(self) -> dict:
-        return {"path": str(self.path), "scenarios": [str(p) for p in self.scenarios], "engines": self.engines,
+        return {"path": str(self.path), "scenarios": [str(p) for p in self.scenarios], "engines": [str(s) for s in self.engines],
                 "dt": self.dt, "output_root": str(self.output_root), "timeouts_s": self.timeouts,
                 "engine_options": self.engine_options, "label": self.label,
                 "tolerances": str(self.tolerances) if self.tolerances else None, "report": self.report}
@@ -112,26 +114,12 @@ def load_config(path) -> NightlyConfig:
         if not s.is_file():
             fail(f"scenarios[{i}]", f"{s}: no such file")
     engines = n.get("engines", "core")
-    from adapters.base import ENGINES, resolve_engines
-    from harness.ops.isolation import parse_engine_spec
-
-    if isinstance(engines, str) and engines in ("core", "all"):
-        engines = resolve_engines(engines)[0]
-    elif isinstance(engines, str):
-        engines = [e.strip() for e in engines.split(",") if e.strip()]
-    if not isinstance(engines, list) or not engines or not all(isinstance(e, str) for e in engines):
-        fail("engines", "expected 'core', 'all' or a list of engine names / name=module:Class specs")
-    names = []
-    for e in engines:
-        try:
-            name, target = parse_engine_spec(e)
-        except ValueError as exc:
-            fail("engines", str(exc))
-        if target is None and name not in ENGINES:
-            fail("engines", f"unknown engine {name!r} (known: {', '.join(ENGINES)}; or name=module:Class)")
-        if name in names:
-            fail("engines", f"engine {name!r} listed twice")
-        names.append(name)
+    if isinstance(engines, list) and not all(isinstance(e, str) for e in engines):
+        fail("engines", "expected 'core', 'all' or a list of engine specs")
+    if not isinstance(engines, (str, list)):
+        fail("engines", "expected 'core', 'all' or a list of engine specs")
+    specs, _ = parse_engine_list(engines, where=path, field="nightly.engines")
+    names = [s.label for s in specs]
     dt = n.get("dt")
     if dt is not None and (isinstance(dt, bool) or not isinstance(dt, (int, float)) or not dt > 0):
         fail("dt", f"must be a positive number, got {dt!r}")
@@ -162,6 +150,7 @@ def load_config(path) -> NightlyConfig:
     for k in opts:
         if k not in names:
             fail(f"engine_options.{k}", "not one of the configured engines")
+    with_options(specs, opts, where=path, field="nightly.engine_options")  # unknown options end here
     label = n.get("label", "")
     if not isinstance(label, str):
         fail("label", "expected a string")
@@ -174,7 +163,7 @@ def load_config(path) -> NightlyConfig:
         fail("report", f"expected true or false, got {report!r}")
     if tol_path is not None and not tol_path.is_file():
         fail("tolerances", f"{tol_path}: no such file")
-    return NightlyConfig(path=path.resolve(), scenarios=scenarios, engines=list(engines), dt=float(dt) if dt else None,
+    return NightlyConfig(path=path.resolve(), scenarios=scenarios, engines=specs, dt=float(dt) if dt else None,
                          output_root=_resolve(base, out), history=_history_location(base, hist), timeouts=timeouts,
                          engine_options=opts, label=label, tolerances=tol_path,
                          report=report)
@@ -240,18 +229,17 @@ class NightlyResult:
 
 def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print) -> NightlyResult:
     """Run every scenario on every engine (isolated), write the report dir and append the history."""
-    from harness.api import timeseries_frame
+    from harness.mission.plan import compile_mission
     from harness.ops.history import History, ScenarioRecord, find_steps, group_steps, new_run_id, timeseries_checksum
-    from harness.ops.isolation import run_scenario_isolated
+    from harness.ops.isolation import run_plan_isolated
+    from harness.ops.rundir import run_files
+    from harness.results.assemble import assemble_result
     from harness.results.provenance import git_revision, machine, package_versions
-    from harness.results.run_result import RunResult, csv_bytes
-    from harness.mission.scenario import load_scenario
-    from harness.results.summary import summarize
 
     url = history_url or os.environ.get("MSR_HISTORY_URL") or config.history
     # validate everything before the long part: scenarios, names, the database
-    scenarios = [load_scenario(p) for p in config.scenarios]
-    names = [s.name for s in scenarios]
+    plans = [compile_mission(p) for p in config.scenarios]
+    names = [p.name for p in plans]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
         raise ConfigError(config.path, "nightly.scenarios", f"two scenarios named {sorted(dup)[0]!r}")
@@ -267,47 +255,41 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
     staging.mkdir()
     (staging / "pid").write_text(str(os.getpid()))
     final = root / run_id
-    log(f"nightly {run_id}: {len(scenarios)} scenario(s) x {len(config.engines)} engine(s) -> {final}")
+    log(f"nightly {run_id}: {len(plans)} scenario(s) x {len(config.engines)} engine(s) -> {final}")
     results, records = {}, []
     try:
-        for sc_path, sc in zip(config.scenarios, scenarios):
-            def done(run, _name=sc.name):
+        for plan in plans:
+            def done(run, _name=plan.name):
                 status = run.status if run.status == "ok" else f"{run.status}: {run.message}"
                 log(f"  {_name} / {run.engine:<10s} {status} ({run.wall_time_s:.1f} s)")
 
-            scenario, runs, info = run_scenario_isolated(sc_path, config.engines, dt=config.dt,
-                                                         timeouts=config.timeouts,
-                                                         engine_options=config.engine_options, on_engine_done=done,
-                                                         scenario=sc)
-            ts = timeseries_frame(runs)
-            summary = summarize(ts, runs)
-            checksums = {r.engine: timeseries_checksum(r.rows) for r in runs}
-            info["nightly"] = {"run_id": run_id, "label": config.label, "checksums": checksums,
-                               "config": config.as_dict(), "history": _redacted(url)}
-            out_dir = final / scenario.name
-            result = RunResult(summary, ts, out_dir, info)
-            files = {"summary.csv": csv_bytes(summary), "timeseries.csv": csv_bytes(ts),
-                     "run.json": json.dumps(info, indent=2, default=str).encode()}
-            try:
-                if config.report:
-                    from reports.html import render_report
-
-                    files["index.html"] = render_report(result, config.tolerances).encode()
-            except ImportError:
-                pass
-            except Exception as exc:  # the data must not be lost to a report bug
-                log(f"note: {scenario.name}: report page not written: {type(exc).__name__}: {exc}".splitlines()[0])
-            sdir = staging / scenario.name
+            specs = _with_config_options(config)
+            dt = float(config.dt or plan.dt)
+            runs = run_plan_isolated(plan, specs, dt=dt, timeouts=config.timeouts, on_engine_done=done)
+            settings = {"isolation": "one child process per engine", "timeouts_s": config.timeouts}
+            result = assemble_result(plan, runs, dt, None, (), settings)
+            checksums = {r.engine: timeseries_checksum(r.frame()) for r in runs}
+            result.info["nightly"] = {"run_id": run_id, "label": config.label, "checksums": checksums,
+                                      "config": config.as_dict(), "history": _redacted(url)}
+            out_dir = final / plan.name
+            result.out_dir = out_dir
+            notes: list = []
+            files = run_files(result, report=config.report, tolerances=config.tolerances, notes=notes)
+            for note in notes:
+                log(f"note: {plan.name}: {note}")
+            sdir = staging / plan.name
             sdir.mkdir()
             for fname, data in files.items():
                 (sdir / fname).write_bytes(data)
-            results[scenario.name] = result
+            scenario = plan
+            summary, info = result.summary, result.info
+            results[plan.name] = result
             records.append(ScenarioRecord(
-                scenario=scenario.name, scenario_hash=scenario.raw_hash, scenario_path=str(scenario.path),
+                scenario=plan.name, scenario_hash=plan.checksum, scenario_path=str(plan.path),
                 dt=float(info["settings"]["dt"]), summary=summary, report_dir=str(out_dir),
                 engines=[dict(engine=r.engine, status=r.status, message=r.message, versions=r.versions,
-                              options=(config.engine_options or {}).get(r.engine, {}), checksum=checksums[r.engine],
-                              n_rows=len(r.rows), wall_time_s=r.wall_time_s) for r in runs]))
+                              options=r.options, checksum=checksums[r.engine],
+                              n_rows=r.n_rows, wall_time_s=r.wall_time_s) for r in runs]))
         (staging / "pid").unlink()
         manifest = {"run_id": run_id, "started_at": started_iso, "scenarios": list(results), "config": config.as_dict(),
                     "git_revision": git_revision()}
@@ -353,6 +335,11 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
     return NightlyResult(run_id, final, results, mine, html_path, code)
 
 
+def _with_config_options(config) -> list:
+    """The config's engine specs with its ``engine_options`` added."""
+    return with_options(config.engines, config.engine_options)
+
+
 def _redacted(url: str) -> str:
     from harness.ops.history import redact
 
@@ -364,25 +351,20 @@ def _redacted(url: str) -> str:
 
 def cmd_nightly(args) -> int:
     from harness.ops.history import HistoryError
-    from harness.cli import CLIError
 
     config = load_config(args.config or default_config())
     if args.engines:
-        from adapters.base import resolve_engines
-
-        config.engines = resolve_engines(args.engines)[0] if args.engines in ("core", "all") else \
-            [e.strip() for e in args.engines.split(",") if e.strip()]
+        config.engines = parse_engine_list(args.engines)[0]
     if args.out:
         config.output_root = Path(args.out)
     try:
         res = run_nightly(config, history_url=args.history)
     except HistoryError as exc:
-        raise CLIError(str(exc)) from None
+        raise UsageError(str(exc)) from None
     return res.exit_code
 
 
 def cmd_history(args) -> int:
-    from harness.cli import CLIError
     from harness.ops.history import History, HistoryError, find_steps
 
     url = args.db or os.environ.get("MSR_HISTORY_URL")
@@ -396,16 +378,16 @@ def cmd_history(args) -> int:
         try:
             since = _dt.date.fromisoformat(args.since).isoformat()
         except ValueError:
-            raise CLIError(f"--since: expected a date YYYY-MM-DD, got {args.since!r}") from None
+            raise UsageError(f"--since: expected a date YYYY-MM-DD, got {args.since!r}") from None
     if not str(url).startswith(("postgresql", "postgres", "sqlite:")) and not Path(url).is_file():
-        raise CLIError(f"{url}: no history database here (run msr-harness nightly first, or pass --db)")
+        raise UsageError(f"{url}: no history database here (run msr-harness nightly first, or pass --db)")
     try:
         with History(url, create=False) as h:
             frames = (h.runs(since), h.engine_runs(since), h.values(since))
     except HistoryError as exc:
-        raise CLIError(str(exc)) from None
+        raise UsageError(str(exc)) from None
     except Exception as exc:
-        raise CLIError(f"{_redacted(url)}: cannot read the history: {type(exc).__name__}: {exc}".splitlines()[0]) from None
+        raise UsageError(f"{_redacted(url)}: cannot read the history: {type(exc).__name__}: {exc}".splitlines()[0]) from None
     steps = find_steps(frames=frames)
     from harness.ops.history import group_steps
     from reports.history_html import render_history
@@ -437,6 +419,3 @@ def register(subparsers) -> None:
     h.add_argument("--out", default=None, help="HTML file to write (default: <output_root>/history.html)")
     h.add_argument("--config", default=None, help="nightly config giving the defaults")
     h.set_defaults(func=cmd_history)
-    from harness.ops.sweep import register as register_sweep
-
-    register_sweep(subparsers)

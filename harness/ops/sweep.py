@@ -28,8 +28,9 @@ claim metrics, per-stage values), ``limits.csv`` (for each swept parameter, wher
 changes from holding to failing, linearly interpolated between the two grid points around the
 crossing), ``sweep.json`` and ``index.html`` (one plot per swept parameter).
 
-Claims (the paper's): max base attitude over the mission <= 0.32 deg; the base rate at the end of
-every stage <= 0.05 deg/s (``harness.testing``).
+Claims: the scenario's ``[claims]`` (:mod:`harness.mission.claims`; the paper mission's are the
+paper's: max base attitude over the mission <= 0.32 deg, the base rate at the end of every stage <=
+0.05 deg/s), as upper bounds on per-point metrics (:func:`sweep_claims`).
 
 Default engine: ``pinocchio``.  Measured on the paper mission at dt = 1 ms (``reference`` is the
 momentum-map DOP853 truth): Pinocchio's RKMK4 takes less CPU time than the reference's DOP853 and
@@ -52,57 +53,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from harness.mission.scenario import ScenarioError
+from adapters.registry import EngineSpec, parse_engine_list, parse_spec
+from harness.errors import ScenarioError, UsageError
+from harness.mission.claims import Claims
+from harness.mission.variants import VariantError, apply_params, dumps_toml
 
 DEFAULT_ENGINE = "pinocchio"
-CLAIM_ATTITUDE_DEG = 0.32
-CLAIM_RATE_DEG_S = 0.05
-CLAIMS = {
-    "max_base_attitude_deg": ("max base attitude <= 0.32 deg", CLAIM_ATTITUDE_DEG),
-    "max_final_base_rate_deg_s": ("final base rate <= 0.05 deg/s at every stage end", CLAIM_RATE_DEG_S),
-}
-SPECIAL = ("modules.mass", "platform.mass", "platform.inertia_scale", "stages.duration", "stages.accel_time", "dt")
-
-
-class SweepError(ScenarioError):
-    """A bad sweep parameter: ``SCENARIO: --param NAME: what is wrong`` (exit code 2)."""
-
-
-# ---------------------------------------------------------------------------------------------- TOML
-
-
-def _key(k: str) -> str:
-    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else json.dumps(k, ensure_ascii=False)
-
-
-def _value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + "}"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def dumps_toml(data: dict) -> str:
-    """TOML text of a parsed document: top-level tables as [headers], everything below inline."""
-    lines = [f"{_key(k)} = {_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for k, v in data.items():
-        if isinstance(v, dict):
-            lines.append(f"\n[{_key(k)}]")
-            lines += [f"{_key(kk)} = {_value(vv)}" for kk, vv in v.items()]
-    return "\n".join(lines) + "\n"
+SweepError = VariantError  # a bad sweep parameter: ``SCENARIO: --param NAME: what is wrong`` (exit code 2)
 
 
 # ---------------------------------------------------------------------------------------------- params
@@ -141,98 +98,6 @@ def parse_param(spec: str, source="--param") -> Param:
     return Param(name, values)
 
 
-def _path_get(data, path: str, scenario_path):
-    """Parent container and key of a dotted path with optional [i] indices, e.g. stages[0].duration."""
-    node = data
-    tokens = re.findall(r"[^.\[\]]+|\[\d+\]", path)
-    if not tokens:
-        raise SweepError(scenario_path, f"--param {path}", "empty path")
-    for i, tok in enumerate(tokens):
-        last = i == len(tokens) - 1
-        if tok.startswith("["):
-            idx = int(tok[1:-1])
-            if not isinstance(node, list) or idx >= len(node):
-                raise SweepError(scenario_path, f"--param {path}", f"no element {idx}")
-            if last:
-                return node, idx
-            node = node[idx]
-        else:
-            if not isinstance(node, dict) or tok not in node:
-                raise SweepError(scenario_path, f"--param {path}", f"no field {tok!r} in the scenario "
-                                 f"(special parameters: {', '.join(SPECIAL)})")
-            if last:
-                return node, tok
-            node = node[tok]
-    raise AssertionError
-
-
-def apply_params(data: dict, params: dict, scenario_path) -> tuple[dict, float | None]:
-    """A copy of the parsed scenario with ``params`` (name -> value) applied; returns (data, dt)."""
-    import copy
-
-    from harness.model.module import box_properties
-
-    d = copy.deepcopy(data)
-    dt = None
-    order = sorted(params, key=lambda n: n == "platform.inertia_scale")  # scale the inertia after the mass
-
-    def fail(name, msg):
-        raise SweepError(scenario_path, f"--param {name}", msg)
-
-    for name in order:
-        v = float(params[name])
-        if name == "dt":
-            dt = v
-            if not v > 0:
-                fail(name, f"must be positive, got {v:g}")
-        elif name == "modules.mass":
-            d.setdefault("module", {})["mass"] = v
-            for k, t in d.get("modules", {}).items():
-                if isinstance(t, dict):
-                    for half in ("active", "passive"):
-                        if isinstance(t.get(half), dict) and "mass" in t[half]:
-                            fail(name, f"modules.{k}.{half}.mass is set explicitly; sweep it by its path instead")
-                    if "mass" in t:
-                        t["mass"] = v
-            for half in ("active", "passive"):
-                if isinstance(d.get("module", {}).get(half), dict) and "mass" in d["module"][half]:
-                    fail(name, f"module.{half}.mass is set explicitly; sweep it by its path instead")
-        elif re.fullmatch(r"modules\.m\d+\.mass", name):
-            k = name.split(".")[1]
-            count = d.get("modules", {}).get("count", 0)
-            if not 1 <= int(k[1:]) <= count:
-                fail(name, f"unknown module {k[1:]} (modules are 1..{count})")
-            d["modules"].setdefault(k, {})["mass"] = v
-        elif name == "platform.mass":
-            d.setdefault("platform", {})["mass"] = v
-        elif name == "platform.inertia_scale":
-            p = d.get("platform", {})
-            if not v > 0:
-                fail(name, f"must be positive, got {v:g}")
-            if "inertia" in p:
-                inertia = np.asarray(p["inertia"], dtype=float)
-            else:
-                try:
-                    inertia = box_properties(float(p.get("mass", 800.0)), np.asarray(p["size"], dtype=float)).inertia
-                except (KeyError, TypeError, ValueError):
-                    fail(name, "the platform needs a size or an inertia to scale")
-            p["inertia"] = (inertia * v).tolist()
-        elif name in ("stages.duration", "stages.accel_time"):
-            key = name.split(".")[1]
-            stages = d.get("stages")
-            if not isinstance(stages, list):
-                fail(name, "the scenario has no [[stages]]")
-            for s in stages:
-                s[key] = v
-        else:
-            parent, key = _path_get(d, name, scenario_path)
-            old = parent[key]
-            if isinstance(old, bool) or not isinstance(old, (int, float)):
-                fail(name, f"{name} is not a number in the scenario (it is {old!r})")
-            parent[key] = int(v) if isinstance(old, int) and float(v).is_integer() else v
-    return d, dt
-
-
 def grid(params: list[Param]) -> list[dict]:
     names = [p.name for p in params]
     if len(set(names)) != len(names):
@@ -243,60 +108,70 @@ def grid(params: list[Param]) -> list[dict]:
 # ---------------------------------------------------------------------------------------------- worker
 
 
-def _name(spec: str) -> str:
-    from harness.ops.isolation import parse_engine_spec
-
-    return parse_engine_spec(spec)[0]
+def sweep_claims(claims: Claims) -> dict:
+    """Per-point metric -> (claim text, upper bound) of a mission's claims."""
+    out = {}
+    if claims.max_base_attitude_deg is not None:
+        out["max_base_attitude_deg"] = (f"max base attitude <= {claims.max_base_attitude_deg:g} deg",
+                                        claims.max_base_attitude_deg)
+    if claims.final_base_rate_deg_s is not None:
+        out["max_final_base_rate_deg_s"] = (f"final base rate <= {claims.final_base_rate_deg_s:g} deg/s at every "
+                                            "stage end", claims.final_base_rate_deg_s)
+    if claims.momentum_drift_rel is not None:
+        out["max_momentum_drift_rel"] = (f"momentum drift < {claims.momentum_drift_rel:g}", claims.momentum_drift_rel)
+    for b in claims.columns:
+        if b.max is not None:
+            out[f"max_{b.column}"] = (f"{b.column} <= {b.max:g} in every stage", b.max)
+    return out
 
 
 def run_point(task: dict) -> list[dict]:
     """One grid point on every engine (runs on a Dask worker).  Never raises for a bad variant."""
-    from harness.api import timeseries_frame
-    from harness.sim.runner import run_engine
-    from harness.mission.scenario import load_scenario
+    from harness.mission.plan import compile_mission
+    from harness.mission.scenario import parse_scenario_bytes
+    from harness.results.run_result import timeseries_frame
     from harness.results.summary import summarize
+    from harness.sim.runner import run_engine
 
     base = {"point": task["index"], **{f"param:{k}": v for k, v in task["params"].items()}}
+    specs = [s if isinstance(s, EngineSpec) else parse_spec(s) for s in task["engines"]]
+    path = task.get("path", "variant")
+    try:
+        plan = compile_mission(parse_scenario_bytes(task["toml"].encode(), path))
+    except (ScenarioError, ValueError) as exc:
+        msg = str(exc).replace(str(path), "variant").splitlines()[0]
+        return [dict(base, engine=s.label, status="failed", message=msg) for s in specs]
+    claims = sweep_claims(plan.claims)
     out = []
-    with tempfile.TemporaryDirectory(prefix="msr-sweep-") as tmp:
-        path = Path(tmp) / "scenario.toml"
-        path.write_text(task["toml"])
-        try:
-            scenario = load_scenario(path)
-        except (ScenarioError, ValueError) as exc:
-            msg = str(exc).replace(str(path), "variant").splitlines()[0]
-            return [dict(base, engine=_name(e), status="failed", message=msg) for e in task["engines"]]
-        dt = task["dt"] or scenario.dt
-        for spec in task["engines"]:
-            from harness.ops.isolation import parse_engine_spec, register_engine
-
-            engine, target = parse_engine_spec(spec)
-            if target:
-                register_engine(engine, target)
-            t0 = time.perf_counter()
-            c0 = time.process_time()
-            run = run_engine(scenario, engine, dt=dt)
-            cpu = time.process_time() - c0
-            summary = summarize(timeseries_frame([run]), [run])
-            row = dict(base, engine=engine, status=run.status, message=run.message, dt=dt,
-                       scenario_hash=scenario.raw_hash, total_mass_kg=scenario.total_mass,
-                       wall_time_s=time.perf_counter() - t0, cpu_time_s=cpu, steps=run.steps, worker_pid=os.getpid())
-            stages = summary[summary["stage"] != "all"]
-            whole = summary[summary["stage"] == "all"]
-            if len(stages):
-                row["max_base_attitude_deg"] = float(stages["max_base_attitude_deg"].max())
-                row["max_final_base_rate_deg_s"] = float(stages["final_base_rate_deg_s"].max())
-                row["max_momentum_drift_rel"] = float(stages[["max_linear_momentum_drift_rel",
-                                                              "max_angular_momentum_drift_rel"]].max().max())
-                row["peak_abs_torque_Nm"] = float(whole["peak_abs_torque_Nm"].iloc[0]) if len(whole) else math.nan
-                for r in stages.itertuples(index=False):
-                    row[f"stage{r.stage}_max_base_attitude_deg"] = float(r.max_base_attitude_deg)
-                    row[f"stage{r.stage}_final_base_rate_deg_s"] = float(r.final_base_rate_deg_s)
-            complete = run.status == "ok"
-            for metric, (_, limit) in CLAIMS.items():
-                v = row.get(metric, math.nan)
-                row[f"holds:{metric}"] = bool(complete and math.isfinite(v) and v <= limit)
-            out.append(row)
+    dt = task["dt"] or plan.dt
+    for spec in specs:
+        t0 = time.perf_counter()
+        c0 = time.process_time()
+        run = run_engine(plan, spec, dt=dt)
+        cpu = time.process_time() - c0
+        summary = summarize(timeseries_frame([run], plan.columns), [run])
+        row = dict(base, engine=spec.label, status=run.status, message=run.message, dt=dt,
+                   scenario_hash=plan.checksum, total_mass_kg=plan.source.total_mass,
+                   wall_time_s=time.perf_counter() - t0, cpu_time_s=cpu, steps=run.steps, worker_pid=os.getpid())
+        stages = summary[summary["stage"] != "all"]
+        whole = summary[summary["stage"] == "all"]
+        if len(stages):
+            row["max_base_attitude_deg"] = float(stages["max_base_attitude_deg"].max())
+            row["max_final_base_rate_deg_s"] = float(stages["final_base_rate_deg_s"].max())
+            row["max_momentum_drift_rel"] = float(stages[["max_linear_momentum_drift_rel",
+                                                          "max_angular_momentum_drift_rel"]].max().max())
+            row["peak_abs_torque_Nm"] = float(whole["peak_abs_torque_Nm"].iloc[0]) if len(whole) else math.nan
+            for b in plan.claims.columns:
+                if b.column in stages.columns:
+                    row[f"max_{b.column}"] = float(stages[b.column].max())
+            for r in stages.itertuples(index=False):
+                row[f"stage{r.stage}_max_base_attitude_deg"] = float(r.max_base_attitude_deg)
+                row[f"stage{r.stage}_final_base_rate_deg_s"] = float(r.final_base_rate_deg_s)
+        complete = run.status == "ok"
+        for metric, (_, limit) in claims.items():
+            v = row.get(metric, math.nan)
+            row[f"holds:{metric}"] = bool(complete and math.isfinite(v) and v <= limit)
+        out.append(row)
     return out
 
 
@@ -320,8 +195,9 @@ def crossings(x, y, limit: float) -> list[dict]:
     return out
 
 
-def claim_limits(df: pd.DataFrame, params: list[Param]) -> pd.DataFrame:
-    """For each swept parameter, engine and setting of the other parameters: where each claim changes."""
+def claim_limits(df: pd.DataFrame, params: list[Param], claims: dict) -> pd.DataFrame:
+    """For each swept parameter, engine and setting of the other parameters: where each claim
+    (``claims``: metric -> (text, upper bound), :func:`sweep_claims`) changes."""
     rows = []
     ok = df[df["status"] == "ok"]
     for p in params:
@@ -332,7 +208,7 @@ def claim_limits(df: pd.DataFrame, params: list[Param]) -> pd.DataFrame:
             key = key if isinstance(key, tuple) else (key,)
             engine = key[0]
             fixed = ", ".join(f"{c[6:]}={v:g}" for c, v in zip(others, key[1:]))
-            for metric, (claim, limit) in CLAIMS.items():
+            for metric, (claim, limit) in claims.items():
                 if metric not in g.columns:
                     continue
                 x, y = g[col].to_numpy(float), g[metric].to_numpy(float)
@@ -371,23 +247,13 @@ class SweepResult:
 def run_sweep(scenario_path, params: list[Param], engines=None, scheduler: str | None = None, n_workers: int = 2,
               stages: int | None = None, out_dir=None, log=print) -> SweepResult:
     """Run the grid on Dask; write sweep.csv, limits.csv, sweep.json and index.html into ``out_dir``."""
-    from harness.mission.scenario import load_scenario
+    from harness.mission.plan import compile_mission
 
-    scenario_path = Path(scenario_path)
-    load_scenario(scenario_path)  # the scenario as written must be valid (one-line error otherwise)
+    scenario_path = Path(scenario_path).resolve()
+    plan = compile_mission(scenario_path)  # the scenario as written must be valid (one-line error otherwise)
+    claims = sweep_claims(plan.claims)
     data = tomllib.loads(scenario_path.read_text())
-    engines = list(engines or [DEFAULT_ENGINE])
-    from adapters.base import ENGINES
-    from harness.ops.isolation import parse_engine_spec
-
-    for e in engines:
-        try:
-            name, target = parse_engine_spec(e)
-        except ValueError as exc:
-            raise SweepError(scenario_path, "--engines", str(exc)) from None
-        if target is None and name not in ENGINES:
-            raise SweepError(scenario_path, "--engines", f"unknown engine {e!r} (known: {', '.join(ENGINES)}; "
-                                                         "or name=module:Class)")
+    specs, _ = parse_engine_list(engines or DEFAULT_ENGINE, where=scenario_path, field="--engines")
     if stages is not None:
         if not 1 <= stages <= len(data["stages"]):
             raise SweepError(scenario_path, "--stages", f"must be between 1 and {len(data['stages'])}, got {stages}")
@@ -396,7 +262,7 @@ def run_sweep(scenario_path, params: list[Param], engines=None, scheduler: str |
     tasks = []
     for i, pt in enumerate(points):
         d, dt = apply_params(data, pt, scenario_path)
-        tasks.append(dict(index=i, params=pt, toml=dumps_toml(d), dt=dt, engines=engines))
+        tasks.append(dict(index=i, params=pt, toml=dumps_toml(d), dt=dt, engines=specs, path=str(scenario_path)))
     from dask.distributed import Client, LocalCluster
 
     t0 = time.perf_counter()
@@ -412,7 +278,7 @@ def run_sweep(scenario_path, params: list[Param], engines=None, scheduler: str |
                                silence_logs=40)
         client = Client(cluster)
         where = f"local Dask cluster ({n_workers} worker processes)"
-    log(f"sweep: {len(points)} point(s) x {len(engines)} engine(s) on {where}")
+    log(f"sweep: {len(points)} point(s) x {len(specs)} engine(s) on {where}")
     try:
         futures = client.map(run_point, tasks, pure=False)
         rows = []
@@ -422,7 +288,7 @@ def run_sweep(scenario_path, params: list[Param], engines=None, scheduler: str |
             except Exception as exc:  # e.g. KilledWorker: an engine took its worker process down (segfault)
                 msg = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
                 rows.extend({"point": task["index"], **{f"param:{k}": v for k, v in task["params"].items()},
-                             "engine": _name(e), "status": "crashed", "message": msg} for e in task["engines"])
+                             "engine": s.label, "status": "crashed", "message": msg} for s in task["engines"])
     finally:
         client.close()
         if cluster is not None:
@@ -431,11 +297,13 @@ def run_sweep(scenario_path, params: list[Param], engines=None, scheduler: str |
     table = pd.DataFrame(rows).sort_values(["point", "engine"]).reset_index(drop=True)
     first = ["point"] + [f"param:{p.name}" for p in params] + ["engine", "status", "message"]
     table = table[first + [c for c in table.columns if c not in first]]
-    limits = claim_limits(table, params)
-    info = {"scenario": str(scenario_path), "params": {p.name: list(p.values) for p in params}, "engines": engines,
+    limits = claim_limits(table, params, claims)
+    info = {"scenario": str(scenario_path), "params": {p.name: list(p.values) for p in params},
+            "engines": [s.label for s in specs],
             "stages": stages, "scheduler": scheduler or "local", "n_workers": None if scheduler else n_workers,
             "points": len(points), "wall_time_s": wall,
-            "claims": {m: {"claim": c, "limit": lim} for m, (c, lim) in CLAIMS.items()},
+            "claims": {m: {"claim": c, "limit": lim} for m, (c, lim) in claims.items()},
+            "claims_source": plan.claims.source,
             "limits": limits.drop(columns=[]).to_dict("records")}
     out_dir = Path(out_dir) if out_dir else None
     if out_dir is not None:
@@ -450,14 +318,12 @@ def run_sweep(scenario_path, params: list[Param], engines=None, scheduler: str |
 
 
 def cmd_sweep(args) -> int:
-    from harness.cli import CLIError
-
     if not args.param:
-        raise CLIError("--param: give at least one parameter (e.g. --param modules.mass=0.1:3:8)")
+        raise UsageError("--param: give at least one parameter (e.g. --param modules.mass=0.1:3:8)")
     params = [parse_param(s) for s in args.param]
-    engines = [e.strip() for e in args.engines.split(",") if e.strip()] if args.engines else None
+    engines = args.engines or None
     if args.workers < 1:
-        raise CLIError(f"--workers: must be >= 1, got {args.workers}")
+        raise UsageError(f"--workers: must be >= 1, got {args.workers}")
     res = run_sweep(args.scenario, params, engines=engines, scheduler=args.scheduler, n_workers=args.workers,
                     stages=args.stages, out_dir=args.out)
     t = res.table

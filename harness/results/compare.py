@@ -155,7 +155,7 @@ def load_tolerances(path=None, result=None) -> Tolerances:
     engines_t = data["engines"]
     if not isinstance(engines_t, dict) or not engines_t:
         fail("engines", "expected a non-empty table of engines")
-    from adapters.base import ENGINES
+    from adapters.registry import ENGINES
 
     engines = {}
     for engine, metrics in engines_t.items():

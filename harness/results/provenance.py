@@ -1,6 +1,7 @@
 """Run provenance: package and engine versions, git revision, machine."""
 from __future__ import annotations
 
+import datetime as _dt
 import os
 import platform
 import subprocess
@@ -40,4 +41,27 @@ def machine() -> dict:
         "platform": platform.platform(),
         "processor": platform.machine(),
         "cpu_count": os.cpu_count(),
+    }
+
+
+def run_info(plan, runs, dt: float, output_rate_hz: float | None = None, notes=(), settings: dict | None = None) -> dict:
+    """The run.json of a run: the mission (plan description, claims), settings, versions, machine,
+    and per engine its status, versions, options and events."""
+    return {
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "scenario": dict(plan.description),
+        "claims": plan.claims.as_dict(),
+        "joints": list(plan.joints),
+        "settings": {"engines": [r.engine for r in runs], "dt": dt,
+                     "output_rate_hz": output_rate_hz or plan.output_rate_hz, **(settings or {})},
+        "notes": list(notes),
+        "git_revision": git_revision(),
+        "packages": package_versions(),
+        "machine": machine(),
+        "engines": {
+            r.engine: {"status": r.status, "message": r.message, "versions": r.versions, "options": r.options,
+                       "wall_time_s": r.wall_time_s, "steps": r.steps, "nominal_order": r.nominal_order,
+                       "torque_semantics": r.torque_semantics, "events": r.events}
+            for r in runs
+        },
     }

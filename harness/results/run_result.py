@@ -13,10 +13,16 @@ import pandas as pd
 
 @dataclass
 class RunResult:
+    """A run of a mission on several engines: ``summary`` (summary.csv), ``timeseries``
+    (timeseries.csv), ``info`` (run.json), ``out_dir`` once written (None while in memory), and
+    ``runs``, the engines' :class:`~harness.sim.runner.EngineRun` objects (with their body poses)
+    when the run was made in this process."""
+
     summary: pd.DataFrame
     timeseries: pd.DataFrame
     out_dir: Path | None
     info: dict = field(default_factory=dict)
+    runs: list = field(default_factory=list, repr=False)
 
     @property
     def engines(self) -> list[str]:
@@ -28,6 +34,18 @@ class RunResult:
         if sel.empty:
             raise KeyError(f"no summary row for engine {engine!r}, stage {stage!r}")
         return sel.iloc[0]
+
+
+def timeseries_frame(runs, columns=None) -> pd.DataFrame:
+    """Every engine's timeseries in one frame: the plan's column order (``columns``, e.g.
+    ``plan.columns``), one block of rows per engine."""
+    frames = [pd.DataFrame(r.columns) for r in runs if r.n_rows]
+    if not frames:
+        return pd.DataFrame(columns=list(columns or ["engine", "stage", "t", "side"]))
+    df = pd.concat(frames, ignore_index=True)
+    if columns is not None:
+        df = df[[c for c in columns if c in df.columns]]
+    return df
 
 
 def write_files_atomically(out_dir: Path, files: dict[str, bytes]) -> None:

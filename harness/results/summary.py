@@ -16,7 +16,8 @@ SUMMARY_COLUMNS = [
 
 
 def tau_columns(df: pd.DataFrame) -> list[str]:
-    return sorted([c for c in df.columns if c.startswith("tau_m")], key=lambda c: int(c[5:]))
+    """The joint torque columns ``tau_<joint>``, in the frame's (the plan's joint) order."""
+    return [c for c in df.columns if c.startswith("tau_")]
 
 
 def _errors_vs_reference(ts: pd.DataFrame, ref: pd.DataFrame | None):

@@ -1,11 +1,17 @@
-"""The run loop: stages, topology events with state transfer, sampling on a fixed output grid.
+"""The run loop: one engine over a mission plan.
 
-For each engine: load the initial tree; for each stage apply its events (the harness reads the
-engine's body states, builds the new tree from the parts' actual poses, transfers the state with
-:mod:`harness.model.transfer` and loads the engine again), then step through the stage on a time grid made
-of the engine step (``dt``), the output grid (default 100 Hz) and the profile breakpoints; samples are
-taken on the output grid and at each breakpoint (left and right limits, so peak torques at the end of
-an acceleration phase are not missed).  Times come from indices, never from accumulated sums.
+``run_engine(plan, engine)`` loads the plan's initial tree; for each stage it applies the stage's
+events (the engine's body states go to the plan's transition, which builds the new tree from the
+parts' actual poses and transfers the state; the engine is loaded again), then advances through the
+stage's :class:`~harness.sim.grid.StageGrid` and records, at every sample, the engine's body states,
+joint values and joint torques (both sides at a breakpoint) into arrays.  The metrics are computed
+from those arrays once the run ends (:mod:`harness.model.metrics`), so the loop itself does only
+the engine's calls.
+
+An engine that fails, diverges (non-finite state, a body spinning faster than
+:data:`DIVERGENCE_RATE`) or raises anything gives the run a status and a one-line message, never an
+exception: one failing engine never hides the others.  The samples recorded up to the failure are
+kept.
 """
 from __future__ import annotations
 
@@ -15,20 +21,46 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from adapters.base import EngineError, close_quietly, engine_class, failure_message
-from harness.model.lattice import face_normal
-from harness.model.metrics import add_drifts, momentum_scales, sample_row
-from harness.mission.plan import initial_tree, stage_motion_profiles
-from harness.model.topology import PLATFORM, TopologyError, part_world_poses
-from harness.model.transfer import transfer_state
+from adapters.base import Engine, EngineError, close_quietly, failure_message
+from adapters.registry import EngineSpec, parse_spec
+from harness.mission.plan import MissionPlan
+from harness.model.metrics import SAMPLE_COLUMNS, add_drift_columns, matrices_to_quats, stage_metrics
+from harness.model.topology import TopologyError
+from harness.sim.grid import stage_grid
 
 DIVERGENCE_RATE = 1e3  # rad/s: any body spinning faster than this has diverged
-DOCK_POSITION_TOL = 1e-3  # m
-DOCK_ANGLE_TOL = np.radians(0.5)
 
 
 class Diverged(RuntimeError):
     pass
+
+
+@dataclass
+class StageRecord:
+    """What one engine reported at the samples of one stage (arrays over samples S and rows)."""
+
+    stage: int  # 1-based
+    tree: object  # the engine's tree in this stage (built from its actual poses at the events)
+    sample_t: np.ndarray  # (S,)
+    R: np.ndarray  # (S, N, 3, 3) body orientations
+    origin: np.ndarray  # (S, N, 3) body frame origins
+    com: np.ndarray  # (S, N, 3)
+    v: np.ndarray  # (S, N, 3) CoM velocities
+    w: np.ndarray  # (S, N, 3) angular velocities
+    q: np.ndarray  # (S, n) absolute joint values of the tree's joints (offset + q)
+    row_sample: np.ndarray  # (rows,)
+    row_side: tuple
+    row_t: np.ndarray  # (rows,)
+    tau: np.ndarray  # (rows, n)
+    locked: dict = field(default_factory=dict)  # joints outside the tree -> their absolute angle (rad)
+    n_samples: int = 0  # samples filled (a failed run stops early)
+    n_rows: int = 0
+
+    def trimmed(self) -> "StageRecord":
+        s, r = self.n_samples, self.n_rows
+        return StageRecord(self.stage, self.tree, self.sample_t[:s], self.R[:s], self.origin[:s], self.com[:s],
+                           self.v[:s], self.w[:s], self.q[:s], self.row_sample[:r], self.row_side[:r], self.row_t[:r],
+                           self.tau[:r], self.locked, s, r)
 
 
 @dataclass
@@ -39,106 +71,61 @@ class EngineRun:
     message: str = ""
     steps: int = 0
     wall_time_s: float = 0.0
+    completed: bool = False
     stage_wall_s: list = field(default_factory=list)
     stage_steps: list = field(default_factory=list)
     stage_status: list = field(default_factory=list)
-    rows: list = field(default_factory=list)
+    columns: dict = field(default_factory=dict)  # timeseries columns of this engine (the plan's schema)
+    poses: list = field(default_factory=list)  # per stage: dict(stage, t, bodies, quat (S,N,4), origin (S,N,3))
     events: list = field(default_factory=list)
     versions: dict = field(default_factory=dict)
     torque_semantics: str = ""
     nominal_order: int | None = None
+    options: dict = field(default_factory=dict)
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.columns.get("t", ()))
+
+    def frame(self):
+        """This engine's timeseries as a DataFrame (the plan's column order)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.columns)
 
 
-def time_grid(t0: float, t1: float, dt: float, out_dt: float, breakpoints, adaptive: bool) -> np.ndarray:
-    """Sorted step end points in (t0, t1], from indices; points closer than 1e-9 s are merged."""
-    pts = []
-    n_out = int(round((t1 - t0) / out_dt))
-    pts += [t0 + j * out_dt for j in range(1, n_out + 1)]
-    if not adaptive:
-        n = int(math.floor((t1 - t0) / dt + 1e-9))
-        pts += [t0 + i * dt for i in range(1, n + 1)]
-    pts += [b for b in breakpoints if t0 < b < t1]
-    pts.append(t1)
-    pts = np.array(sorted(p for p in pts if t0 < p <= t1 + 1e-12))
-    keep = [pts[0]]
-    for p in pts[1:]:
-        if p - keep[-1] > 1e-9:
-            keep.append(p)
-    # snap to exact breakpoints / ends
-    out = []
-    exact = sorted(set([b for b in breakpoints if t0 < b < t1] + [t1]))
-    for p in keep:
-        near = [e for e in exact if abs(e - p) <= 1e-9]
-        out.append(near[0] if near else p)
-    return np.array(out)
+def _engine(engine, dt: float) -> tuple[str, Engine | None, EngineSpec | None]:
+    if isinstance(engine, Engine):
+        return getattr(engine, "label", engine.name), engine, None
+    spec = engine if isinstance(engine, EngineSpec) else parse_spec(str(engine))
+    return spec.label, None, spec
 
 
-def sample_times(t0: float, t1: float, out_dt: float, breakpoints) -> dict:
-    """Sample time -> list of sides ('' ordinary, 'left'/'right' at breakpoints and stage ends)."""
-    n_out = int(round((t1 - t0) / out_dt))
-    samples = {}
-    for j in range(0, n_out + 1):
-        samples[t0 + j * out_dt] = [""]
-    merged = {}
-    for t, sides in samples.items():
-        merged[t] = sides
-    for b in breakpoints:
-        if t0 < b < t1:
-            key = next((t for t in merged if abs(t - b) <= 1e-9), None)
-            if key is not None:
-                del merged[key]
-            merged[b] = ["left", "right"]
-    key0 = next(t for t in merged if abs(t - t0) <= 1e-9)
-    del merged[key0]
-    merged[t0] = ["right"]
-    key1 = next(t for t in merged if abs(t - t1) <= 1e-9)
-    del merged[key1]
-    merged[t1] = ["left"]
-    return dict(sorted(merged.items()))
+def run_engine(plan: MissionPlan, engine, dt: float | None = None, output_rate_hz: float | None = None, progress=None,
+               budget_s: float | None = None) -> EngineRun:
+    """Run the whole plan on one engine: ``engine`` is a spec (``"rw"``, ``"rw:kernel=numpy"``, an
+    :class:`~adapters.registry.EngineSpec`) or an engine instance (used as is and not closed).
 
-
-def check_docking_geometry(scenario, tree, bs, event) -> None:
-    """A dock event joins faces whose actual poses are adjacent and opposed (no teleporting)."""
-    poses = part_world_poses(tree, bs.R, bs.origin)
-    e = scenario.edge
-
-    def face(port):
-        if port.part == PLATFORM:
-            face_label, cell = scenario.platform.ports[port.face]
-            R, c = poses[PLATFORM]
-            n = R @ face_normal(face_label)
-            # the docked module's centre sits edge/2 outside the face
-            centre = c + R @ (np.asarray(cell, dtype=float) * e - scenario.platform.centre)
-            return centre - n * e / 2, n, centre - n * e
-        R, c = poses[port.part]
-        n = R @ face_normal(port.face)
-        return c + n * e / 2, n, c
-
-    pa, na, ca = face(event.a)
-    pb, nb, cb = face(event.b)
-    gap = float(np.linalg.norm(pa - pb))
-    ang = float(np.arccos(np.clip(-na @ nb, -1.0, 1.0)))
-    if gap > DOCK_POSITION_TOL or ang > DOCK_ANGLE_TOL:
-        raise TopologyError(
-            f"cannot {event.action} {event.a} and {event.b}: faces are {gap * 1e3:.3f} mm apart and {np.degrees(ang):.3f} deg from opposed"
-        )
-
-
-def run_engine(scenario, name: str, dt: float | None = None, output_rate_hz: float | None = None, progress=None,
-               engine_options: dict | None = None) -> EngineRun:
-    """Run the whole scenario on one engine; never raises for engine failures (status instead)."""
-    dt = float(dt or scenario.dt)
-    out_dt = 1.0 / float(output_rate_hz or scenario.output_rate_hz)
-    run = EngineRun(engine=name, dt=dt)
+    ``progress(engine, stage, n_stages, fraction)`` is called as the run goes; ``budget_s`` stops the
+    run (status ok, ``completed`` False) once that much wall time has passed.  Never raises for engine
+    failures: the run's status says what happened."""
+    dt = float(dt or plan.dt)
+    out_dt = 1.0 / float(output_rate_hz or plan.output_rate_hz)
+    label, instance, spec = _engine(engine, dt)
+    run = EngineRun(engine=label, dt=dt, options=dict(spec.options) if spec else {})
     t_wall0 = time.perf_counter()
-    engine = None
+    eng = instance
+    records: list[StageRecord] = []
     try:
-        cls = engine_class(name)
-        run.versions = cls.versions()
-        engine = cls(dt=dt, **(engine_options or {}))
-        run.torque_semantics = engine.torque_semantics
-        run.nominal_order = engine.nominal_order  # options may change it (e.g. MuJoCo Euler)
-        _run_stages(scenario, engine, run, dt, out_dt, progress)
+        if eng is None:
+            cls = spec.engine_class()
+            run.versions = cls.versions()
+            eng = cls(dt=dt, **spec.kwargs)
+        else:
+            run.versions = eng.versions()
+        run.torque_semantics = eng.torque_semantics
+        run.nominal_order = eng.nominal_order  # options may change it (e.g. MuJoCo Euler)
+        _run_stages(plan, eng, run, dt, out_dt, progress, records, t_wall0, budget_s)
     except Diverged as exc:
         run.status, run.message = "diverged", str(exc)
     except (EngineError, TopologyError) as exc:
@@ -146,96 +133,128 @@ def run_engine(scenario, name: str, dt: float | None = None, output_rate_hz: flo
     except Exception as exc:  # an engine raising anything else must not hide the others
         run.status, run.message = "failed", failure_message(exc)
     finally:
-        close_quietly(engine)
+        if instance is None:
+            close_quietly(eng)
+    run.columns, run.poses = _columns(plan, run.engine, [r.trimmed() for r in records])
     run.wall_time_s = time.perf_counter() - t_wall0
-    add_drifts(run.rows)
-    lin, ang = momentum_scales(run.rows)
-    for r in run.rows:
-        r["linear_momentum_drift_rel"] = r["linear_momentum_drift"] / lin if lin > 0 else 0.0
-        r["angular_momentum_drift_rel"] = r["angular_momentum_drift"] / ang if ang > 0 else 0.0
-        r.pop("_lin_scale", None)
-        r.pop("_ang_scale", None)
     return run
 
 
-def _run_stages(scenario, engine, run: EngineRun, dt: float, out_dt: float, progress) -> None:
-    from harness.mission.feasibility import check_feasibility
-
-    plans = check_feasibility(scenario)
-    tree, state = initial_tree(scenario)
-    assembly = scenario.initial
-    library = scenario.library()
-    engine.load(tree, state, 0.0)
-    angles = {m: math.radians(scenario.initial_angles_deg.get(m, 0.0)) for m in scenario.module_ids}
-    R0 = None
+def _run_stages(plan: MissionPlan, engine: Engine, run: EngineRun, dt: float, out_dt: float, progress, records: list,
+                t_wall0: float, budget_s: float | None) -> None:
+    tree, state = plan.tree, plan.state
+    engine.load(tree, state.copy(), plan.stages[0].start if plan.stages else 0.0)
+    angles = dict(plan.initial_angles)
     adaptive = engine.stepping == "adaptive"
-    for k, stage in enumerate(scenario.stages):
-        t_start = scenario.stage_start(k)
-        t_end = t_start + stage.duration
+    n_stages = len(plan.stages)
+    for stage in plan.stages:
         stage_t0 = time.perf_counter()
-        if stage.events:
+        k = stage.number
+        if stage.transition is not None:
             bs = engine.body_states()
-            q_now = engine.state().q
-            for j, qi in zip(tree.joints, q_now):
-                angles[j.module] = j.offset + float(qi)
-            for ev in stage.events:
-                if ev.action == "dock":
-                    check_docking_geometry(scenario, tree, bs, ev)
-            assembly = plans[k].assembly  # the events applied on the lattice (with the docking twists)
-            tree, state, report = transfer_state(
-                tree, bs, assembly, library, scenario.gravity, angles, label=f"stage {k + 1}"
-            )
-            engine.load(tree, state, t_start)
-            run.events.append({"stage": k + 1, "t": t_start, "events": [str(e) for e in stage.events], **report.as_dict()})
-        motion = stage_motion_profiles(scenario, k, tree, t_start)
-        samples = sample_times(t_start, t_end, out_dt, motion.breakpoints)
-        grid = time_grid(t_start, t_end, dt, out_dt, motion.breakpoints, adaptive)
-        sample_at = {round(t, 9): t for t in samples}  # step end time -> sample key
-        fixed = {m: a for m, a in angles.items() if m not in {j.module for j in tree.joints}}
-
-        def record(t):
-            nonlocal R0
-            key = sample_at.get(round(t, 9))
-            if key is None:
+            for j, qi in zip(tree.joints, engine.state().q):
+                angles[j.name] = j.offset + float(qi)
+            tree, state, report = stage.transition.apply(tree, bs, angles)
+            engine.load(tree, state, stage.start)
+            run.events.append({"stage": k, "t": stage.start, "events": [str(e) for e in stage.events], **report})
+        if tuple(tree.joint_names) != tuple(stage.motion.joint_names):
+            raise TopologyError(f"stage {k}: the engine's tree has joints {tree.joint_names}, the plan's motion "
+                                f"{list(stage.motion.joint_names)}")
+        motion = stage.motion
+        grid = stage_grid(stage, dt, out_dt, adaptive)
+        rec = _new_record(k, tree, grid)
+        in_tree = set(tree.joint_names)
+        rec.locked = {j: a for j, a in angles.items() if j not in in_tree}
+        records.append(rec)
+        offsets = np.array([j.offset for j in tree.joints])
+        ends = grid.step_ends
+        row = 0
+        done = 0
+        t_prev = stage.start
+        for s, (t, n_done) in enumerate(zip(grid.sample_t, grid.sample_steps)):
+            if n_done > done:
+                engine.advance(t_prev, ends[done:n_done], motion)
+                run.steps += n_done - done
+                done = n_done
+                t_prev = float(ends[done - 1])
+            row = _record(engine, rec, s, float(t), motion, grid, row, offsets, k)
+            if progress is not None and (s % 100 == 0 or s == grid.n_samples - 1):
+                progress(run.engine, k, n_stages, (s + 1) / grid.n_samples)
+            if budget_s is not None and time.perf_counter() - t_wall0 > budget_s and s < grid.n_samples - 1:
+                run.message = f"stopped at t = {t:.3f} s of {plan.duration:g} s: over the {budget_s:g} s budget"
                 return
-            bs = engine.body_states()
-            if not bs.is_finite():
-                raise Diverged(f"non-finite body state at t = {t:.4f} s (stage {k + 1})")
-            if np.max(np.linalg.norm(bs.w, axis=1)) > DIVERGENCE_RATE:
-                raise Diverged(f"body angular velocity above {DIVERGENCE_RATE:g} rad/s at t = {t:.4f} s (stage {k + 1})")
-            if R0 is None:
-                R0 = bs.R[0].copy()
-            base = sample_row(tree, bs, R0)
-            q_now = engine.state().q
-            qdeg = {f"q_m{m}_deg": math.degrees(a) for m, a in fixed.items()}
-            for j, qi in zip(tree.joints, q_now):
-                qdeg[f"q_{j.name}_deg"] = math.degrees(j.offset + float(qi))
-            for side in samples[key]:
-                tau = engine.joint_torques(t, motion, motion.side_time(t, side or "left"))
-                if not np.all(np.isfinite(tau)):
-                    raise Diverged(f"non-finite joint torque at t = {t:.4f} s (stage {k + 1})")
-                row = {"engine": run.engine, "stage": k + 1, "t": float(t), "side": side}
-                row.update(base)
-                row.update(qdeg)
-                for m in scenario.module_ids:
-                    row[f"tau_m{m}"] = float("nan")
-                for j, tj in zip(tree.joints, tau):
-                    row[f"tau_{j.name}"] = float(tj)
-                run.rows.append(row)
-
-        record(t_start)
-        t0 = t_start
-        n = len(grid)
-        for i, t1 in enumerate(grid):
-            engine.step(t0, float(t1), motion)
-            run.steps += 1
-            record(float(t1))
-            t0 = float(t1)
-            if progress is not None and (i % 500 == 0 or i == n - 1):
-                progress(run.engine, k + 1, len(scenario.stages), (i + 1) / n)
-        run.stage_steps.append(n)
+        run.stage_steps.append(grid.n_steps)
         run.stage_wall_s.append(time.perf_counter() - stage_t0)
         run.stage_status.append("ok")
-        q_end = engine.state().q
-        for j, qi in zip(tree.joints, q_end):
-            angles[j.module] = j.offset + float(qi)
+        for j, qi in zip(tree.joints, engine.state().q):
+            angles[j.name] = j.offset + float(qi)
+    run.completed = True
+
+
+def _new_record(k: int, tree, grid) -> StageRecord:
+    S, N, n, rows = grid.n_samples, tree.n_bodies, tree.n_joints, grid.n_rows
+    return StageRecord(k, tree, grid.sample_t, np.empty((S, N, 3, 3)), np.empty((S, N, 3)), np.empty((S, N, 3)),
+                       np.empty((S, N, 3)), np.empty((S, N, 3)), np.empty((S, n)), grid.row_sample, grid.row_side,
+                       grid.row_t, np.empty((rows, n)))
+
+
+def _record(engine: Engine, rec: StageRecord, s: int, t: float, motion, grid, row: int, offsets, k: int) -> int:
+    bs = engine.body_states()
+    if not bs.is_finite():
+        raise Diverged(f"non-finite body state at t = {t:.4f} s (stage {k})")
+    w = np.asarray(bs.w)
+    if np.max(np.einsum("ij,ij->i", w, w)) > DIVERGENCE_RATE ** 2:
+        raise Diverged(f"body angular velocity above {DIVERGENCE_RATE:g} rad/s at t = {t:.4f} s (stage {k})")
+    rec.R[s], rec.origin[s], rec.com[s], rec.v[s], rec.w[s] = bs.R, bs.origin, bs.com, bs.v, w
+    rec.q[s] = offsets + engine.state().q
+    rec.n_samples = s + 1
+    n_rows = grid.n_rows
+    while row < n_rows and grid.row_sample[row] == s:
+        tau = engine.joint_torques(t, motion, float(grid.row_piece_time[row]))
+        if not np.all(np.isfinite(tau)):
+            raise Diverged(f"non-finite joint torque at t = {t:.4f} s (stage {k})")
+        rec.tau[row] = tau
+        row += 1
+    rec.n_rows = row
+    return row
+
+
+def _columns(plan: MissionPlan, engine: str, records: list[StageRecord]) -> tuple[dict, list]:
+    """The engine's timeseries columns (plan schema) and body poses from its stage records."""
+    cols: dict[str, list] = {}
+    poses = []
+    R0 = records[0].R[0, 0] if records and records[0].n_samples else np.eye(3)
+    parts = []
+    for rec in records:
+        if rec.n_rows == 0:
+            continue
+        m = stage_metrics(rec.tree, rec.R, rec.com, rec.v, rec.w, R0)
+        idx = rec.row_sample
+        part = {name: values[idx] for name, values in m.items()}
+        part["engine"] = np.full(rec.n_rows, engine, dtype=object)
+        part["stage"] = np.full(rec.n_rows, rec.stage, dtype=int)
+        part["t"] = rec.row_t
+        part["side"] = np.array(rec.row_side, dtype=object)
+        tree_joints = {j.name: i for i, j in enumerate(rec.tree.joints)}
+        for name in plan.joints:
+            if name in tree_joints:
+                i = tree_joints[name]
+                part[f"q_{name}_deg"] = np.degrees(rec.q[idx, i])
+                part[f"tau_{name}"] = rec.tau[:, i]
+            else:  # a locked joint (stowed module): its angle since the last event, no torque
+                part[f"q_{name}_deg"] = np.full(rec.n_rows, math.degrees(rec.locked.get(name, 0.0)))
+                part[f"tau_{name}"] = np.full(rec.n_rows, np.nan)
+        parts.append(part)
+        poses.append({"stage": rec.stage, "t": rec.sample_t, "bodies": list(rec.tree.body_names),
+                      "quat": matrices_to_quats(rec.R), "origin": rec.origin.copy()})
+    names = [c for c in plan.columns]
+    if not parts:
+        return {c: np.zeros(0) for c in names}, poses
+    for c in names:
+        if c in SAMPLE_COLUMNS[-5:]:
+            continue
+        cols[c] = np.concatenate([p[c] for p in parts])
+    cols["_lin_scale"] = np.concatenate([p["_lin_scale"] for p in parts])
+    cols["_ang_scale"] = np.concatenate([p["_ang_scale"] for p in parts])
+    add_drift_columns(cols)
+    return {c: cols[c] for c in names}, poses

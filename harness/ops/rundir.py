@@ -1,0 +1,35 @@
+"""A run directory: the files of a run (summary.csv, timeseries.csv, run.json, index.html) and their
+atomic writing.  One place for ``msr-harness run`` (through :func:`harness.api.run_scenario`) and the
+nightly, which stages several run directories before renaming them into place."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from harness.results.run_result import RunResult, csv_bytes, write_files_atomically
+
+
+def run_files(result: RunResult, report: bool = True, tolerances=None, notes: list | None = None) -> dict[str, bytes]:
+    """The run directory's files as bytes.  A report that cannot be rendered never loses the data
+    files: it is left out and a note says why (appended to ``notes`` and to run.json's notes)."""
+    files = {"summary.csv": csv_bytes(result.summary), "timeseries.csv": csv_bytes(result.timeseries)}
+    if report:
+        try:
+            from reports.html import render_report
+
+            files["index.html"] = render_report(result, tolerances).encode()
+        except Exception as exc:  # the CSVs are the result: a broken report must not lose them
+            note = f"index.html not written: {type(exc).__name__}: {exc}".splitlines()[0]
+            result.info.setdefault("notes", []).append(note)
+            if notes is not None:
+                notes.append(note)
+    files["run.json"] = json.dumps(result.info, indent=2, default=str).encode()
+    return files
+
+
+def write_run_directory(result: RunResult, out_dir, report: bool = True, tolerances=None) -> RunResult:
+    """Write the run directory atomically (all files or none) and set ``result.out_dir``."""
+    out_dir = Path(out_dir)
+    result.out_dir = out_dir
+    write_files_atomically(out_dir, run_files(result, report, tolerances))
+    return result
