@@ -6,18 +6,29 @@ diagonal (1,1,1).  The *active* half (x + y + z > 0) carries the faces +x, +y, +
 carries -x, -y, -z and is the point reflection of the active half.  Both frames share the module
 centre as origin; the joint axis is the diagonal through it.
 
-Mass properties are integrated semi-analytically: for each (x, y) the z-extent of the solid is an
-exact interval, its moments are integrated in closed form, and (x, y) is integrated with composite
-Gauss-Legendre quadrature.  Uniform density unless the scenario overrides mass, CoM or inertia.
+Mass properties (volume, first and second moments of each half) are exact to rounding.  The half
+is sliced perpendicular to x: each section is a convex polygon (the square |y|, |z| <= a/2 clipped
+by the cut line y + z = -x) intersected with a disk, whose area moments are closed-form sums over
+its straight edges and circular arcs (``section_moments``).  The x-integral of those moments is
+analytic between the slice positions where the section changes shape, which are known in closed
+form (``_slice_breakpoints``); each piece is integrated by Gauss-Legendre in a variable that turns
+the square-root behaviour at tangencies into an analytic one, so the rule converges geometrically.
+The order is doubled until two successive orders agree to 1e-14 of the moment scale
+(``_SLICE_RTOL``), otherwise ArithmeticError.  tests/test_module.py checks the whole module's
+volume and second moment, and the active half's volume, centre of mass and second moments, against
+closed forms (ball minus caps) to 1e-12 relative, the cut and limiting cases, and the point
+reflection between the halves.  Uniform density unless the scenario overrides mass, CoM or inertia.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
 from harness.model.lattice import JOINT_STEP
+from harness.model.section_moments import clip_halfplane, polygon_disk_moments
 
 
 @dataclass(frozen=True)
@@ -55,49 +66,105 @@ def box_properties(mass: float, size) -> MassProperties:
     )
 
 
-def _z_moments(lo, hi):
-    """Integrals over z in [lo, hi] of 1, z, z^2 (arrays)."""
-    hi = np.maximum(hi, lo)
-    return hi - lo, 0.5 * (hi**2 - lo**2), (hi**3 - lo**3) / 3.0
+_SLICE_ORDERS = (8, 16, 32, 64, 128)  # Gauss-Legendre points per half-piece, tried in turn
+_SLICE_RTOL = 1e-14  # two successive orders must agree to this, relative to the moment scale
+
+
+def _slice_breakpoints(h: float, R: float) -> list[float]:
+    """Slice positions x where the section (square ∩ disk ∩ half-plane) changes shape.
+
+    The section at x is the square |y|, |z| <= h, the disk y^2 + z^2 <= R^2 - x^2 and the half-plane
+    y + z >= -x (active) or <= -x (passive).  Its moments are analytic in x except where three of
+    these boundaries meet in a point or the circle touches a line: the circle touches a side
+    (R^2 - x^2 = h^2) or the cut line (R^2 - x^2 = x^2 / 2), passes a corner (R^2 - x^2 = 2 h^2),
+    the cut line passes a corner (x = 0, +-2h), or the cut line, a side and the circle meet
+    (2 x^2 +- 2 h x + 2 h^2 - R^2 = 0).  Extra points are harmless; every true kink is included.
+    """
+    end = min(h, R)
+    cand = [-end, end, 0.0, 2 * h, -2 * h, R * math.sqrt(2.0 / 3.0), -R * math.sqrt(2.0 / 3.0)]
+    for s2 in (R * R - h * h, R * R - 2 * h * h):
+        if s2 > 0:
+            cand += [math.sqrt(s2), -math.sqrt(s2)]
+    disc = 2 * R * R - 3 * h * h
+    if disc >= 0:
+        root = math.sqrt(disc)
+        cand += [(-h + root) / 2, (-h - root) / 2, (h + root) / 2, (h - root) / 2]
+    # Where the circle touches a line at x0 a distance d beyond the slab (d < end / 2), the moments
+    # near its face behave like (x0 - x)^(k/2), analytic but steep there: grade the end pieces
+    # geometrically (at d, 4d, 16d, ... from the face), each piece about three times as long as its
+    # distance from x0, so Gauss-Legendre converges at a fixed geometric rate on each.
+    for x0 in (math.sqrt(max(R * R - h * h, 0.0)), R * math.sqrt(2.0 / 3.0)):
+        d = x0 - end
+        while 0.0 < d < 0.5 * end:
+            cand += [end - d, d - end]
+            d *= 4.0
+    inside = sorted({x for x in cand if -end <= x <= end})
+    out = [inside[0]]
+    for x in inside[1:]:
+        if x - out[-1] > 1e-14 * end:
+            out.append(x)
+    return out
+
+
+def _section_moments(x: float, h: float, R: float, half: str) -> np.ndarray:
+    """[A, Iy, Iz, Iyy, Iyz, Izz] of the section of one half at x (exact, see section_moments)."""
+    square = [(-h, -h), (h, -h), (h, h), (-h, h)]
+    sign = 1.0 if half == "active" else -1.0
+    polygon = clip_halfplane(square, sign, sign, sign * x)
+    return polygon_disk_moments(polygon, math.sqrt(max(R * R - x * x, 0.0)))
+
+
+def _slice_quadrature(breaks: list[float], order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and weights for integrating over x between consecutive breakpoints.
+
+    Each piece is split at its midpoint and each half mapped by x = end -+ L t^2 (t in [0, 1]) onto
+    Gauss-Legendre: a term (x - end)^(k/2), which the section moments have where the circle touches a
+    line, becomes analytic in t, so the rule converges geometrically on every half-piece.
+    """
+    g, w = np.polynomial.legendre.leggauss(order)
+    t, wt = 0.5 * (g + 1.0), 0.5 * w
+    nodes, weights = [], []
+    for a, b in zip(breaks[:-1], breaks[1:]):
+        m = 0.5 * (a + b)
+        for end, length in ((a, m - a), (b, b - m)):
+            direction = 1.0 if end == a else -1.0
+            nodes.append(end + direction * length * t * t)
+            weights.append(wt * 2.0 * length * t)
+    return np.concatenate(nodes), np.concatenate(weights)
+
+
+def _slice_integral(h: float, R: float, half: str, order: int) -> np.ndarray:
+    """Integrals over x of x^j times the section moments: [V, Mx, My, Mz, Mxx, Mxy, Mxz, Myy, Myz, Mzz]."""
+    xs, ws = _slice_quadrature(_slice_breakpoints(h, R), order)
+    S = np.array([_section_moments(float(x), h, R, half) for x in xs])  # columns A, Iy, Iz, Iyy, Iyz, Izz
+    A, Iy, Iz, Iyy, Iyz, Izz = S.T
+    cols = np.stack([A, xs * A, Iy, Iz, xs * xs * A, xs * Iy, xs * Iz, Iyy, Iyz, Izz])
+    return cols @ ws
 
 
 @lru_cache(maxsize=32)
-def _unit_moments(radius_ratio: float, half: str, panels: int = 120, order: int = 8):
-    """Volume moments of a half of the unit-edge module (a = 1): V, first moments, second moments."""
-    h = 0.5
-    R = radius_ratio
-    g, w = np.polynomial.legendre.leggauss(order)
-    edges = np.linspace(-h, h, panels + 1)
-    mid = 0.5 * (edges[:-1] + edges[1:])
-    half_w = 0.5 * (edges[1] - edges[0])
-    nodes = (mid[:, None] + half_w * g[None, :]).ravel()
-    weights = np.tile(w * half_w, panels)
-    X, Y = np.meshgrid(nodes, nodes, indexing="ij")
-    W = np.outer(weights, weights)
-    rho2 = R * R - X * X - Y * Y
-    inside = rho2 > 0
-    zs = np.sqrt(np.where(inside, rho2, 0.0))
-    lo = np.maximum(-h, -zs)
-    hi = np.minimum(h, zs)
-    cut = -X - Y  # plane x + y + z = 0
-    if half == "active":
-        lo = np.maximum(lo, cut)
+def _unit_moments(radius_ratio: float, half: str):
+    """Volume moments of a half of the unit-edge module (a = 1): V, first moments, second moments.
+
+    Raises ArithmeticError if two successive quadrature orders do not agree to _SLICE_RTOL.
+    """
+    if half not in ("active", "passive"):
+        raise ValueError(f"half must be 'active' or 'passive', not {half!r}")
+    if not radius_ratio > 0:
+        raise ValueError(f"sphere radius / edge must be positive, got {radius_ratio!r}")
+    h, R = 0.5, float(radius_ratio)
+    previous = None
+    for order in _SLICE_ORDERS:
+        m = _slice_integral(h, R, half, order)
+        scale = np.array([m[0]] + [m[0] * h] * 3 + [m[0] * h * h] * 6)
+        if previous is not None and np.all(np.abs(m - previous) <= _SLICE_RTOL * scale):
+            break
+        previous = m
     else:
-        hi = np.minimum(hi, cut)
-    m0, m1, m2 = _z_moments(lo, hi)
-    m0 = np.where(inside, m0, 0.0)
-    m1 = np.where(inside, m1, 0.0)
-    m2 = np.where(inside, m2, 0.0)
-    V = np.sum(W * m0)
-    first = np.array([np.sum(W * X * m0), np.sum(W * Y * m0), np.sum(W * m1)])
-    second = np.array(
-        [
-            [np.sum(W * X * X * m0), np.sum(W * X * Y * m0), np.sum(W * X * m1)],
-            [0.0, np.sum(W * Y * Y * m0), np.sum(W * Y * m1)],
-            [0.0, 0.0, np.sum(W * m2)],
-        ]
-    )
-    second = np.triu(second) + np.triu(second, 1).T
+        raise ArithmeticError(f"module moments did not converge for radius ratio {radius_ratio!r} ({half} half)")
+    V, Mx, My, Mz, Mxx, Mxy, Mxz, Myy, Myz, Mzz = m
+    first = np.array([Mx, My, Mz])
+    second = np.array([[Mxx, Mxy, Mxz], [Mxy, Myy, Myz], [Mxz, Myz, Mzz]])
     return V, first, second
 
 
@@ -106,7 +173,7 @@ def solid_half_properties(edge: float, sphere_radius: float, mass: float, half: 
     if half not in ("active", "passive"):
         raise ValueError(f"half must be 'active' or 'passive', not {half!r}")
     V, first, second = _unit_moments(round(sphere_radius / edge, 15), half)
-    # The solid is invariant under the 120-deg turn about the diagonal: average out quadrature noise.
+    # The solid is invariant under the 120-deg turn about the diagonal: make that exact to the last bit.
     P = JOINT_STEP.astype(float)
     first = np.full(3, first.mean())
     second = (second + P @ second @ P.T + P.T @ second @ P) / 3.0
