@@ -238,3 +238,101 @@ def test_pybullet_own_diagonalisation_is_inaccurate(trees, tmp_path):
         assert 1e-10 < err < 1e-7
     finally:
         p.disconnect(cid)
+
+
+# ---------------------------------------------------------------------------------------------- meshes
+
+
+def _export_with_meshes(tmp_path, tree, file_type="stl"):
+    """URDF and meshes written to tmp/export, then the pair moved to tmp/moved (relative references)."""
+    import shutil
+
+    from harness.model.mesh import part_shapes
+    from harness.model.urdf import write_urdf
+
+    sc = load_scenario(SCENARIO)
+    (tmp_path / "export").mkdir()
+    write_urdf(tree, tmp_path / "export" / "robot.urdf", principal_axes=True, mesh_dir=tmp_path / "export" / "meshes",
+               shapes=part_shapes(sc.modules, sc.platform.size), segments=32, mesh_file_type=file_type)
+    shutil.move(tmp_path / "export", tmp_path / "moved")
+    return tmp_path / "moved" / "robot.urdf"
+
+
+def test_urdf_mesh_elements(trees, tmp_path):
+    tree = trees[0]
+    path = _export_with_meshes(tmp_path, tree, "obj")
+    root = ET.parse(path).getroot()
+    for link, body in zip(root.findall("link"), tree.bodies):
+        for element in ("visual", "collision"):
+            found = link.findall(element)
+            assert [e.get("name") for e in found] == [p.name for p in body.parts]
+            for e, part in zip(found, body.parts):
+                assert e.find("origin").get("xyz") == "0 0 0" and e.find("origin").get("rpy") == "0 0 0"
+                filename = e.find("geometry/mesh").get("filename")
+                assert filename == f"meshes/{part.name}.obj"
+                assert (path.parent / filename).is_file()
+    # the inertials are those of the export without meshes
+    plain = ET.fromstring(tree_to_urdf(tree, principal_axes=True))
+    def inertials(r):
+        return [[(e.tag, e.attrib) for e in i] for i in r.iter("inertial")]
+
+    assert inertials(plain) == inertials(root) and len(inertials(root)) == tree.n_bodies
+
+
+def test_pybullet_loads_urdf_with_meshes(trees, tmp_path):
+    """Stage 1 with meshes: every link shows its parts' mesh files, and the model keeps the canonical
+    mass properties and mass matrix (PyBullet ignores the collision meshes' inertia under
+    URDF_USE_INERTIA_FROM_FILE)."""
+    p = pytest.importorskip("pybullet")
+    tree = trees[0]
+    path = _export_with_meshes(tmp_path, tree)
+    cid = p.connect(p.DIRECT)
+    try:
+        body = p.loadURDF(str(path), useFixedBase=False, flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
+        link_of = {p.getJointInfo(body, i, physicsClientId=cid)[12].decode(): i
+                   for i in range(p.getNumJoints(body, physicsClientId=cid))}
+        link_of[p.getBodyInfo(body, physicsClientId=cid)[0].decode()] = -1
+        shown: dict[int, list[str]] = {}
+        for shape in p.getVisualShapeData(body, physicsClientId=cid):
+            assert shape[2] == p.GEOM_MESH
+            filename = Path(shape[4].decode())
+            assert filename.is_file() and filename.parent == path.parent / "meshes"
+            shown.setdefault(shape[1], []).append(filename.stem)
+        for b in tree.bodies:
+            assert shown[link_of[b.name]] == [part.name for part in b.parts], b.name
+        st = _state(tree)
+        M, com, _, _ = _pybullet_check(p, cid, body, tree, st)
+        _check(tree, st, M, com, "pybullet with meshes")
+    finally:
+        p.disconnect(cid)
+
+
+def test_pinocchio_loads_urdf_with_meshes(trees, tmp_path):
+    pin = pytest.importorskip("pinocchio")
+    import trimesh
+
+    tree = trees[0]
+    path = _export_with_meshes(tmp_path, tree)
+    model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+    for kind in (pin.GeometryType.VISUAL, pin.GeometryType.COLLISION):
+        geom = pin.buildGeomFromUrdf(model, str(path), kind, package_dirs=[str(path.parent)])
+        assert geom.ngeoms == sum(len(b.parts) for b in tree.bodies)
+        objects = iter(geom.geometryObjects)
+        for k, b in enumerate(tree.bodies):
+            joint_id = 1 if k == 0 else model.getJointId(tree.joints[k - 1].name)  # 1: the free flyer
+            for part in b.parts:
+                obj = next(objects)
+                mesh_path = Path(obj.meshPath)
+                assert mesh_path.is_file() and mesh_path.name == f"{part.name}.stl"
+                assert obj.parentJoint == joint_id
+                assert np.array_equal(obj.placement.homogeneous, np.eye(4))
+                assert obj.geometry.num_tris == len(trimesh.load_mesh(mesh_path).faces)
+    st = _state(tree)
+    data = model.createData()
+    q = pin.neutral(model)
+    for j, qj in zip(tree.joints, st.q):
+        q[model.joints[model.getJointId(j.name)].idx_q] = qj
+    M = pin.crba(model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    perm = list(range(6)) + [model.joints[model.getJointId(j.name)].idx_v for j in tree.joints]
+    _check(tree, st, M[np.ix_(perm, perm)], pin.centerOfMass(model, data, q), "pinocchio with meshes")

@@ -1,8 +1,13 @@
 """Export a :class:`MultibodyTree` as URDF text (for the engines that load URDF).
 
 * one link ``B<i>`` per body, with its mass, its centre of mass (``<inertial><origin>``) and its
-  inertia about the centre of mass in the body frame (so ``rpy = 0``); no visual and no collision
-  geometry (the harness simulates a free-floating tree without contacts);
+  inertia about the centre of mass in the body frame (so ``rpy = 0``); the link frame is the body
+  frame.  By default no visual and no collision geometry (the harness simulates a free-floating tree
+  without contacts); with a mesh directory, one ``<visual>`` and one ``<collision>`` per part of the
+  body, both the part's mesh file (:mod:`harness.model.mesh`, vertices already in the body frame, so
+  the geometry origin is zero).  The meshes are for viewers and loaders of the whole robot: docked
+  halves touch, so an engine that collides non-adjacent links would see contacts (the harness's
+  adapters load the URDF without meshes);
 * one joint ``m<k>`` per module hinge, of type ``revolute`` with very wide limits: ``continuous``
   would give the joint two coordinates (cos, sin) in Pinocchio.  Its origin is ``joint.origin`` (the
   child frame origin in the parent frame), ``rpy = 0`` (a child frame has its parent's orientation at
@@ -38,15 +43,17 @@ JOINT_EFFORT = 1.0e10
 JOINT_VELOCITY = 1.0e10
 
 
-def _f(x) -> str:
+def float_text(x) -> str:
+    """A finite float in its shortest round-trip form (``repr``)."""
     x = float(x)
     if not np.isfinite(x):
         raise ValueError(f"non-finite value {x!r} in the tree")
     return repr(x)
 
 
-def _vec(v) -> str:
-    return " ".join(_f(x) for x in np.asarray(v, dtype=float).reshape(3))
+def vector_text(v) -> str:
+    """A 3-vector as three :func:`float_text` numbers separated by spaces."""
+    return " ".join(float_text(x) for x in np.asarray(v, dtype=float).reshape(3))
 
 
 def principal_frame(inertia) -> tuple[np.ndarray, np.ndarray]:
@@ -71,13 +78,21 @@ def principal_frame(inertia) -> tuple[np.ndarray, np.ndarray]:
     return moments, R
 
 
-def tree_to_urdf(tree: MultibodyTree, name: str = "msr", principal_axes: bool = False) -> str:
-    """URDF text of ``tree`` (root link B1, revolute joints m<k>, no geometry).
+def tree_to_urdf(tree: MultibodyTree, name: str = "msr", principal_axes: bool = False,
+                 mesh_dir: str | None = None, mesh_file_type: str = "stl") -> str:
+    """URDF text of ``tree`` (root link B1, revolute joints m<k>, no geometry unless ``mesh_dir``).
 
     ``principal_axes=False`` (default): inertia about the CoM in the body frame, ``rpy = 0``.
     ``principal_axes=True``: the same tensor written as principal moments in a rotated inertial frame
     (for loaders that diagonalise inaccurately, PyBullet).
+    ``mesh_dir``: the directory of the part meshes as written in the file (relative to the URDF's
+    directory, see :func:`write_urdf`); every part gets a visual and a collision element referring to
+    ``<mesh_dir>/<part>.<mesh_file_type>`` (the files :func:`harness.model.mesh.mesh_files` makes).
     """
+    if mesh_dir is not None:
+        from harness.model.mesh import mesh_file_name
+
+        prefix = str(mesh_dir).rstrip("/")
     lines = ['<?xml version="1.0"?>', f"<robot name={quoteattr(name)}>"]
     for body in tree.bodies:
         I = np.asarray(body.inertia, dtype=float)
@@ -91,17 +106,28 @@ def tree_to_urdf(tree: MultibodyTree, name: str = "msr", principal_axes: bool = 
             rpy = np.zeros(3)
         # symmetrise exactly so that the off-diagonal terms written are the ones every loader reads
         ixy, ixz, iyz = 0.5 * (I[0, 1] + I[1, 0]), 0.5 * (I[0, 2] + I[2, 0]), 0.5 * (I[1, 2] + I[2, 1])
-        rpy_text = "0 0 0" if not np.any(rpy) else _vec(rpy)
+        rpy_text = "0 0 0" if not np.any(rpy) else vector_text(rpy)
         lines += [
             f"  <link name={quoteattr(body.name)}>",
             "    <inertial>",
-            f'      <origin xyz="{_vec(body.com)}" rpy="{rpy_text}"/>',
-            f'      <mass value="{_f(body.mass)}"/>',
-            f'      <inertia ixx="{_f(I[0, 0])}" ixy="{_f(ixy)}" ixz="{_f(ixz)}" '
-            f'iyy="{_f(I[1, 1])}" iyz="{_f(iyz)}" izz="{_f(I[2, 2])}"/>',
+            f'      <origin xyz="{vector_text(body.com)}" rpy="{rpy_text}"/>',
+            f'      <mass value="{float_text(body.mass)}"/>',
+            f'      <inertia ixx="{float_text(I[0, 0])}" ixy="{float_text(ixy)}" ixz="{float_text(ixz)}" '
+            f'iyy="{float_text(I[1, 1])}" iyz="{float_text(iyz)}" izz="{float_text(I[2, 2])}"/>',
             "    </inertial>",
-            "  </link>",
         ]
+        if mesh_dir is not None:
+            for part in body.parts:
+                filename = quoteattr(f"{prefix}/{mesh_file_name(part.name, mesh_file_type)}" if prefix
+                                     else mesh_file_name(part.name, mesh_file_type))
+                for element in ("visual", "collision"):
+                    lines += [
+                        f"    <{element} name={quoteattr(part.name)}>",
+                        '      <origin xyz="0 0 0" rpy="0 0 0"/>',
+                        f"      <geometry><mesh filename={filename}/></geometry>",
+                        f"    </{element}>",
+                    ]
+        lines.append("  </link>")
     for joint in tree.joints:
         parent = tree.bodies[joint.parent].name
         child = tree.bodies[joint.child].name
@@ -109,10 +135,10 @@ def tree_to_urdf(tree: MultibodyTree, name: str = "msr", principal_axes: bool = 
             f'  <joint name={quoteattr(joint.name)} type="revolute">',
             f"    <parent link={quoteattr(parent)}/>",
             f"    <child link={quoteattr(child)}/>",
-            f'    <origin xyz="{_vec(joint.origin)}" rpy="0 0 0"/>',
-            f'    <axis xyz="{_vec(joint.axis)}"/>',
-            f'    <limit lower="{_f(JOINT_LOWER)}" upper="{_f(JOINT_UPPER)}" '
-            f'effort="{_f(JOINT_EFFORT)}" velocity="{_f(JOINT_VELOCITY)}"/>',
+            f'    <origin xyz="{vector_text(joint.origin)}" rpy="0 0 0"/>',
+            f'    <axis xyz="{vector_text(joint.axis)}"/>',
+            f'    <limit lower="{float_text(JOINT_LOWER)}" upper="{float_text(JOINT_UPPER)}" '
+            f'effort="{float_text(JOINT_EFFORT)}" velocity="{float_text(JOINT_VELOCITY)}"/>',
             '    <dynamics damping="0" friction="0"/>',
             "  </joint>",
         ]
@@ -120,9 +146,25 @@ def tree_to_urdf(tree: MultibodyTree, name: str = "msr", principal_axes: bool = 
     return "\n".join(lines) + "\n"
 
 
-def write_urdf(tree: MultibodyTree, path, name: str = "msr", principal_axes: bool = False) -> str:
-    """Write the URDF of ``tree`` to ``path``; returns the path as a string."""
-    text = tree_to_urdf(tree, name, principal_axes)
+def write_urdf(tree: MultibodyTree, path, name: str = "msr", principal_axes: bool = False,
+               mesh_dir=None, shapes=None, segments: int | None = None, mesh_file_type: str = "stl") -> str:
+    """Write the URDF of ``tree`` to ``path``; returns the path as a string.
+
+    With ``mesh_dir`` (a directory, created if missing) and ``shapes`` (part name -> shape, see
+    :func:`harness.model.mesh.part_shapes`), also writes one mesh file per part there, at
+    ``segments`` per great circle (default :data:`harness.model.mesh.DEFAULT_SEGMENTS`), and refers
+    to them relative to the URDF's directory.
+    """
+    mesh_ref = None
+    if mesh_dir is not None:
+        from harness.model.mesh import DEFAULT_SEGMENTS, relative_mesh_dir, write_mesh_files
+
+        if shapes is None:
+            raise ValueError("write_urdf: mesh_dir needs the part shapes (shapes=part_shapes(...))")
+        mesh_ref = relative_mesh_dir(mesh_dir, path)
+    text = tree_to_urdf(tree, name, principal_axes, mesh_ref, mesh_file_type)  # raises before any file is written
+    if mesh_dir is not None:
+        write_mesh_files(tree, shapes, mesh_dir, DEFAULT_SEGMENTS if segments is None else segments, mesh_file_type)
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(text)
     return str(path)
