@@ -19,7 +19,7 @@ from adapters.base import Engine, EngineError
 from harness.model.conventions import quat_multiply, quat_to_matrix
 from harness.model.inverse_dynamics import joint_torques as ne_joint_torques
 from harness.model.conventions import cross, skew
-from harness.model.kinematics import body_poses, momentum_matrix, support, world_axes
+from harness.model.kinematics import body_poses, joint_jacobian_columns, momentum_matrix, support, world_axes
 from harness.model.tree import MultibodyTree, TreeState
 
 
@@ -53,6 +53,7 @@ class ReferenceEngine(Engine):
             np.array([b.com for b in tree.bodies]),
             support(tree).T.astype(float),
         )
+        self._prismatic = tree.has_prismatic
 
     def _momentum(self, t: float) -> np.ndarray:
         """Total momentum at t: constant, or changed by uniform gravity."""
@@ -76,10 +77,15 @@ class ReferenceEngine(Engine):
         com = pb + np.einsum("iab,ib->ia", Rb, com_body)
         Iw = np.einsum("iab,ibc,idc->iad", Rb, I_body, Rb)
         # momentum of the joint rates with the base at rest
-        u = axes * qd[:, None]
-        w_q = mask_T @ u
-        lever = com[:, None, :] - anchors[None, :, :]
-        v_q = np.einsum("ij,ija->ia", mask_T, cross(u[None, :, :], lever))
+        if self._prismatic:
+            angular, linear = joint_jacobian_columns(tree, axes, anchors, com)
+            w_q = mask_T @ (angular * qd[:, None])
+            v_q = np.einsum("ij,ija->ia", mask_T, linear * qd[None, :, None])
+        else:
+            u = axes * qd[:, None]
+            w_q = mask_T @ u
+            lever = com[:, None, :] - anchors[None, :, :]
+            v_q = np.einsum("ij,ija->ia", mask_T, cross(u[None, :, :], lever))
         P_q = m @ v_q
         L_q = np.einsum("iab,ib->a", Iw, w_q) + m @ cross(com, v_q)
         # locked inertia of the whole system about the world origin, for [v_base, w_base]

@@ -4,6 +4,9 @@ This is the harness's own implementation, independent of the R-W solver (which i
 every engine.  ``mixed_dynamics`` solves the base acceleration that makes the base's residual wrench
 vanish (the base is free and unactuated) for prescribed joint accelerations, then returns the joint
 torques that produce the motion.
+
+A joint's generalized force is the moment of its subtree's wrench about the joint axis (revolute, N m)
+or the subtree's force along the axis (prismatic, N).
 """
 from __future__ import annotations
 
@@ -13,7 +16,7 @@ from harness.model.conventions import cross, cross3
 from harness.model.conventions import cross3 as _cross3
 
 from harness.model.conventions import skew
-from harness.model.kinematics import body_poses
+from harness.model.kinematics import _has_prismatic, body_poses
 from harness.model.tree import MultibodyTree, TreeState
 
 
@@ -34,6 +37,13 @@ def _newton_euler_recursive(tree, R, p, w0, v0, alpha0, a0, qd, qdd, g):
         u = R[P] @ jt.axis
         axes[j] = u
         r = p[C] - p[P]
+        if jt.is_prismatic:
+            w[C] = w[P]
+            alpha[C] = alpha[P]
+            vo[C] = vo[P] + _cross3(w[P], r) + u * qd[j]
+            ao[C] = (ao[P] + _cross3(alpha[P], r) + _cross3(w[P], _cross3(w[P], r))
+                     + 2.0 * _cross3(w[P], u) * qd[j] + u * qdd[j])
+            continue
         w[C] = w[P] + u * qd[j]
         alpha[C] = alpha[P] + u * qdd[j] + _cross3(w[P], u) * qd[j]
         vo[C] = vo[P] + _cross3(w[P], r)
@@ -52,7 +62,7 @@ def _newton_euler_recursive(tree, R, p, w0, v0, alpha0, a0, qd, qdd, g):
     for j in range(tree.n_joints - 1, -1, -1):
         jt = tree.joints[j]
         C, P = jt.child, jt.parent
-        tau[j] = axes[j] @ Nm[C]
+        tau[j] = axes[j] @ (F[C] if jt.is_prismatic else Nm[C])
         F[P] += F[C]
         Nm[P] += Nm[C] + _cross3(p[C] - p[P], F[C])
     return F[0], Nm[0], tau
@@ -76,12 +86,23 @@ def _newton_euler(tree, R, p, w0, v0, alpha0, a0, qd, qdd, g):
     ))
     u = np.einsum("jab,jb->ja", R[parents], axes_local)
     u_qd = u * qd[:, None]
-    w = w0 + S.T @ u_qd
+    prismatic = _has_prismatic(tree)
+    if prismatic:
+        slide = _cached(tree, "prismatic_column", lambda: tree.prismatic[:, None])
+        turn_qd = np.where(slide, 0.0, u_qd)  # a prismatic joint adds no angular velocity
+    else:
+        turn_qd = u_qd
+    w = w0 + S.T @ turn_qd
     wp = w[parents]
-    alpha = alpha0 + S.T @ (u * qdd[:, None] + cross(wp, u_qd))
+    if prismatic:
+        alpha = alpha0 + S.T @ np.where(slide, 0.0, u * qdd[:, None] + cross(wp, u_qd))
+    else:
+        alpha = alpha0 + S.T @ (u * qdd[:, None] + cross(wp, u_qd))
     r = p[1:] - p[parents]
     ap = alpha[parents]
     t = cross(ap, r) + cross(wp, cross(wp, r))
+    if prismatic:  # Coriolis and sliding acceleration of the child origin
+        t = t + np.where(slide, 2.0 * cross(wp, u_qd) + u * qdd[:, None], 0.0)
     ao = a0 + S.T @ t
     rc = np.einsum("iab,ib->ia", R, coms)
     ac = ao + cross(alpha, rc) + cross(w, cross(w, rc))
@@ -92,7 +113,7 @@ def _newton_euler(tree, R, p, w0, v0, alpha0, a0, qd, qdd, g):
     moment_origin = n + cross(c, f)  # about the world origin
     sub_f = S @ f
     sub_m = S @ moment_origin - cross(p[1:], sub_f)  # about each joint's anchor (child origin)
-    tau = np.einsum("ja,ja->j", u, sub_m)
+    tau = np.einsum("ja,ja->j", u, np.where(slide, sub_f, sub_m) if prismatic else sub_m)
     F0 = f.sum(0)
     N0 = moment_origin.sum(0) - cross3(p[0], F0)
     return F0, N0, tau
@@ -110,6 +131,21 @@ def base_locked_inertia(tree: MultibodyTree, R: np.ndarray, p: np.ndarray) -> np
     M[3:, :3] = -M[:3, 3:]
     M[3:, 3:] = Iw.sum(0) - np.einsum("i,iab,ibc->ac", m, S, S)
     return M
+
+
+def inverse_dynamics(tree: MultibodyTree, state: TreeState, base_acceleration: np.ndarray, qdd: np.ndarray):
+    """Base wrench and joint forces that produce a given motion (the RNEA of a floating-base tree).
+
+    ``base_acceleration`` = [acceleration of the base frame origin, angular acceleration] (world,
+    classical: the time derivatives of ``state``'s base velocities).  Returns the 6-vector wrench
+    [force; moment about the base frame origin] (world) that must act on the base, and the joint
+    torques (N m) / forces (N).
+    """
+    R, p = body_poses(tree, state.base_rotation, state.base_position, state.q)
+    acc = np.asarray(base_acceleration, dtype=float)
+    F, Nm, tau = _newton_euler(tree, R, p, state.base_angular_velocity, state.base_linear_velocity, acc[3:6], acc[0:3],
+                               np.asarray(state.qd, float), np.asarray(qdd, float), np.asarray(tree.gravity, dtype=float))
+    return np.concatenate([F, Nm]), tau
 
 
 def mixed_dynamics(tree: MultibodyTree, state: TreeState, qdd: np.ndarray):

@@ -30,11 +30,35 @@ def _joint_constants(tree: MultibodyTree):
     return _cached(tree, "joint_constants", build)
 
 
+def _prismatic(tree: MultibodyTree) -> np.ndarray:
+    """Boolean (n,) of the prismatic joints (cached)."""
+    return _cached(tree, "prismatic", lambda: tree.prismatic)
+
+
+def _has_prismatic(tree: MultibodyTree) -> bool:
+    """Whether any joint is prismatic (cached: revolute-only trees take the plain revolute path)."""
+    return _cached(tree, "has_prismatic", lambda: tree.has_prismatic)
+
+
 def joint_rotations(tree: MultibodyTree, q: np.ndarray) -> np.ndarray:
-    """Rotation of every child relative to its parent (n,3,3), Rodrigues vectorised."""
+    """Rotation of every child relative to its parent (n,3,3), Rodrigues vectorised (I for a
+    prismatic joint)."""
     K, K2, _, _ = _joint_constants(tree)
     q = np.asarray(q, dtype=float)
+    if _has_prismatic(tree):
+        q = np.where(_prismatic(tree), 0.0, q)
     return np.eye(3) + np.sin(q)[:, None, None] * K + (1.0 - np.cos(q))[:, None, None] * K2
+
+
+def joint_origins(tree: MultibodyTree, q: np.ndarray) -> np.ndarray:
+    """Child frame origin of every joint in its parent frame (n,3): ``origin``, plus ``axis * q`` for
+    a prismatic joint."""
+    _, _, origins, _ = _joint_constants(tree)
+    if not _has_prismatic(tree):
+        return origins
+    axes = _cached(tree, "axes_local", lambda: np.array([j.axis for j in tree.joints]).reshape(-1, 3))
+    slide = np.where(_prismatic(tree), np.asarray(q, dtype=float), 0.0)
+    return origins + axes * slide[:, None]
 
 
 def body_poses(tree: MultibodyTree, base_R: np.ndarray, base_p: np.ndarray, q: np.ndarray):
@@ -44,7 +68,8 @@ def body_poses(tree: MultibodyTree, base_R: np.ndarray, base_p: np.ndarray, q: n
     p = np.empty((N, 3))
     R[0] = base_R
     p[0] = base_p
-    _, _, origins, parents = _joint_constants(tree)
+    _, _, _, parents = _joint_constants(tree)
+    origins = joint_origins(tree, q)
     Rj = joint_rotations(tree, q)
     for j, P in enumerate(parents):
         R[j + 1] = R[P] @ Rj[j]
@@ -57,12 +82,34 @@ def _body_coms(tree):
 
 
 def world_axes(tree: MultibodyTree, R: np.ndarray, p: np.ndarray):
-    """World joint axes (n,3) and anchors (n,3) for given body poses."""
+    """World joint axes (n,3) and anchors (n,3) for given body poses.
+
+    The anchor is the child frame origin, a point on the joint axis (for a prismatic joint it moves
+    along the axis with q).  The axis is the rotation axis of a revolute joint and the translation
+    direction of a prismatic one: see :func:`joint_jacobian_columns` for what a joint rate does.
+    """
     K = _cached(tree, "axes", lambda: (np.array([j.axis for j in tree.joints]).reshape(-1, 3),
                                         np.array([j.parent for j in tree.joints], dtype=int)))
     axes = np.einsum("jab,jb->ja", R[K[1]], K[0])
     anchors = p[1:].copy()
     return axes, anchors
+
+
+def joint_jacobian_columns(tree: MultibodyTree, axes: np.ndarray, anchors: np.ndarray, points: np.ndarray):
+    """Angular (n,3) and linear (M,n,3) velocity per unit joint rate, for world points (M,3).
+
+    Revolute joint: angular ``axis``, linear ``axis x (point - anchor)``; prismatic joint: angular 0,
+    linear ``axis``.  Whether the point moves with the joint at all (the support mask) is the
+    caller's business.
+    """
+    lever = points[:, None, :] - anchors[None, :, :]  # (M,n,3)
+    linear = np.cross(axes[None, :, :], lever)
+    angular = axes
+    if _has_prismatic(tree):
+        pr = _prismatic(tree)
+        linear = np.where(pr[None, :, None], axes[None, :, :], linear)
+        angular = np.where(pr[:, None], 0.0, axes)
+    return angular, linear
 
 
 def support(tree: MultibodyTree) -> np.ndarray:
@@ -91,8 +138,12 @@ def body_states(tree: MultibodyTree, state: TreeState) -> BodyStates:
     v_origin[0] = state.base_linear_velocity
     for j, joint in enumerate(tree.joints):
         P, C = joint.parent, joint.child
-        w[C] = w[P] + (R[P] @ joint.axis) * state.qd[j]
-        v_origin[C] = v_origin[P] + _cross3(w[P], p[C] - p[P])
+        if joint.is_prismatic:
+            w[C] = w[P]
+            v_origin[C] = v_origin[P] + _cross3(w[P], p[C] - p[P]) + (R[P] @ joint.axis) * state.qd[j]
+        else:
+            w[C] = w[P] + (R[P] @ joint.axis) * state.qd[j]
+            v_origin[C] = v_origin[P] + _cross3(w[P], p[C] - p[P])
     com = np.array([p[i] + R[i] @ b.com for i, b in enumerate(tree.bodies)])
     v = v_origin + np.cross(w, com - p)
     return BodyStates(R=R, origin=p, com=com, v=v, w=w)
@@ -113,9 +164,9 @@ def com_jacobians(tree: MultibodyTree, R: np.ndarray, p: np.ndarray):
     Jv[:, :, 3:6] = -skew(com - p[0])
     Jw[:, :, 3:6] = np.eye(3)
     mT = mask.T[:, None, :]  # (N,1,n)
-    Jw[:, :, 6:] = axes.T[None, :, :] * mT
-    lever = com[:, None, :] - anchors[None, :, :]  # (N,n,3)
-    Jv[:, :, 6:] = np.transpose(np.cross(axes[None, :, :], lever), (0, 2, 1)) * mT
+    angular, linear = joint_jacobian_columns(tree, axes, anchors, com)
+    Jw[:, :, 6:] = angular.T[None, :, :] * mT
+    Jv[:, :, 6:] = np.transpose(linear, (0, 2, 1)) * mT
     return Jv, Jw, com
 
 

@@ -74,8 +74,11 @@ def part_jacobians(tree: MultibodyTree, state: TreeState, parts: dict[str, PartM
         Jv[:, 3:6] = -skew(pm.com - p[0])
         Jw[:, 3:6] = np.eye(3)
         for j in np.nonzero(mask[:, i])[0]:
-            Jw[:, 6 + j] = axes[j]
-            Jv[:, 6 + j] = np.cross(axes[j], pm.com - anchors[j])
+            if tree.joints[j].is_prismatic:
+                Jv[:, 6 + j] = axes[j]
+            else:
+                Jw[:, 6 + j] = axes[j]
+                Jv[:, 6 + j] = np.cross(axes[j], pm.com - anchors[j])
         out[name] = (Jv, Jw)
     return out
 

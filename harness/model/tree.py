@@ -4,15 +4,23 @@ Pinocchio-style Model/Data split.  Frames:
 
 * body 0 is the base (the paper's B1, which always contains the platform).  Its frame has its origin
   at the base body's centre of mass and the platform's orientation;
-* joint ``j`` (0-based) is the revolute hinge whose child is body ``j + 1`` (regular labelling: the
-  parent index is always smaller than the child index);
+* joint ``j`` (0-based) is the joint whose child is body ``j + 1`` (regular labelling: the parent
+  index is always smaller than the child index);
 * a child body's frame has its origin at the joint anchor (the module centre, on the joint axis) and,
   at q = 0, the orientation of its parent's frame.  So at q = 0 every body frame is aligned with the
   base frame, and every joint axis is simply a unit vector (unaligned with the frame axes).
 
+Joint kinds (``Joint.kind``):
+
+* ``"revolute"`` (every module hinge): the child frame turns by ``q`` (rad) right-handedly about
+  ``axis`` through ``origin``; its origin stays at ``origin`` in the parent frame;
+* ``"prismatic"``: the child frame keeps its parent's orientation and its origin slides to
+  ``origin + axis * q`` (q in m) in the parent frame.
+
 The tree's zero configuration is the configuration it was built in (the harness rebuilds the tree at
-every topology event from the bodies' current poses).  ``Joint.offset`` is the module's absolute joint
-angle at the tree's zero, so the module angle is ``offset + q``.
+every topology event from the bodies' current poses).  ``Joint.offset`` is the joint's absolute
+position at the tree's zero (a module's absolute angle, rad; a prismatic joint's position, m), so the
+joint position is ``offset + q``.
 """
 from __future__ import annotations
 
@@ -41,15 +49,24 @@ class Body:
     parts: tuple[Part, ...] = ()
 
 
+#: the joint kinds a tree can hold (see the module docstring for their frame conventions)
+JOINT_KINDS = ("revolute", "prismatic")
+
+
 @dataclass(frozen=True)
 class Joint:
-    name: str  # "m<k>"
-    module: int
+    name: str  # "m<k>" for a module hinge; any unique name otherwise (e.g. a URDF joint's)
+    module: int | None  # lattice module id, None for a joint that is not a module's
     parent: int  # body index
     child: int  # body index (= joint index + 1)
-    axis: np.ndarray  # unit vector in the parent frame (and child frame)
-    origin: np.ndarray  # anchor in the parent frame = child frame origin
-    offset: float = 0.0  # module angle (rad) at q = 0
+    axis: np.ndarray  # unit vector in the parent frame (rotation axis, or translation direction)
+    origin: np.ndarray  # anchor in the parent frame = child frame origin at q = 0
+    offset: float = 0.0  # joint position at q = 0: module angle (rad), or displacement (m)
+    kind: str = "revolute"  # one of JOINT_KINDS
+
+    @property
+    def is_prismatic(self) -> bool:
+        return self.kind == "prismatic"
 
 
 @dataclass(frozen=True)
@@ -67,6 +84,11 @@ class MultibodyTree:
                 raise ValueError(f"joint {joint.name}: bodies must be regularly labelled")
             if abs(np.linalg.norm(joint.axis) - 1.0) > 1e-12:
                 raise ValueError(f"joint {joint.name}: axis must be a unit vector")
+            if joint.kind not in JOINT_KINDS:
+                raise ValueError(f"joint {joint.name}: kind must be one of {', '.join(JOINT_KINDS)}, not {joint.kind!r}")
+        names = [j.name for j in self.joints]
+        if len(set(names)) != len(names):
+            raise ValueError(f"joint names must be unique: {sorted({n for n in names if names.count(n) > 1})}")
 
     @property
     def n_bodies(self) -> int:
@@ -97,6 +119,15 @@ class MultibodyTree:
     def total_mass(self) -> float:
         return float(sum(b.mass for b in self.bodies))
 
+    @property
+    def prismatic(self) -> np.ndarray:
+        """Boolean (n_joints,): which joints are prismatic."""
+        return np.array([j.is_prismatic for j in self.joints], dtype=bool)
+
+    @property
+    def has_prismatic(self) -> bool:
+        return any(j.is_prismatic for j in self.joints)
+
     def joint_index(self, name: str) -> int:
         for i, j in enumerate(self.joints):
             if j.name == name:
@@ -104,6 +135,7 @@ class MultibodyTree:
         raise KeyError(name)
 
     def module_angles(self, q: np.ndarray) -> dict[str, float]:
+        """Absolute joint position ``offset + q`` by joint name (rad, or m for a prismatic joint)."""
         return {j.name: j.offset + float(qi) for j, qi in zip(self.joints, q)}
 
 
@@ -113,8 +145,9 @@ class TreeState:
 
     ``base_position``: world position of the base frame origin (the base CoM);
     ``base_quat``: base orientation, (w, x, y, z); ``base_linear_velocity``: world velocity of the base
-    frame origin; ``base_angular_velocity``: world angular velocity; ``q``, ``qd``: joint angles (rad,
-    relative to the tree's zero) and rates, in ``tree.joints`` order.
+    frame origin; ``base_angular_velocity``: world angular velocity; ``q``, ``qd``: joint positions
+    relative to the tree's zero (rad for a revolute joint, m for a prismatic one) and rates, in
+    ``tree.joints`` order.
     """
 
     base_position: np.ndarray

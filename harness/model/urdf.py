@@ -1,13 +1,16 @@
 """Export a :class:`MultibodyTree` as URDF text (for the engines that load URDF).
 
-* one link ``B<i>`` per body, with its mass, its centre of mass (``<inertial><origin>``) and its
-  inertia about the centre of mass in the body frame (so ``rpy = 0``); no visual and no collision
-  geometry (the harness simulates a free-floating tree without contacts);
-* one joint ``m<k>`` per module hinge, of type ``revolute`` with very wide limits: ``continuous``
-  would give the joint two coordinates (cos, sin) in Pinocchio.  Its origin is ``joint.origin`` (the
-  child frame origin in the parent frame), ``rpy = 0`` (a child frame has its parent's orientation at
-  the tree's zero) and its axis is ``joint.axis``; no damping, no friction;
-* the root link is B1 (the base).  URDF has no floating joint: every loader adds the free joint itself.
+* one link per body, named as the body (``B<i>`` for an assembly), with its mass, its centre of
+  mass (``<inertial><origin>``) and its inertia about the centre of mass in the body frame (so
+  ``rpy = 0``); no visual and no collision geometry (the harness simulates a free-floating tree
+  without contacts);
+* one joint per tree joint (``m<k>`` for a module hinge), of type ``revolute`` or ``prismatic``
+  (``Joint.kind``) with very wide limits: ``continuous`` would give the joint two coordinates
+  (cos, sin) in Pinocchio.  Its origin is ``joint.origin`` (the child frame origin in the parent
+  frame at q = 0), ``rpy = 0`` (a child frame has its parent's orientation at the tree's zero) and
+  its axis is ``joint.axis`` (rotation axis, or translation direction); no damping, no friction;
+* the root link is the base body (B1 for an assembly).  URDF has no floating joint: every loader
+  adds the free joint itself.
 
 Every float is written with ``repr`` (shortest round-trip form, i.e. full double precision), so the
 model that an engine reads is the canonical tree bit for bit.
@@ -31,7 +34,8 @@ import numpy as np
 from harness.model.conventions import roll_pitch_yaw
 from harness.model.tree import MultibodyTree
 
-#: joint limits written for every hinge (rad, N m, rad/s): wide enough never to act
+#: joint limits written for every joint (rad, N m, rad/s; m, N, m/s for a prismatic joint): wide
+#: enough never to act
 JOINT_LOWER = -1.0e4
 JOINT_UPPER = 1.0e4
 JOINT_EFFORT = 1.0e10
@@ -72,7 +76,7 @@ def principal_frame(inertia) -> tuple[np.ndarray, np.ndarray]:
 
 
 def tree_to_urdf(tree: MultibodyTree, name: str = "msr", principal_axes: bool = False) -> str:
-    """URDF text of ``tree`` (root link B1, revolute joints m<k>, no geometry).
+    """URDF text of ``tree`` (root link = the base body, revolute / prismatic joints, no geometry).
 
     ``principal_axes=False`` (default): inertia about the CoM in the body frame, ``rpy = 0``.
     ``principal_axes=True``: the same tensor written as principal moments in a rotated inertial frame
@@ -106,7 +110,7 @@ def tree_to_urdf(tree: MultibodyTree, name: str = "msr", principal_axes: bool = 
         parent = tree.bodies[joint.parent].name
         child = tree.bodies[joint.child].name
         lines += [
-            f'  <joint name={quoteattr(joint.name)} type="revolute">',
+            f'  <joint name={quoteattr(joint.name)} type="{joint.kind}">',
             f"    <parent link={quoteattr(parent)}/>",
             f"    <child link={quoteattr(child)}/>",
             f'    <origin xyz="{_vec(joint.origin)}" rpy="0 0 0"/>',
