@@ -1,1 +1,1 @@
-"""Mission sources (scenario files, generated assemblies), feasibility, and the compiled mission plan."""
+"""Mission sources (scenario files, generated assemblies, URDF robots), feasibility, and the compiled mission plan."""

@@ -146,6 +146,19 @@ def rotation_vector(R: np.ndarray) -> np.ndarray:
     return v * (angle / (2.0 * np.sin(angle)))
 
 
+def rpy_matrix(rpy) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) of fixed-axis roll, pitch, yaw angles (rad), as in URDF."""
+    r, p, y = (float(a) for a in rpy)
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
 def roll_pitch_yaw(R: np.ndarray) -> np.ndarray:
     """Z-Y-X (yaw-pitch-roll) Tait-Bryan angles (rad) of R = Rz(yaw) Ry(pitch) Rx(roll)."""
     R = np.asarray(R, dtype=float)
