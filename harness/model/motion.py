@@ -1,6 +1,10 @@
-"""Prescribed joint motion: trapezoidal velocity profiles that know their breakpoints.
+"""Prescribed joint motion: profiles that know their breakpoints, and the motion of a whole tree.
 
-A profile moves a joint by ``delta`` (rad) in ``duration`` seconds, accelerating uniformly for
+A profile gives one joint's displacement from its value at the stage start, with exact first and
+second derivatives: a :class:`Trapezoid` (below), or the piecewise polynomials of
+:mod:`harness.model.profiles` (:class:`QuinticSegments`, :class:`CubicSplineProfile`).
+
+A trapezoid moves a joint by ``delta`` (rad) in ``duration`` seconds, accelerating uniformly for
 ``accel_time`` seconds at the start and decelerating for ``accel_time`` at the end (the paper's 0.5 s
 uniform acceleration and deceleration).  The acceleration jumps at the breakpoints; every evaluation
 can choose the piece explicitly (``piece_time``), so an integrator stage that lands on a breakpoint
@@ -13,8 +17,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: instants closer than this (s) to a breakpoint count as the breakpoint when a side is chosen
-SIDE_TOL = 1e-9
+from harness.model.profiles import (  # noqa: F401  (re-exported: one import for every profile kind)
+    SIDE_TOL,
+    CubicSplineProfile,
+    PiecewisePolynomial,
+    Profile,
+    QuinticSegments,
+    derivative_coefficients,
+    select_piece,
+)
 
 
 @dataclass(frozen=True)
@@ -29,6 +40,10 @@ class Trapezoid:
             raise ValueError("duration must be positive")
         if not 0 < self.accel_time <= self.duration / 2:
             raise ValueError("acceleration time must be positive and at most half the duration")
+
+    @property
+    def end(self) -> float:
+        return self.start + self.duration
 
     @property
     def v_max(self) -> float:
@@ -66,13 +81,50 @@ class Trapezoid:
         return self.delta - 0.5 * a * u * u, a * u, -a
 
 
+class _PolynomialGroup:
+    """Piecewise polynomials of several joints that share their knots, evaluated together: one
+    power vector times one (order, 3 n) coefficient matrix per piece gives q, q', q'' of all joints."""
+
+    def __init__(self, knots: tuple, members: list, n: int):
+        order = max(p.coefficients.shape[1] for _, p in members)
+        m = len(knots) - 1
+        C = np.zeros((m + 2, order, 3, n))
+        for i, p in members:
+            c = np.zeros((m, order))
+            c[:, : p.coefficients.shape[1]] = p.coefficients
+            d1, d2 = derivative_coefficients(c.T)
+            C[1 : m + 1, :, 0, i] = c
+            C[1 : m + 1, :, 1, i] = d1.T
+            C[1 : m + 1, :, 2, i] = d2.T
+            C[m + 1, 0, 0, i] = p.final_displacement  # held after the last knot
+        self.knots = list(knots)
+        self.origins = [knots[0]] + list(knots[:-1]) + [knots[-1]]
+        self.order = order
+        self.coefficients = C.reshape(m + 2, order, 3 * n)
+        self.n = n
+
+    def evaluate(self, t: float, piece_time: float | None) -> np.ndarray:
+        k = select_piece(self.knots, t, piece_time)
+        u = t - self.origins[k]
+        powers = [1.0]
+        for _ in range(self.order - 1):
+            powers.append(powers[-1] * u)
+        return (np.array(powers) @ self.coefficients[k]).reshape(3, self.n)
+
+
 @dataclass(frozen=True)
 class JointMotion:
-    """Prescribed motion of every joint of a tree during one stage (joints not listed stay at q0)."""
+    """Prescribed motion of every joint of a tree during one stage (joints not listed stay at q0).
+
+    ``profiles`` maps joint names to profiles (:class:`Trapezoid`, :class:`QuinticSegments`,
+    :class:`CubicSplineProfile`, or any :class:`Profile`), which may be mixed.  Evaluation is
+    vectorised: trapezoids sharing one timing are evaluated once as a unit profile scaled by their
+    deltas, piecewise polynomials sharing their knots as one coefficient matrix per piece, so the cost
+    per evaluation hardly grows with the number of joints; other profiles are evaluated one by one."""
 
     joint_names: tuple[str, ...]
     q0: np.ndarray  # value at the stage start (tree coordinates)
-    profiles: dict  # joint name -> Trapezoid
+    profiles: dict  # joint name -> profile
     start: float = 0.0  # stage start (s)
     end: float = float("inf")  # stage end (s)
 
@@ -81,38 +133,68 @@ class JointMotion:
         pts = sorted({b for p in self.profiles.values() for b in p.breakpoints})
         return tuple(pts)
 
+    @property
+    def knots(self) -> tuple[float, ...]:
+        """Every instant where a profile's polynomial changes: the breakpoints and the interior knots
+        of cubic splines (where only q''' jumps).  A fixed-step run loop that puts these on its grid
+        keeps a 4th-order integrator at 4th order (see :class:`CubicSplineProfile`)."""
+        pts = set(self.breakpoints)
+        for p in self.profiles.values():
+            pts.update(getattr(p, "knots", ()))
+        return tuple(sorted(pts))
+
     def __post_init__(self):
-        # Profiles sharing one timing are evaluated once as a unit profile and scaled by their deltas
-        # (vectorised: the cost per evaluation does not grow with the number of joints).
-        groups: dict = {}
+        n = len(self.joint_names)
         index = {name: i for i, name in enumerate(self.joint_names)}
+        trapezoids: dict = {}
+        polynomials: dict = {}
+        others = []
         for name, p in self.profiles.items():
             if name not in index:
                 raise ValueError(f"profile for unknown joint {name!r}")
-            key = (p.start, p.duration, p.accel_time)
-            groups.setdefault(key, np.zeros(len(self.joint_names)))[index[name]] = p.delta
-        units = [(Trapezoid(s, T, ta, 1.0), d) for (s, T, ta), d in groups.items()]
+            i = index[name]
+            if isinstance(p, Trapezoid):
+                key = (p.start, p.duration, p.accel_time)
+                trapezoids.setdefault(key, np.zeros(n))[i] = p.delta
+            elif isinstance(p, PiecewisePolynomial):
+                polynomials.setdefault(p.knots, []).append((i, p))
+            elif isinstance(p, Profile):
+                others.append((i, p))
+            else:
+                raise TypeError(f"profile of joint {name!r} is not a profile: {type(p).__name__}")
+        units = [(Trapezoid(s, T, ta, 1.0), np.stack([d, d, d])) for (s, T, ta), d in trapezoids.items()]
         object.__setattr__(self, "_units", units)
+        object.__setattr__(self, "_groups", [_PolynomialGroup(k, ms, n) for k, ms in polynomials.items()])
+        object.__setattr__(self, "_others", others)
         ends = [b for b in (self.start, self.end) if np.isfinite(b)]
         object.__setattr__(self, "_bounds", tuple(sorted(set(self.breakpoints) | set(ends))))
-        object.__setattr__(self, "_q0", np.asarray(self.q0, dtype=float))
+        object.__setattr__(self, "_piece_breakpoints", [list(p.breakpoints) for p in self.profiles.values()])
+        base = np.zeros((3, n))
+        base[0] = np.asarray(self.q0, dtype=float)
+        object.__setattr__(self, "_base", base)
+        object.__setattr__(self, "_q0", base[0].copy())
 
     def evaluate(self, t: float, piece_time: float | None = None):
         """Arrays (q, qd, qdd) in tree joint order."""
-        q = self._q0.copy()
-        n = len(q)
-        qd = np.zeros(n)
-        qdd = np.zeros(n)
+        out = self._base
         for unit, deltas in self._units:
             s, sd, sdd = unit.evaluate(t, piece_time)
-            q += s * deltas
-            qd += sd * deltas
-            qdd += sdd * deltas
-        return q, qd, qdd
+            out = out + deltas * np.array(((s,), (sd,), (sdd,)))
+        for group in self._groups:
+            out = out + group.evaluate(t, piece_time)
+        if self._others:
+            out = out.copy()
+            for i, p in self._others:
+                out[:, i] += p.evaluate(t, piece_time)
+        if out is self._base:
+            out = out.copy()
+        return out[0], out[1], out[2]
 
     def piece(self, t: float) -> tuple:
-        """Identifier of the smooth piece containing t (one index per profile)."""
-        return tuple(p.piece(t) for p in self.profiles.values())
+        """Identifier of the smooth piece containing t: for each profile, the number of its
+        breakpoints at or before t (a trapezoid's own piece index; a cubic spline's interior knots
+        are not breakpoints, so its smooth piece spans all its polynomial intervals)."""
+        return tuple(bisect.bisect_right(b, t) for b in self._piece_breakpoints)
 
     def segment_end(self, t: float) -> float:
         """First breakpoint after t (or the stage end): the end of the smooth piece containing t."""
