@@ -5,7 +5,9 @@
 paper-claims table beside the scenario's assumptions, the agreement with the reference and between
 every pair of engines against ``scenarios/tolerances.toml``, the paper's figures with every engine
 overlaid, the docking events and the run's provenance.  Jinja2 templates in ``reports/templates/``
-with autoescaping; plotly.js is embedded once (no network access needed to view the page).
+with autoescaping; plotly.js (its basic bundle, which has the scatter traces the figures use) is
+embedded once (no network access needed to view the page).  The figures' traces are thinned for
+display (:mod:`reports.thinning`); the page says by how much.
 
 A failed engine never hides the others: it is listed at the top, its completed stages are still
 plotted, and a section whose construction fails shows its error instead of the whole page failing.
@@ -13,6 +15,7 @@ plotted, and a section whose construction fails shows its error instead of the w
 from __future__ import annotations
 
 import math
+import re
 from functools import lru_cache
 from pathlib import Path
 
@@ -25,6 +28,7 @@ from harness.testing import paper_claims
 from reports import plots
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
+PLOTLY_BASIC = Path(__file__).resolve().parent / "vendor" / "plotly-basic.min.js"
 
 
 def fmt_number(v, digits: int = 6) -> str:
@@ -54,9 +58,17 @@ def _environment() -> Environment:
 
 @lru_cache(maxsize=1)
 def _plotlyjs() -> Markup:
-    from plotly.offline import get_plotlyjs
+    """The plotly.js basic bundle (scatter, bar and pie traces: 1.2 MB where the full bundle is 4.8 MB)
+    in ``reports/vendor/``, of the version plotly.py ships (``scripts/update_plotly_basic.sh``)."""
+    return Markup(PLOTLY_BASIC.read_text(encoding="utf-8"))
 
-    return Markup(get_plotlyjs())
+
+def plotlyjs_version(js: str) -> str:
+    """The version in a plotly.js bundle's header comment ('* plotly.js (basic - minified) v4.1.1')."""
+    m = re.search(r"\* plotly\.js[^\n]* v(\d+\.\d+\.\d+)", js[:500])
+    if m is None:
+        raise ValueError("no plotly.js version in the bundle's header")
+    return m.group(1)
 
 
 def _harness_version() -> str:
@@ -184,17 +196,19 @@ def matrix_context(result, tol) -> dict:
     m = compare.agreement_matrix(result, tol)
     metrics = list(dict.fromkeys(m["metric"]))
     pairs = list(dict.fromkeys(zip(m["engine_a"], m["engine_b"])))
+    first = {}
+    for r in m.itertuples(index=False):
+        first.setdefault((r.engine_a, r.engine_b, r.metric), r)
     rows = []
     for a, b in pairs:
         cells = []
         for metric in metrics:
-            sel = m[(m["engine_a"] == a) & (m["engine_b"] == b) & (m["metric"] == metric)]
-            if sel.empty:
+            r = first.get((a, b, metric))
+            if r is None:
                 cells.append(None)
                 continue
-            r = sel.iloc[0]
-            passed = r["passed"]
-            cells.append(dict(diff=r["max_diff"], stage=r["stage"], tol=r["tol"],
+            passed = r.passed
+            cells.append(dict(diff=r.max_diff, stage=r.stage, tol=r.tol,
                               cls=_cls(None if passed is None or (isinstance(passed, float) and math.isnan(passed)) else bool(passed))))
         rows.append(dict(a=a, b=b, cells=cells))
     return dict(metrics=metrics, rows=rows)
@@ -218,17 +232,41 @@ def events_context(result) -> list[dict]:
     return out
 
 
-def figures_context(result, errors: list) -> list[dict]:
+def figures_context(result, errors: list) -> tuple[list[dict], dict]:
+    """The figures' divs and their display thinning summed over the figures (see :func:`thinning_note`)."""
     out = []
+    total = dict(max_points=plots.MAX_POINTS, traces=0, thinned=0, samples=0, drawn=0)
+    try:
+        series = plots.Series(result)
+    except Exception as exc:
+        errors.append(f"figures: {type(exc).__name__}: {exc}".splitlines()[0])
+        return out, total
     for fid, make in plots.FIGURES:
         try:
-            fig = make(result)
+            fig = make(result, series)
         except Exception as exc:  # one figure failing must not hide the others
             errors.append(f"figure {fid}: {type(exc).__name__}: {exc}".splitlines()[0])
             continue
         if fig is not None:
+            for k in ("traces", "thinned", "samples", "drawn"):
+                total[k] += fig.get("thinning", {}).get(k, 0)
             out.append(dict(id=fid, div=Markup(plots.figure_div(fig, f"plot-{fid}"))))
-    return out
+    return out, total
+
+
+def thinning_note(total: dict) -> str:
+    """One sentence for the page: how much the figures' traces were thinned for display."""
+    if not total["traces"]:
+        return ""
+    if not total["thinned"]:
+        return (f"Every trace is drawn with all its samples (a trace of more than {total['max_points']} samples "
+                f"would be thinned for display; summary.csv and timeseries.csv always hold every sample).")
+    share = 100.0 * total["drawn"] / total["samples"]
+    return (f"Traces are thinned for display only: at most {total['max_points']} points per trace "
+            f"({total['thinned']} of {total['traces']} traces thinned; {total['drawn']:,} of {total['samples']:,} "
+            f"samples drawn, {share:.0f} %). Each time bucket keeps its minimum and maximum, so every peak is drawn "
+            f"exactly, and stage boundaries and breakpoint samples are kept; summary.csv and timeseries.csv hold "
+            f"every sample.")
 
 
 def summary_context(result) -> dict:
@@ -257,6 +295,7 @@ def render_report(result, tolerances=None) -> str:
     tol_ctx = section("tolerances", lambda: tolerances_context(result, tol), {}) if tol else {}
     if tol_error:
         tol_ctx = dict(error=tol_error)
+    figures, thinning = figures_context(result, errors)
     ctx = dict(
         harness_version=_harness_version(),
         plotlyjs=_plotlyjs(),
@@ -275,7 +314,8 @@ def render_report(result, tolerances=None) -> str:
         tolerances=dict(path="", schema_version="", dt=None, note="", error=None) | tol_ctx,
         ref_table=section("reference table", lambda: reference_context(result, tol), dict(stages=[], rows=[])),
         matrix=section("agreement matrix", lambda: matrix_context(result, tol), dict(metrics=[], rows=[])),
-        figures=figures_context(result, errors),
+        figures=figures,
+        thinning_note=thinning_note(thinning),
         com_label=section("com", lambda: plots.com_columns(result.timeseries)[0], ""),
         events=section("events", lambda: events_context(result), []),
         summary=section("summary", lambda: summary_context(result), dict(columns=[], rows=[])),

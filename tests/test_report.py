@@ -7,6 +7,7 @@ headless Chromium (skipped when /usr/bin/chromium is absent).
 from __future__ import annotations
 
 import base64
+import copy
 import re
 import shutil
 import subprocess
@@ -14,6 +15,7 @@ from html.parser import HTMLParser
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from harness.cli import main as cli_main
@@ -72,8 +74,9 @@ def page(shared_run) -> str:
 def test_run_writes_self_contained_report(shared_run, page):
     assert (shared_run.out_dir / "index.html").is_file()
     # plotly.js embedded exactly once, nothing fetched from the network
-    assert page.count("* plotly.js v") == 1
-    start = page.index("* plotly.js v")
+    headers = list(re.finditer(r"\* plotly\.js[^\n]* v\d+\.\d+\.\d+", page))
+    assert len(headers) == 1
+    start = headers[0].start()
     rest = page[:start] + page[page.index("</script>", start):]  # the page without plotly.js itself
     assert not re.search(r"<script[^>]+src=", rest) and "https://" not in rest and "http://" not in rest
     assert not re.search(r"<link[^>]+href=", rest)
@@ -190,7 +193,9 @@ def test_report_command_regenerates_atomically(shared_run, tmp_path, capsys):
     d = tmp_path / "run"
     shutil.copytree(shared_run.out_dir, d)
     (d / "index.html").unlink()
+    data = {name: (d / name).read_bytes() for name in ("summary.csv", "timeseries.csv", "run.json")}
     assert cli_main(["report", str(d)]) == 0
+    assert {name: (d / name).read_bytes() for name in data} == data  # the report never rewrites the data files
     out = capsys.readouterr().out
     assert out.startswith(f"wrote {d / 'index.html'}")
     html = (d / "index.html").read_text()
@@ -252,3 +257,166 @@ def test_report_renders_in_headless_chromium(shared_run, tmp_path):
         colours = im.convert("RGB").getcolors(maxcolors=1 << 20)
     non_white = sum(n for n, c in colours if c != (255, 255, 255))
     assert len(colours) > 100 and non_white > 0.05 * 1400 * 3000
+
+
+# ------------------------------------------------------------------------------ thinning, joints, size
+
+
+def decoded(spec) -> np.ndarray:
+    return np.frombuffer(base64.b64decode(spec["bdata"]), dtype=spec["dtype"])
+
+
+def dense_run(base, engines: list[str], samples_per_stage: int, spike: float | None = None):
+    """A synthetic run with many samples: each engine's time series is the reference's of ``base``
+    resampled to ``samples_per_stage`` samples per stage (plus a small engine-specific ripple) and
+    its summary rows are those of an engine of ``base``; ``spike`` sets one sample of the first
+    engine's base attitude."""
+    from harness.results.run_result import RunResult
+
+    ts = base.timeseries
+    ref = ts[ts["engine"] == "reference"]
+    numeric = [c for c in ts.columns if c not in ("engine", "stage", "t", "side")]
+    frames = []
+    for k, engine in enumerate(engines):
+        for stage, g in ref.groupby("stage", sort=True):
+            g = g[g["side"] == ""]
+            t = np.linspace(g["t"].iloc[0], g["t"].iloc[-1], samples_per_stage)
+            cols = {c: np.interp(t, g["t"], g[c]) * (1.0 + 1e-4 * k * np.sin(300.0 * t)) for c in numeric}
+            frames.append(pd.DataFrame(dict(engine=engine, stage=stage, t=t, side="", **cols)))
+    dense = pd.concat(frames, ignore_index=True)[list(ts.columns)]
+    if spike is not None:
+        dense.loc[dense.index[len(dense) // (3 * len(engines))], "base_attitude_deg"] = spike
+    rows = []
+    known = list(base.engines)
+    for k, engine in enumerate(engines):
+        src = engine if engine in known else known[k % len(known)]
+        rows.append(base.summary[base.summary["engine"] == src].assign(engine=engine))
+    info = copy.deepcopy(base.info)
+    info["engines"] = {e: info["engines"].get(e, info["engines"][known[k % len(known)]]) for k, e in enumerate(engines)}
+    return RunResult(pd.concat(rows, ignore_index=True), dense, None, info)
+
+
+def test_large_run_report_is_thinned_for_display_and_stays_small(shared_run):
+    engines = ["reference", "rw", "pinocchio", "dart", "pybullet", "exudyn"]
+    run = dense_run(shared_run, engines, 20_000, spike=123.456)
+    before = run.timeseries.copy()
+    html = render_report(run)
+    assert "report section failed" not in html
+    assert len(html.encode()) < 5_000_000  # without thinning: ~60 MB of plot data
+    assert run.timeseries.equals(before)  # the data are never thinned
+    note = re.search(r'id="thinning-note">([^<]*)<', html).group(1)
+    assert "at most 1000 points per trace" in note and "hold every sample" in note
+    assert f"of {6 * 28 * 60_000 + 5 * 2 * 60_000:,} samples drawn" in note  # 28 panels per engine, 2 differences
+    for fid, make in FIGURES:
+        fig = make(run)
+        panels = len([k for k in fig["layout"] if k.startswith("yaxis")])
+        assert len(fig["data"]) == (5 if fid == "differences" else 6) * panels, fid  # every engine in every panel
+        assert all(len(decoded(tr["x"])) == len(decoded(tr["y"])) <= 1000 for tr in fig["data"]), fid
+    # the attitude peak is drawn exactly and at its time
+    att = next(tr for tr in FIGURES[0][1](run)["data"] if tr["name"] == "reference" and tr["yaxis"] == "y")
+    y, x = decoded(att["y"]), decoded(att["x"])
+    i = int(np.argmax(y))
+    row = run.timeseries.loc[run.timeseries["base_attitude_deg"].idxmax()]
+    assert y[i] == np.float32(123.456) and x[i] == np.float32(row["t"]) and row["engine"] == "reference"
+    # first and last samples and the stage boundaries of every engine's trace
+    ref = run.timeseries[run.timeseries["engine"] == "reference"]
+    edges = ref["t"].to_numpy()[np.flatnonzero(np.diff(ref["stage"].to_numpy())) + [[0], [1]]].ravel()
+    assert set(np.float32(edges)) | {np.float32(ref["t"].iloc[0]), np.float32(ref["t"].iloc[-1])} <= set(x)
+
+
+def test_breakpoint_samples_are_kept_when_thinned(shared_run):
+    from reports import plots
+
+    run = dense_run(shared_run, ["reference", "dart"], 4000)
+    ts = run.timeseries
+    # both sides of a breakpoint (same time, a step in the torque) as written by the run
+    i = ts.index[(ts["engine"] == "dart") & (ts["stage"] == 2)][1000]
+    left, right = ts.loc[[i]].assign(side="left"), ts.loc[[i]].assign(side="right", tau_m3=ts.loc[i, "tau_m3"] + 0.25)
+    ts = pd.concat([ts.loc[:i - 1], left, right, ts.loc[i + 1:]], ignore_index=True)
+    run.timeseries = ts
+    keep = plots.Series(run).keep("dart")
+    rows = np.flatnonzero(ts[ts["engine"] == "dart"]["side"].to_numpy() != "")
+    assert set(rows) <= set(keep)
+    fig = plots.fig_torques(run)
+    panel = fig["data"][2]["yaxis"]  # tau_m3 is the third joint
+    tr = next(t for t in fig["data"] if t["name"] == "dart" and t["yaxis"] == panel)
+    x, y = decoded(tr["x"]), decoded(tr["y"])
+    at = np.flatnonzero(x == np.float32(ts.loc[i, "t"]))
+    assert len(at) == 2 and y[at[1]] - y[at[0]] == pytest.approx(0.25, rel=1e-5)
+    assert fig["thinning"]["thinned"] == fig["thinning"]["traces"] == 20
+
+
+def synthetic_joint_run(joints: list[str], order=None, samples: int = 300):
+    """Two engines whose time series has the torque (and angle) columns of ``joints``, in that column order."""
+    from harness.results.run_result import RunResult
+
+    t = np.linspace(0.0, 3.0, samples)
+    frames = []
+    for k, engine in enumerate(["reference", "other"]):
+        cols = {}
+        for j, name in enumerate(joints):
+            cols[f"q_{name}_deg"] = np.sin(t + j)
+            cols[f"tau_{name}"] = np.cos(t * (j + 1)) + 0.01 * k
+        frames.append(pd.DataFrame(dict(engine=engine, stage=1 + (t >= 1.5), t=t, side="", **cols)))
+    summary = pd.DataFrame(dict(engine=["reference", "other"], stage="all", status="ok", message=""))
+    info = {"scenario": {"stage_starts_s": [0.0, 1.5]} | ({"joints": order} if order is not None else {})}
+    return RunResult(summary, pd.concat(frames, ignore_index=True), None, info)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 6, 7, 10])
+def test_torque_panels_fit_the_joints_exactly(n):
+    from reports import plots
+
+    joints = [f"m{k}" for k in range(1, n + 1)]
+    fig = plots.fig_torques(synthetic_joint_run(joints))
+    layout = fig["layout"]
+    yaxes = [k for k in layout if k.startswith("yaxis")]
+    xaxes = [k for k in layout if k.startswith("xaxis")]
+    titles = [a["text"] for a in layout["annotations"] if a.get("yref") == "paper"]
+    assert len(yaxes) == len(xaxes) == n  # one panel per joint, no empty panel
+    assert titles == [f"module {k} (joint m{k})" for k in range(1, n + 1)]
+    assert len({tr["yaxis"] for tr in fig["data"]}) == n and len(fig["data"]) == 2 * n
+    rows, cols, span_last = plots.torque_grid(n)
+    assert rows * cols - (cols - 1) * span_last == n
+    if span_last:  # the last panel spans the grid's width
+        assert layout[f"xaxis{n}"]["domain"] == [0.0, 1.0]
+    time_titles = [k for k in xaxes if layout[k].get("title", {}).get("text") == "t (s)"]
+    assert len(time_titles) == cols
+
+
+def test_report_with_non_module_joint_names(shared_run):
+    """Joints named like a URDF robot's, in a column order that is not alphabetical."""
+    from reports import plots
+
+    names = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
+             "wrist_3_joint", "finger_a", "finger_b", "base_joint", "arm_joint"]
+    run = read_result(shared_run.out_dir)
+    run.timeseries = run.timeseries.rename(columns={f"tau_m{k}": f"tau_{n}" for k, n in enumerate(names, 1)}
+                                           | {f"q_m{k}_deg": f"q_{n}_deg" for k, n in enumerate(names, 1)})
+    html = render_report(run)
+    assert "report section failed" not in html
+    assert plots.joint_names(run) == names
+    fig = plots.fig_torques(run)
+    titles = [a["text"] for a in fig["layout"]["annotations"] if a.get("yref") == "paper"]
+    assert titles == [f"joint {n}" for n in names]
+    diffs = plots.difference_frames(run)
+    assert set(diffs) == {"pinocchio", "dart"} and diffs["dart"]["torque_diff_Nm"].notna().all()
+    # run.json's joint order wins for the joints it lists; the others follow in column order
+    run.info = copy.deepcopy(run.info)
+    run.info["scenario"]["joints"] = ["wrist_3_joint", "elbow_joint", "no_such_joint"]
+    assert plots.joint_names(run) == ["wrist_3_joint", "elbow_joint"] + [n for n in names if n not in ("wrist_3_joint", "elbow_joint")]
+    run.info["scenario"]["joints"] = "elbow_joint"
+    html = render_report(run)
+    assert "figure torques: ValueError: run.json: scenario.joints: expected a list of joint names, got &#39;elbow_joint&#39;" in html
+    assert 'id="plot-attitude"' in html  # the other figures are still drawn
+
+
+def test_report_plotly_bundle_matches_plotly_py():
+    from plotly.offline import get_plotlyjs, get_plotlyjs_version
+
+    from reports.html import PLOTLY_BASIC, _plotlyjs, plotlyjs_version
+
+    js = str(_plotlyjs())
+    assert js.startswith("/**\n* plotly.js (basic - minified) v")
+    assert plotlyjs_version(js) == get_plotlyjs_version() == plotlyjs_version(get_plotlyjs())
+    assert len(js) < 0.3 * len(get_plotlyjs()) and PLOTLY_BASIC.stat().st_size == len(js.encode())
