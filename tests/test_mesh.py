@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 
 from harness.mission.generate import PLATFORM_MASS, PLATFORM_SIZE, generate
 from harness.mission.plan import stage_trees
-from harness.mission.scenario import load_scenario
+from harness.mission.plan import load_scenario
 from harness.model.kinematics import body_poses
 from harness.model.mesh import (
     BoxShape,

@@ -14,7 +14,7 @@ from scipy.spatial import cKDTree
 
 from harness.mission.generate import PLATFORM_SIZE, generate
 from harness.mission.plan import stage_trees
-from harness.mission.scenario import load_scenario
+from harness.mission.plan import load_scenario
 from harness.model.conventions import quat_to_matrix
 from harness.model.kinematics import body_poses, mass_matrix
 from harness.model.mesh import body_meshes, part_shapes

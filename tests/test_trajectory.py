@@ -214,7 +214,7 @@ def test_quintic_table_errors_go_through_the_fail_callback():
 # --- one stage on the reference engine -----------------------------------------------------------------
 def _run_reference(tree, state, motion, end):
     from adapters.reference import ReferenceEngine
-    from harness.sim.runner import time_grid
+    from harness.sim.grid import step_ends as time_grid
 
     eng = ReferenceEngine()
     eng.load(tree, state, 0.0)
