@@ -212,6 +212,8 @@ def parse_engine_list(spec, where: str = "--engines", with_reference: bool = Fal
     notes: list[str] = []
     if spec is None:
         spec = "core"
+    if isinstance(spec, str) and not spec.strip():
+        raise InputError(where, field, "no engine given (a comma list of engines, 'core' or 'all')")
     if isinstance(spec, str):
         if spec.strip() in ("core", "all"):
             names = list(CORE_ENGINES)

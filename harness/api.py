@@ -24,7 +24,8 @@ def run_scenario(source, engines=None, dt: float | None = None, out_dir=None, ou
     with ``report``, index.html; atomically); None keeps the result in memory only.
     ``isolate``: each engine in its own child process (a crash or a hang, with wall-time limit
     ``timeout`` s, costs only that engine's rows), ``jobs`` of them at a time.
-    ``progress(engine, stage, n_stages, fraction)``: called as in-process runs go;
+    ``progress(engine, stage, n_stages, fraction)``: called as the engines run (isolated engines'
+    progress is polled from their processes);
     ``on_engine_done(run)``: called when an engine finishes.  ``engine_options``: engine -> {option:
     value} added to the specs.
     """
@@ -35,14 +36,8 @@ def run_scenario(source, engines=None, dt: float | None = None, out_dir=None, ou
     if isolate:
         from harness.ops.isolation import run_plan_isolated
 
-        def done(run):
-            if progress is not None:
-                progress(run.engine, len(plan.stages), len(plan.stages), 1.0)
-            if on_engine_done is not None:
-                on_engine_done(run)
-
         runs = run_plan_isolated(plan, specs, dt=dt, timeouts={"default": timeout}, output_rate_hz=output_rate_hz,
-                                 jobs=jobs, on_engine_done=done)
+                                 jobs=jobs, on_engine_done=on_engine_done, progress=progress)
         settings = {"isolation": "one child process per engine", "timeout_s": timeout, "jobs": jobs}
     else:
         runs = []

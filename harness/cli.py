@@ -12,6 +12,7 @@ from pathlib import Path
 
 from adapters.base import EngineError
 from harness.errors import InputError, UsageError
+from harness.outputs import check_output_dir
 from harness.model.topology import TopologyError
 from harness.ops import bench, nightly, sweep
 from reports import cli as report_cli
@@ -20,17 +21,27 @@ EXIT_BAD_INPUT = 2
 CLIError = UsageError  # the name sub-commands raise
 
 
-def _progress_printer(stream):
-    if not stream.isatty():
-        return None
+class ProgressPrinter:
+    """Progress of the engines on ``stream``: a line updated in place on a terminal; one line per
+    engine and finished stage otherwise (a log file or a CI job gets no silent minutes)."""
 
-    def show(engine, stage, n_stages, fraction):
-        stream.write(f"\r  {engine:<10s} stage {stage}/{n_stages} {fraction * 100:5.1f}%")
-        if stage == n_stages and fraction >= 1.0:
-            stream.write("\n")
-        stream.flush()
+    def __init__(self, stream):
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.done: set = set()
 
-    return show
+    def __call__(self, engine, stage, n_stages, fraction):
+        if self.tty:
+            self.stream.write(f"\r  {engine:<12s} stage {stage}/{n_stages} {fraction * 100:5.1f}%\x1b[K")
+        elif fraction >= 1.0 and (engine, stage) not in self.done:
+            self.done.add((engine, stage))
+            self.stream.write(f"  {engine}: stage {stage}/{n_stages} done\n")
+        self.stream.flush()
+
+    def engine_done(self, run):
+        status = run.status if run.status == "ok" else f"{run.status}: {run.message}"
+        self.stream.write(("\r\x1b[K" if self.tty else "") + f"  {run.engine}: {status} ({run.wall_time_s:.1f} s)\n")
+        self.stream.flush()
 
 
 def cmd_validate(args) -> int:
@@ -82,10 +93,12 @@ def cmd_run(args) -> int:
         raise CLIError(f"--jobs: must be at least 1, got {args.jobs}")
     if args.timeout is not None and not args.timeout > 0:
         raise CLIError(f"--timeout: must be positive, got {args.timeout:g}")
+    check_output_dir(out, "--out")
     parse_engine_list(args.engines)  # bad engine lists end here, before any work
     plan = compile_mission(args.scenario)
-    result = run_scenario(plan, engines=args.engines, dt=args.dt, out_dir=out,
-                          progress=_progress_printer(sys.stderr), isolate=not args.in_process, timeout=args.timeout,
+    printer = ProgressPrinter(sys.stderr)
+    result = run_scenario(plan, engines=args.engines, dt=args.dt, out_dir=out, progress=printer,
+                          on_engine_done=printer.engine_done, isolate=not args.in_process, timeout=args.timeout,
                           jobs=args.jobs)
     df = result.summary
     for note in result.info.get("notes", []):

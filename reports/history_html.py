@@ -181,7 +181,7 @@ def _folded(lines, keep: int = 6) -> str:
 def _steps_table(steps) -> str:
     """One row per engine, scenario and run with steps: what moved (whole-mission first, per-stage
     ones folded) and what changed between the two runs; then every step in a folded table."""
-    from harness.ops.history import group_steps
+    from harness.results.steps import group_steps
 
     if not steps:
         return "<p>No steps detected: every metric stayed within its tolerance and its usual noise, and every " \

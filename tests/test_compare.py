@@ -288,19 +288,19 @@ def test_agreement_matrix_flags_tightened_pair(shared_run, tmp_path):
     assert (bad["ratio"] > 1).all() and all(math.isfinite(x) for x in bad["ratio"])
 
 
-def test_default_tolerances_found_beside_the_scenario(tmp_path, monkeypatch):
-    """A non-editable install has no scenarios/ beside the package: the file next to the run's
-    scenario (or ./scenarios/tolerances.toml) is used instead."""
+def test_default_tolerances_beside_the_scenario_else_shipped(tmp_path, monkeypatch):
+    """A tolerances.toml beside the run's scenario file is used when there is one; otherwise the
+    shipped file (package data), whatever the working directory."""
     import harness.results.compare as compare
 
-    monkeypatch.setattr(compare, "DEFAULT_TOLERANCES", tmp_path / "site-packages" / "scenarios" / "tolerances.toml")
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "tolerances.toml").write_text(GOOD)
     result = RunResult(None, None, None, {"scenario": {"path": str(tmp_path / "mine" / "mission.toml")}})
     assert compare.load_tolerances(result=result).path == tmp_path / "mine" / "tolerances.toml"
     monkeypatch.chdir(tmp_path)
+    other = RunResult(None, None, None, {"scenario": {"path": str(tmp_path / "elsewhere" / "mission.toml")}})
+    assert compare.load_tolerances(result=other).path == DEFAULT_TOLERANCES
+    assert compare.load_tolerances().path == DEFAULT_TOLERANCES and DEFAULT_TOLERANCES.is_file()
+    monkeypatch.setattr(compare, "DEFAULT_TOLERANCES", tmp_path / "gone" / "tolerances.toml")
     with pytest.raises(ToleranceError, match="tolerances.toml: file: not found"):
         compare.load_tolerances()
-    (tmp_path / "scenarios").mkdir()
-    (tmp_path / "scenarios" / "tolerances.toml").write_text(GOOD)
-    assert compare.load_tolerances().path == tmp_path / "scenarios" / "tolerances.toml"

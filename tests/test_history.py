@@ -19,7 +19,9 @@ import pandas as pd
 import pytest
 
 from harness.ops import history as H
-from harness.ops.history import History, HistoryError, ScenarioRecord, detect_steps, find_steps
+from harness.ops.history import History, HistoryError, ScenarioRecord
+from harness.results import steps as S
+from harness.results.steps import detect_steps, find_steps
 
 POSTGRES_ENV = "MSR_TEST_POSTGRES_URL"
 
@@ -262,7 +264,7 @@ def test_find_steps_on_inserted_history(db_url):
     nd = next(s for s in steps if s.kind == "nondeterminism")
     assert nd.changes == [] and "no recorded input changed" in nd.describe()
     # grouped per run and engine, the checksum first, then the claim metric, per-stage steps counted
-    groups = {(g.run_id, g.engine): g for g in H.group_steps(steps)}
+    groups = {(g.run_id, g.engine): g for g in S.group_steps(steps)}
     assert set(groups) == {("r3", "pinocchio"), ("r4", "pinocchio"), ("r5", "pinocchio")}
     g3 = groups[("r3", "pinocchio")]
     assert g3.failing and g3.changes == ["pin 4.1.0 -> 4.2.0"] and g3.kinds == ["checksum", "tolerance"]

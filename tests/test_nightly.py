@@ -16,6 +16,7 @@ import pytest
 
 from harness.cli import main
 from harness.ops.history import History
+from harness.results.steps import find_steps, group_steps
 from harness.ops.nightly import STAGING_PREFIX, clean_stale_staging, load_config, run_nightly
 
 from conftest import shortened_mission_text
@@ -124,6 +125,35 @@ def test_two_nightlies_detect_an_injected_regression(tmp_path, short1):
     assert main(["history", "--db", db, "--out", str(out), "--since", "2000-01-01"]) == 0
     assert "scaled option inertia_scale 1.0 -&gt; 0.8" in out.read_text()
     assert main(["history", "--db", db, "--out", str(out), "--since", "yesterday"]) == 2
+    # the change was intended: accepted, the second night is the new baseline and the third passes
+    assert main(["history", "accept", second.run_id, "--db", db, "--engine", "scaled", "--note", "new model"]) == 0
+    third = night(0.8)
+    assert third.exit_code == 0 and third.steps == []
+    with History(db) as h:
+        frames = h.frames()
+    steps = find_steps(frames=frames)
+    at_second = [s for s in steps if s.run_id == second.run_id]
+    assert at_second and {s.kind for s in at_second} == {"accepted"}
+    assert not any(g.failing for g in group_steps(steps))
+    assert main(["history", "accept", "no-such-run", "--db", db]) == 2
+    assert main(["history", "accept", "--db", db]) == 2
+
+
+def test_output_paths_are_checked_before_any_work(tmp_path, short1, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    cfg = write_config(tmp_path, short1, ["pinocchio"])
+    assert main(["nightly", "--config", str(cfg), "--out", str(blocker)]) == 2
+    assert "exists and is not a directory" in capsys.readouterr().err
+    assert main(["nightly", "--config", str(cfg), "--out", str(blocker / "sub")]) == 2
+    assert "is a file, not a directory" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists() and not list(tmp_path.glob("**/history.sqlite"))
+    db = tmp_path / "h.sqlite"
+    with History(db):
+        pass
+    assert main(["history", "--db", str(db), "--out", str(tmp_path)]) == 2
+    assert "is a directory" in capsys.readouterr().err
+    assert not list(tmp_path.glob("*.tmp"))
 
 
 @pytest.fixture
@@ -204,18 +234,12 @@ def test_example_config_is_valid():
     assert "reference" in [s.label for s in cfg.engines] and cfg.timeouts["default"] > 0
 
 
-def test_shipped_files_found_from_a_non_editable_install(tmp_path, monkeypatch):
-    """scenarios/ is not installed into site-packages: the default nightly config and the bench's
-    mission are then taken from the working directory (a checkout), as in a source tree."""
-    import harness.mission.scenario as scenario_module
+def test_default_config_and_mission_are_shipped_package_data():
+    """The default nightly config and the bench's mission are package data of the installed package
+    (the ``scenarios`` package), found from any working directory."""
+    import scenarios
     from harness.ops.nightly import default_config
-    from harness.mission.scenario import project_file
+    from harness.resources import PAPER_MISSION, shipped
 
-    source = project_file("scenarios", "paper_mission.toml")
-    assert source.is_file() and source.parent.parent == Path(scenario_module.__file__).resolve().parents[2]
-    monkeypatch.setattr(scenario_module, "__file__", str(tmp_path / "site-packages" / "harness" / "mission" / "scenario.py"))
-    checkout = tmp_path / "checkout"
-    (checkout / "scenarios").mkdir(parents=True)
-    monkeypatch.chdir(checkout)
-    assert project_file("scenarios", "paper_mission.toml") == checkout / "scenarios" / "paper_mission.toml"
-    assert default_config() == checkout / "scenarios" / "nightly.toml"
+    assert default_config() == Path(scenarios.__file__).parent / "nightly.toml" and default_config().is_file()
+    assert shipped(PAPER_MISSION).is_file()

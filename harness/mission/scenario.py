@@ -20,14 +20,6 @@ from harness.model.module import MassProperties, ModuleSpec, box_properties, mak
 from harness.model.topology import PLATFORM, Assembly, Dock, PartLibrary, Port, half_name, parse_port
 
 
-def project_file(*parts: str) -> Path:
-    """A file the project ships beside its packages (``scenarios/...``): from the source tree in a
-    source or editable install, else relative to the working directory (a non-editable install run
-    from a checkout, where site-packages has no ``scenarios/``)."""
-    source = Path(__file__).resolve().parents[2].joinpath(*parts)
-    return source if source.is_file() else Path.cwd().joinpath(*parts)
-
-
 @dataclass(frozen=True)
 class Event:
     action: str  # dock | undock | stow | release

@@ -53,7 +53,7 @@ import pandas as pd
 from adapters.base import Engine, EngineError, close_quietly, failure_message
 from adapters.registry import EngineSpec, is_available, parse_engine_list, parse_spec
 from harness.errors import UsageError
-from harness.mission.scenario import project_file
+from harness.resources import PAPER_MISSION, shipped
 from harness.model.metrics import orientation_difference_deg
 from harness.model.motion import JointMotion, Trapezoid
 from harness.model.tree import MultibodyTree, TreeState
@@ -809,7 +809,7 @@ def run_bench(engines: str | None = None, quick: bool = False, out_dir=None, log
     from harness.results.provenance import git_revision, machine, package_versions
 
     if not settings.get("scenario"):
-        settings["scenario"] = str(project_file("scenarios", "paper_mission.toml"))
+        settings["scenario"] = str(shipped(PAPER_MISSION))
     s = BenchSettings.make(quick, **settings)
     specs, notes = engine_specs(engines, quick)
     bench = Bench(specs, s, log=log)

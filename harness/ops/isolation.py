@@ -119,10 +119,32 @@ def _dead_child_run(spec: EngineSpec, dt: float, work: Path, wall: float, rc: in
     return run
 
 
-def run_isolated(plan_file, spec, dt: float, timeout: float | None = None, output_rate_hz: float | None = None) -> EngineRun:
+def _progress_lines(log_path: Path, offset: int):
+    """New ``MSR-PROGRESS stage/n fraction`` lines of a child's log since ``offset``: ((stage, n, f), ...), offset."""
+    try:
+        with open(log_path, "rb") as f:
+            f.seek(offset)
+            data = f.read()
+    except OSError:
+        return [], offset
+    end = data.rfind(b"\n") + 1
+    out = []
+    for line in data[:end].decode(errors="replace").splitlines():
+        if line.startswith(PROGRESS_TAG):
+            try:
+                stage, n = line.split()[1].split("/")
+                out.append((int(stage), int(n), float(line.split()[2])))
+            except (IndexError, ValueError):
+                pass
+    return out, offset + end
+
+
+def run_isolated(plan_file, spec, dt: float, timeout: float | None = None, output_rate_hz: float | None = None,
+                 progress=None) -> EngineRun:
     """Run one engine (an :class:`~adapters.registry.EngineSpec` or its text) on the pickled plan in
     ``plan_file`` in a child process; never raises for engine trouble.  ``timeout``: the child's
-    wall-time limit in seconds (None: no limit)."""
+    wall-time limit in seconds (None: no limit).  ``progress(engine, stage, n_stages, fraction)`` is
+    called with the child's progress as it runs (polled from its log)."""
     spec = spec if isinstance(spec, EngineSpec) else parse_spec(str(spec))
     work = Path(tempfile.mkdtemp(prefix="msr-iso-"))
     cmd = [sys.executable, "-m", "harness.ops.isolation", "--plan", str(Path(plan_file).resolve()),
@@ -136,12 +158,21 @@ def run_isolated(plan_file, spec, dt: float, timeout: float | None = None, outpu
         with open(work / "log.txt", "wb") as log:
             proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                                     env=_child_env(), cwd=work, start_new_session=True)
+            offset, rc = 0, None
             try:
-                rc = proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                timed_out = True
-                _kill_group(proc)
-                rc = proc.wait()
+                while rc is None:
+                    left = None if timeout is None else timeout - (time.perf_counter() - t0)
+                    try:
+                        rc = proc.wait(timeout=0.5 if left is None else max(0.0, min(0.5, left)))
+                    except subprocess.TimeoutExpired:
+                        if left is not None and left <= 0.5:
+                            timed_out = True
+                            _kill_group(proc)
+                            rc = proc.wait()
+                    if progress is not None:
+                        lines, offset = _progress_lines(work / "log.txt", offset)
+                        for stage, n, frac in lines:
+                            progress(spec.label, stage, n, frac)
             except BaseException:  # KeyboardInterrupt in the parent: do not leave the child behind
                 _kill_group(proc)
                 proc.wait()
@@ -159,7 +190,8 @@ def run_isolated(plan_file, spec, dt: float, timeout: float | None = None, outpu
 
 
 def run_plan_isolated(plan, specs, dt: float | None = None, timeouts: dict | None = None,
-                      output_rate_hz: float | None = None, jobs: int = 1, on_engine_done=None) -> list[EngineRun]:
+                      output_rate_hz: float | None = None, jobs: int = 1, on_engine_done=None,
+                      progress=None) -> list[EngineRun]:
     """Every engine of ``specs`` (EngineSpec objects) on ``plan``, each in its own child process,
     ``jobs`` at a time, in the order given.  ``timeouts`` maps an engine's label, its name or
     ``"default"`` to seconds.  The plan is pickled once for all children."""
@@ -172,7 +204,7 @@ def run_plan_isolated(plan, specs, dt: float | None = None, timeouts: dict | Non
 
         def one(spec):
             limit = timeouts.get(spec.label, timeouts.get(spec.name, timeouts.get("default")))
-            run = run_isolated(plan_file, spec, dt, timeout=limit, output_rate_hz=output_rate_hz)
+            run = run_isolated(plan_file, spec, dt, timeout=limit, output_rate_hz=output_rate_hz, progress=progress)
             if on_engine_done is not None:
                 on_engine_done(run)
             return run

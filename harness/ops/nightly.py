@@ -36,12 +36,13 @@ from pathlib import Path
 
 from adapters.registry import parse_engine_list, with_options
 from harness.errors import ScenarioError, UsageError
-from harness.mission.scenario import project_file
+from harness.outputs import check_output_dir, check_output_file
+from harness.resources import NIGHTLY_CONFIG, shipped
 
 
 def default_config() -> Path:
     """scenarios/nightly.toml of the source tree, else of the current directory (non-editable installs)."""
-    return project_file("scenarios", "nightly.toml")
+    return shipped(NIGHTLY_CONFIG)
 
 STAGING_PREFIX = ".staging-"
 #: a nightly exits 1 when an engine did not finish or one of its steps is failing
@@ -230,7 +231,8 @@ class NightlyResult:
 def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print) -> NightlyResult:
     """Run every scenario on every engine (isolated), write the report dir and append the history."""
     from harness.mission.plan import compile_mission
-    from harness.ops.history import History, ScenarioRecord, find_steps, group_steps, new_run_id, timeseries_checksum
+    from harness.ops.history import History, ScenarioRecord, new_run_id, timeseries_checksum
+    from harness.results.steps import find_steps, group_steps
     from harness.ops.isolation import run_plan_isolated
     from harness.ops.rundir import run_files
     from harness.results.assemble import assemble_result
@@ -243,8 +245,12 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
     dup = {n for n in names if names.count(n) > 1}
     if dup:
         raise ConfigError(config.path, "nightly.scenarios", f"two scenarios named {sorted(dup)[0]!r}")
-    history = History(url)
     root = config.output_root
+    check_output_dir(root, "nightly.output_root")
+    if not str(url).startswith(("postgresql", "postgres")):
+        local = str(url)[len("sqlite:///"):] if str(url).startswith("sqlite:///") else str(url)
+        check_output_file(local, "nightly.history")
+    history = History(url)
     root.mkdir(parents=True, exist_ok=True)
     for d in clean_stale_staging(root):
         log(f"note: removed {d} left by a nightly that did not finish")
@@ -306,13 +312,13 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
         from harness.results.compare import load_tolerances
 
         tolerances = load_tolerances(config.tolerances)
-    frames = (history.runs(), history.engine_runs(), history.values())
+    frames = history.frames()
     steps = find_steps(frames=frames, tolerances=tolerances)
     html_path = root / "history.html"
     try:
         from reports.history_html import render_history
 
-        _atomic_write(html_path, render_history(*frames, steps, title=f"msr-harness history ({_redacted(url)})").encode())
+        _atomic_write(html_path, render_history(*frames[:3], steps, title=f"msr-harness history ({_redacted(url)})").encode())
     except Exception as exc:
         log(f"note: history page not written: {type(exc).__name__}: {exc}".splitlines()[0])
         html_path = None
@@ -324,7 +330,7 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
         if len(bad):
             code = 1
     for g in group_steps(mine):
-        log(f"{'REGRESSION' if g.failing else 'change'}: {g.scenario} / {g.engine} since run {g.prev_run_id} "
+        log(f"{'REGRESSION' if g.failing else 'accepted' if g.accepted else 'change'}: {g.scenario} / {g.engine} since run {g.prev_run_id} "
             f"[{'; '.join(g.changes) or 'no recorded input changed'}]")
         for line in g.headline()[:8]:
             log(f"    {line}")
@@ -357,6 +363,7 @@ def cmd_nightly(args) -> int:
         config.engines = parse_engine_list(args.engines)[0]
     if args.out:
         config.output_root = Path(args.out)
+    check_output_dir(config.output_root, "--out" if args.out else "nightly.output_root")
     try:
         res = run_nightly(config, history_url=args.history)
     except HistoryError as exc:
@@ -364,9 +371,39 @@ def cmd_nightly(args) -> int:
     return res.exit_code
 
 
-def cmd_history(args) -> int:
-    from harness.ops.history import History, HistoryError, find_steps
+def _history_url(args) -> str:
+    url = args.db or os.environ.get("MSR_HISTORY_URL")
+    if url is None:
+        url = load_config(args.config or default_config()).history
+    if not str(url).startswith(("postgresql", "postgres", "sqlite:")) and not Path(url).is_file():
+        raise UsageError(f"{url}: no history database here (run msr-harness nightly first, or pass --db)")
+    return url
 
+
+def cmd_accept(args) -> int:
+    from harness.ops.history import History, HistoryError
+
+    url = _history_url(args)
+    try:
+        with History(url, create=True) as h:
+            h.accept(args.run_id, args.scenario or "", args.engine or "", args.note or "")
+    except HistoryError as exc:
+        raise UsageError(str(exc)) from None
+    what = " / ".join(x for x in (args.scenario, args.engine) if x) or "every scenario and engine"
+    print(f"accepted run {args.run_id} ({what}) as the new baseline in {_redacted(url)}")
+    return 0
+
+
+def cmd_history(args) -> int:
+    from harness.ops.history import History, HistoryError
+    from harness.results.steps import find_steps, group_steps
+
+    if args.action == "accept":
+        if not args.run_id:
+            raise UsageError("history accept: give the RUN_ID to accept (see the run ids in history.html)")
+        return cmd_accept(args)
+    if args.run_id:
+        raise UsageError(f"history: unexpected argument {args.run_id!r} (did you mean 'history accept RUN_ID'?)")
     url = args.db or os.environ.get("MSR_HISTORY_URL")
     out = Path(args.out) if args.out else None
     if url is None or out is None:
@@ -381,18 +418,18 @@ def cmd_history(args) -> int:
             raise UsageError(f"--since: expected a date YYYY-MM-DD, got {args.since!r}") from None
     if not str(url).startswith(("postgresql", "postgres", "sqlite:")) and not Path(url).is_file():
         raise UsageError(f"{url}: no history database here (run msr-harness nightly first, or pass --db)")
+    check_output_file(out, "--out")
     try:
         with History(url, create=False) as h:
-            frames = (h.runs(since), h.engine_runs(since), h.values(since))
+            frames = h.frames(since)
     except HistoryError as exc:
         raise UsageError(str(exc)) from None
     except Exception as exc:
         raise UsageError(f"{_redacted(url)}: cannot read the history: {type(exc).__name__}: {exc}".splitlines()[0]) from None
     steps = find_steps(frames=frames)
-    from harness.ops.history import group_steps
     from reports.history_html import render_history
 
-    _atomic_write(out, render_history(*frames, steps, title=f"msr-harness history ({_redacted(url)})").encode())
+    _atomic_write(out, render_history(*frames[:3], steps, title=f"msr-harness history ({_redacted(url)})").encode())
     runs = frames[0]
     print(f"wrote {out}: {len(runs)} run(s)" + (f" since {since}" if since else "") + f", {len(steps)} step(s)")
     for g in group_steps(steps):
@@ -412,7 +449,13 @@ def register(subparsers) -> None:
     n.add_argument("--history", default=None, help="override the history database (file path or postgresql:// URL)")
     n.set_defaults(func=cmd_nightly)
     h = subparsers.add_parser("history", help="trend report of the history database (HTML, engines overlaid, "
-                                              "regressions marked)")
+                                              "regressions marked); 'history accept RUN_ID' records an intended "
+                                              "change as the new baseline")
+    h.add_argument("action", nargs="?", choices=["accept"], help="accept: record RUN_ID as the new baseline")
+    h.add_argument("run_id", nargs="?", help="the run to accept (its id in history.html or the nightly's output)")
+    h.add_argument("--scenario", default=None, help="accept: only this scenario of the run (default: all)")
+    h.add_argument("--engine", default=None, help="accept: only this engine (default: all)")
+    h.add_argument("--note", default=None, help="accept: why the change is intended (stored with it)")
     h.add_argument("--since", default=None, help="first date YYYY-MM-DD")
     h.add_argument("--db", default=None, help="history database (file path or postgresql:// URL; default: "
                                               "MSR_HISTORY_URL or the nightly config's)")

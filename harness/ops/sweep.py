@@ -55,6 +55,7 @@ import pandas as pd
 
 from adapters.registry import EngineSpec, parse_engine_list, parse_spec
 from harness.errors import ScenarioError, UsageError
+from harness.outputs import check_output_dir
 from harness.mission.claims import Claims
 from harness.mission.variants import VariantError, apply_params, dumps_toml
 
@@ -324,6 +325,8 @@ def cmd_sweep(args) -> int:
     engines = args.engines or None
     if args.workers < 1:
         raise UsageError(f"--workers: must be >= 1, got {args.workers}")
+    if args.out:
+        check_output_dir(args.out, "--out")
     res = run_sweep(args.scenario, params, engines=engines, scheduler=args.scheduler, n_workers=args.workers,
                     stages=args.stages, out_dir=args.out)
     t = res.table

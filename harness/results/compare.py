@@ -32,12 +32,13 @@ from pathlib import Path
 
 import pandas as pd
 
-from harness.mission.scenario import ScenarioError
+from harness.errors import ScenarioError
+from harness.resources import TOLERANCES, shipped
 from harness.results.summary import SUMMARY_COLUMNS
 
 SCHEMA_VERSION = 1
 REFERENCE = "reference"
-DEFAULT_TOLERANCES = Path(__file__).resolve().parents[2] / "scenarios" / "tolerances.toml"
+DEFAULT_TOLERANCES = shipped(TOLERANCES)
 
 ERROR_METRICS = ("attitude_error_deg", "final_attitude_error_deg", "torque_error_Nm", "torque_error_rel")
 DRIFT_METRICS = ("max_com_drift_m", "max_linear_momentum_drift", "max_angular_momentum_drift",
@@ -101,15 +102,15 @@ class Tolerances:
 
 
 def default_tolerances_path(result=None) -> Path:
-    """The tolerance file to use when none is given: the project's ``scenarios/tolerances.toml``
-    (found beside the package in a source or editable install), else ``tolerances.toml`` beside the
-    run's scenario file, else ``scenarios/tolerances.toml`` in the working directory."""
-    candidates = [DEFAULT_TOLERANCES]
+    """The tolerance file to use when none is given: ``tolerances.toml`` beside the run's scenario
+    file (run.json records its absolute path) when there is one, else the shipped
+    ``scenarios/tolerances.toml`` (package data, found from any directory)."""
     scenario = (getattr(result, "info", None) or {}).get("scenario", {}).get("path") if result is not None else None
     if scenario:
-        candidates.append(Path(scenario).parent / "tolerances.toml")
-    candidates.append(Path.cwd() / "scenarios" / "tolerances.toml")
-    return next((p for p in candidates if p.is_file()), DEFAULT_TOLERANCES)
+        beside = Path(scenario).parent / TOLERANCES
+        if beside.is_file():
+            return beside
+    return DEFAULT_TOLERANCES
 
 
 def load_tolerances(path=None, result=None) -> Tolerances:

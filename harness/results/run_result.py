@@ -68,7 +68,9 @@ def write_files_atomically(out_dir: Path, files: dict[str, bytes]) -> None:
 
 
 def csv_bytes(df: pd.DataFrame) -> bytes:
-    return df.to_csv(index=False, float_format="%.17g").encode()
+    """CSV with every float in its shortest round-trip form (read back bit for bit; 29.99, not
+    29.989999999999998)."""
+    return df.to_csv(index=False).encode()
 
 
 def write_result(result: RunResult, extra_files: dict[str, bytes] | None = None) -> None:
