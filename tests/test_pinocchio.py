@@ -441,7 +441,7 @@ def test_breakpoint_pitfall(scenario, stage1):
 
 
 # ------------------------------------------------------------------------------------------------
-# the 3-body probe (its link geometry is not given: only geometry-free checks here)
+# the 3-body probe (tests/probe.py): expected values from the reference engine
 
 
 def test_probe_attitude_depends_only_on_the_path_and_matches_the_reference():
