@@ -33,10 +33,13 @@ def short1(tmp_path_factory):
 
 
 def write_config(tmp_path, scenario, engines, history="out/history.sqlite", extra="", report=False):
-    """A nightly config; the index.html pages (reports.html, ~2 s each) only where a test reads them."""
+    """A nightly config; the index.html pages (reports.html, ~2 s each) only where a test reads them.
+    Output paths are relative to the working directory: given here under tmp_path."""
     cfg = tmp_path / "nightly.toml"
+    if "://" not in history:
+        history = str(tmp_path / history)
     cfg.write_text(f"[nightly]\nscenarios = [{str(scenario)!r}]\nengines = {json.dumps(engines)}\n"
-                   f"output_root = 'out'\nhistory = {history!r}\ntimeout_s = 120\n"
+                   f"output_root = {str(tmp_path / 'out')!r}\nhistory = {history!r}\ntimeout_s = 120\n"
                    f"report = {str(report).lower()}\n{extra}")
     return cfg
 
@@ -243,3 +246,19 @@ def test_default_config_and_mission_are_shipped_package_data():
 
     assert default_config() == Path(scenarios.__file__).parent / "nightly.toml" and default_config().is_file()
     assert shipped(PAPER_MISSION).is_file()
+
+
+def test_output_paths_relative_to_the_working_directory(tmp_path, short1, monkeypatch):
+    """Input paths of a config are relative to the config file, its outputs to the working directory
+    (so the shipped example config never writes into the installed package)."""
+    cfgdir = tmp_path / "configs"
+    cfgdir.mkdir()
+    (cfgdir / "mission.toml").write_text(short1.read_text())
+    cfg = cfgdir / "n.toml"
+    cfg.write_text("[nightly]\nscenarios = ['mission.toml']\noutput_root = 'runs'\nhistory = 'runs/h.sqlite'\n")
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    c = load_config(cfg)
+    assert c.scenarios == [cfgdir / "mission.toml"]
+    assert c.output_root == work / "runs" and c.history == str(work / "runs" / "h.sqlite")

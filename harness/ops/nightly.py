@@ -1,17 +1,18 @@
 """``msr-harness nightly``, ``history`` and ``sweep``: scheduled runs into a history database, the
 trend report, and parameter sweeps on Dask.
 
-Nightly config (TOML; relative paths are relative to the config file's directory)::
+Nightly config (TOML; input paths -- scenarios, tolerances -- relative to the config file's directory,
+output paths -- output_root, history -- relative to the working directory)::
 
     [nightly]
     scenarios = ["paper_mission.toml"]     # scenario files
     engines = "core"                       # 'core', 'all' or a list of engine specs (adapters.registry grammar)
     dt = 0.001                             # optional; default: each scenario's own dt
-    output_root = "../out/nightly"         # each run writes <output_root>/<run_id>/<scenario>/
-    history = "../out/nightly/history.sqlite"   # file path, sqlite:///FILE or postgresql://...
+    output_root = "out/nightly"            # each run writes <output_root>/<run_id>/<scenario>/
+    history = "out/nightly/history.sqlite" # file path, sqlite:///FILE or postgresql://...
     timeout_s = 3600                       # wall-time limit per engine run (s)
     label = "nightly"                      # free text stored with the run
-    tolerances = "tolerances.toml"         # optional; default: scenarios/tolerances.toml when present
+    tolerances = "tolerances.toml"         # optional; default: beside each scenario, else the shipped file
     report = true                          # write each scenario's index.html (false: data files only)
     [nightly.timeouts]                     # optional per-engine limits (s)
     rw = 7200
@@ -165,7 +166,8 @@ def load_config(path) -> NightlyConfig:
     if tol_path is not None and not tol_path.is_file():
         fail("tolerances", f"{tol_path}: no such file")
     return NightlyConfig(path=path.resolve(), scenarios=scenarios, engines=specs, dt=float(dt) if dt else None,
-                         output_root=_resolve(base, out), history=_history_location(base, hist), timeouts=timeouts,
+                         output_root=_resolve(Path.cwd(), out), history=_history_location(Path.cwd(), hist),
+                         timeouts=timeouts,
                          engine_options=opts, label=label, tolerances=tol_path,
                          report=report)
 
