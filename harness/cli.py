@@ -103,6 +103,7 @@ def cmd_run(args) -> int:
     df = result.summary
     for note in result.info.get("notes", []):
         print(f"note: {note}")
+    report_cli.warn_unreadable_tolerances(result)
     whole = df[df["stage"] == "all"]
     print(f"wrote {out}/summary.csv, timeseries.csv, run.json" + (", index.html" if (out / "index.html").exists() else ""))
     for _, r in whole.iterrows():

@@ -3,9 +3,12 @@
 
 * ``report DIR [--tolerances FILE]`` regenerates ``DIR/index.html`` from ``summary.csv``,
   ``timeseries.csv`` and ``run.json`` (atomically: the old page stays until the new one is complete).
-* ``check DIR [--tolerances FILE]`` prints one line per violation (engine, stage, metric, measured
-  value, tolerance) and exits 1, or prints one ``OK`` line and exits 0.  Engines that did not finish
-  are violations too.
+* ``check DIR [--tolerances FILE] [--claims]`` prints one line per violation (engine, stage, metric,
+  measured value, tolerance) and exits 1, or prints one ``OK`` line and exits 0.  Engines that did not
+  finish are violations too.  It then judges the run by its mission's claims (the scenario's
+  ``[claims]``, recorded in run.json): one line per claim that fails; with ``--claims`` a failing
+  claim fails the check too (without it, claims are reported: they are statements about the mission,
+  tolerances about the engines).
 
 A directory that is not a run directory, or a bad tolerance file, ends in one line
 ``error: ...`` on stderr and exit code 2.
@@ -55,6 +58,17 @@ def load_run(path):
     return result
 
 
+def warn_unreadable_tolerances(result, stream=None) -> None:
+    """A warning line on the terminal when the run's default tolerance file cannot be read (the
+    report then says so too, and no tolerance is applied)."""
+    from harness.results.compare import ToleranceError
+
+    try:
+        _tolerances(None, result)
+    except ToleranceError as exc:
+        print(f"warning: no tolerances applied: {exc}", file=stream or sys.stderr)
+
+
 def _tolerances(arg, result=None):
     from harness.results.compare import load_tolerances
 
@@ -72,6 +86,8 @@ def cmd_report(args) -> int:
     except (RunDirError, ToleranceError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if tol is None:
+        warn_unreadable_tolerances(result)
     html = render_report(result, tolerances=tol)
     write_files_atomically(Path(args.dir), {"index.html": html.encode()})
     print(f"wrote {Path(args.dir) / 'index.html'} ({len(html) / 1e6:.1f} MB, engines: {', '.join(result.engines)})")
@@ -98,20 +114,40 @@ def cmd_check(args) -> int:
     for v in violations:
         print(v)
     stages = sorted({s for s in result.summary["stage"].astype(str) if s != "all"})
+    claims_failed = _report_claims(result)
     if violations:
         print(f"FAIL: {len(violations)} violation{'s' if len(violations) != 1 else ''} of {tol.path}")
+        return EXIT_VIOLATIONS
+    if claims_failed and args.claims:
+        print(f"FAIL: {claims_failed} claim{'s' if claims_failed != 1 else ''} of the mission do not hold")
         return EXIT_VIOLATIONS
     print(f"OK: {len(engines)} engine{'s' if len(engines) != 1 else ''} ({', '.join(engines)}), {len(stages)} stages "
           f"within the tolerances of {tol.path}")
     return EXIT_OK
 
 
+def _report_claims(result) -> int:
+    """Print the mission's claims that fail (one line each) and a count line; return the count."""
+    from harness.results.claims import claims_of, evaluate_claims
+
+    rows = evaluate_claims(result)
+    bad = [c for c in rows if not c["passed"]]
+    for c in bad:
+        value = f"{c['value']:.6g}" if isinstance(c["value"], float) else str(c["value"])
+        print(f"claim: {c['engine']} stage {c['stage']}: {c['claim']} = {value} (claimed {c['bound']}): does not hold")
+    print(f"claims ({claims_of(result).source}): {len(rows) - len(bad)} of {len(rows)} hold")
+    return len(bad)
+
+
 def register(subparsers) -> None:
     r = subparsers.add_parser("report", help="regenerate DIR/index.html from a run directory's CSV and JSON files")
     r.add_argument("dir", help="run directory (written by msr-harness run)")
-    r.add_argument("--tolerances", default=None, help="tolerance file (default: scenarios/tolerances.toml)")
+    r.add_argument("--tolerances", default=None,
+                   help="tolerance file (default: tolerances.toml beside the run's scenario, else the shipped one)")
     r.set_defaults(func=cmd_report)
     c = subparsers.add_parser("check", help="check a run against the tolerances; exit 1 and one line per violation")
     c.add_argument("dir", help="run directory (written by msr-harness run)")
-    c.add_argument("--tolerances", default=None, help="tolerance file (default: scenarios/tolerances.toml)")
+    c.add_argument("--tolerances", default=None,
+                   help="tolerance file (default: tolerances.toml beside the run's scenario, else the shipped one)")
+    c.add_argument("--claims", action="store_true", help="also fail (exit 1) when a claim of the mission does not hold")
     c.set_defaults(func=cmd_check)

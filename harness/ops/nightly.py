@@ -282,6 +282,10 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
             out_dir = final / plan.name
             result.out_dir = out_dir
             notes: list = []
+            if config.tolerances is None:
+                from reports.cli import warn_unreadable_tolerances
+
+                warn_unreadable_tolerances(result)
             files = run_files(result, report=config.report, tolerances=config.tolerances, notes=notes)
             for note in notes:
                 log(f"note: {plan.name}: {note}")
