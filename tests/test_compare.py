@@ -163,7 +163,10 @@ def test_shared_run_within_project_tolerances(shared_run, capsys):
     assert check(shared_run, load_tolerances()) == []
     assert cli_main(["check", str(shared_run.out_dir)]) == 0
     out = capsys.readouterr().out.strip().splitlines()
-    assert len(out) == 1 and out[0].startswith("OK: 3 engines (reference, pinocchio, dart), 3 stages within the tolerances of")
+    assert out[-1].startswith("OK: 3 engines (reference, pinocchio, dart), 3 stages within the tolerances of")
+    # the paper's 0.32 deg claim does not hold with the assumed module mass: reported, not a violation
+    assert any(line.startswith("claims (paper") and "hold" in line for line in out)
+    assert sum("max base attitude" in line and "does not hold" in line for line in out) == 3  # one per engine
 
 
 def test_reference_comparison_values_are_the_summary_columns(shared_run):
