@@ -196,4 +196,8 @@ class BodyStates:
     w: np.ndarray
 
     def is_finite(self) -> bool:
-        return all(np.all(np.isfinite(a)) for a in (self.R, self.origin, self.com, self.v, self.w))
+        """Every entry finite (one sum per array: a NaN or an infinity anywhere makes its sum non-finite)."""
+        with np.errstate(invalid="ignore", over="ignore"):
+            total = float(np.sum(self.R)) + float(np.sum(self.origin)) + float(np.sum(self.com)) \
+                + float(np.sum(self.v)) + float(np.sum(self.w))
+        return bool(np.isfinite(total))
