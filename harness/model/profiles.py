@@ -24,7 +24,6 @@ from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-from scipy.interpolate import BPoly, CubicSpline, PPoly
 
 #: instants closer than this (s) to a breakpoint or knot count as that breakpoint or knot
 SIDE_TOL = 1e-9
@@ -139,7 +138,7 @@ class PiecewisePolynomial:
         return out[0], out[1], out[2]
 
 
-def _from_ppoly(p: PPoly) -> np.ndarray:
+def _from_ppoly(p) -> np.ndarray:
     """scipy PPoly coefficients (descending powers, shape (order, intervals)) -> ascending rows."""
     return np.ascontiguousarray(p.c[::-1].T)
 
@@ -164,6 +163,8 @@ class QuinticSegments(PiecewisePolynomial):
             raise ValueError("knots must be at least two finite, strictly increasing times")
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v)) and np.all(np.isfinite(a))):
             raise ValueError("positions, velocities and accelerations must be finite")
+        from scipy.interpolate import BPoly, PPoly  # imported when used: scipy.interpolate costs 0.6 s to import
+
         pp = PPoly.from_bernstein_basis(BPoly.from_derivatives(t, np.stack([p - p[0], v, a], axis=1)))
         c = _from_ppoly(pp)
         c[:, 0] = p[:-1] - p[0]  # the value at each left knot, exact
@@ -216,6 +217,8 @@ class CubicSplineProfile(PiecewisePolynomial):
             raise ValueError("times must be at least two finite, strictly increasing values")
         if not np.all(np.isfinite(y)):
             raise ValueError("values must be finite")
+        from scipy.interpolate import CubicSpline
+
         spline = CubicSpline(t, y - y[0], bc_type=SPLINE_BOUNDARIES[boundary])
         c = _from_ppoly(spline)
         c[:, 0] = y[:-1] - y[0]  # interpolation: the sample at each left knot, exact
