@@ -2,9 +2,10 @@
 
 Sections: machine and load; per-engine table (mission cost, harness share, cost per step at the
 smallest and largest N, scaling exponents, observed and nominal orders, ratios to Pinocchio); mission
-cost; cost per step against module count (chains and trees, log-log, N and N^2 guides); work-precision
-(final base attitude error and peak-torque error against wall time, every engine on one figure);
-error against time step; flagged runs.  Input: the DataFrames written to ``bench.csv`` and
+cost; cost per step against module count (chains and trees, log-log, N and N^2 guides); robots (cost
+per step and ratio to Pinocchio per robot case); native cost (the engine's own step calls) and the
+adapter's ratio to it; work-precision (final base attitude error and peak-torque error against wall
+time, every engine on one figure); error against time step; flagged runs.  Input: the DataFrames written to ``bench.csv`` and
 ``bench_summary.csv`` and the ``bench.json`` info dict (see :mod:`harness.ops.bench`).
 """
 from __future__ import annotations
@@ -24,6 +25,7 @@ SYMBOLS = ["circle", "square", "diamond", "triangle-up", "x", "cross", "star", "
            "circle-open", "square-open"]
 CONFIG = {"displaylogo": False, "responsive": True, "toImageButtonOptions": {"format": "svg"}}
 OK = ("ok", "disagrees")
+GENERATED_KINDS = ("chain", "tree")  # the scaling kinds that are families in N (robots are not)
 
 
 def _styles(labels) -> dict:
@@ -80,10 +82,10 @@ def fig_mission(df: pd.DataFrame, styles: dict) -> go.Figure | None:
 
 
 def fig_scaling(df: pd.DataFrame, summary: pd.DataFrame, styles: dict) -> go.Figure | None:
-    sc = df[(df["measure"] == "scaling") & df["status"].isin(OK)]
+    sc = df[(df["measure"] == "scaling") & df["status"].isin(OK) & df["kind"].isin(GENERATED_KINDS)]
     if sc.empty:
         return None
-    kinds = [k for k in ("chain", "tree") if (sc["kind"] == k).any()]
+    kinds = [k for k in GENERATED_KINDS if (sc["kind"] == k).any()]
     fig = make_subplots(rows=1, cols=len(kinds), subplot_titles=[f"{k}s" for k in kinds], shared_yaxes=True)
     for c, kind in enumerate(kinds, start=1):
         part = sc[sc["kind"] == kind]
@@ -180,7 +182,7 @@ def _table(headers, rows, cls="") -> str:
 
 def engine_table(df: pd.DataFrame, summary: pd.DataFrame) -> str:
     labels = list(dict.fromkeys(df["label"]))
-    sc = df[df["measure"] == "scaling"]
+    sc = df[(df["measure"] == "scaling") & df["kind"].isin(GENERATED_KINDS)]
     ns = sorted(int(n) for n in sc["n_modules"].unique()) if len(sc) else []
     headers = ["engine", "mission wall (s)", "x pin", "harness share"]
     for n in (ns[:1] + ns[-1:] if len(ns) > 1 else ns):
@@ -214,15 +216,66 @@ def engine_table(df: pd.DataFrame, summary: pd.DataFrame) -> str:
 
 
 def flagged_table(df: pd.DataFrame) -> str:
-    bad = df[df["status"] != "ok"]
+    """Runs that failed, disagreed or are unsupported: one row per engine, measure, status and message
+    (the cases listed together)."""
+    bad = df[df["status"] != "ok"].fillna({"message": ""})
     if bad.empty:
         return "<p>No run failed or disagreed with the reference.</p>"
     rows = []
-    for _, r in bad.iterrows():
-        rows.append([html.escape(str(r["label"])), r["measure"], html.escape(str(r["case"])),
-                     _fmt(r["dt"] * 1e3 if _finite(r["dt"]) else np.nan, "g"), r["repeat"], html.escape(str(r["status"])),
-                     html.escape(str(r["message"]) if isinstance(r["message"], str) else "")])
-    return _table(["engine", "measure", "case", "dt (ms)", "repeat", "status", "message"], rows)
+    for (label, measure, status, message), g in bad.groupby(["label", "measure", "status", "message"], sort=False):
+        dts = ", ".join(_fmt(d * 1e3, "g") for d in dict.fromkeys(g["dt"]) if _finite(d))
+        rows.append([html.escape(str(label)), measure, html.escape(", ".join(dict.fromkeys(g["case"]))), dts,
+                     ", ".join(str(r) for r in dict.fromkeys(g["repeat"])), html.escape(str(status)),
+                     html.escape(str(message))])
+    return _table(["engine", "measure", "cases", "dt (ms)", "repeats", "status", "message"], rows)
+
+
+def robots_table(df: pd.DataFrame, summary: pd.DataFrame) -> str:
+    """Per engine and robot case: minimum cost per step, median ratio to Pinocchio, status."""
+    sc = df[(df["measure"] == "scaling") & (df["kind"] == "robots")]
+    if sc.empty:
+        return ""
+    cases = list(dict.fromkeys(sc["case"]))
+    headers = ["engine"]
+    for c in cases:
+        n = int(sc[sc["case"] == c]["n_bodies"].iloc[0])
+        headers += [f"{c} ({n} bodies) us/step", "x pin"]
+    rows = []
+    for label in dict.fromkeys(sc["label"]):
+        row = [html.escape(label)]
+        for c in cases:
+            st = sc[(sc["label"] == label) & (sc["case"] == c)]["status"]
+            if len(st) and not st.isin(OK).any():
+                row += [f'<span class="warn">{html.escape(st.iloc[0])}</span>', "–"]
+                continue
+            row += [_fmt(_q(summary, label, "us_per_step_min", case=c), ".0f"),
+                    _fmt(_q(summary, label, "ratio_to_pinocchio_median", case=c), ".2f")]
+        rows.append(row)
+    return _table(headers, rows, "num")
+
+
+def native_table(df: pd.DataFrame) -> str:
+    """Per engine and scaling case: native cost per step and the adapter's ratio to it."""
+    nat = df[df["measure"] == "native"]
+    if nat.empty:
+        return ""
+    cases = list(dict.fromkeys(nat["case"]))
+    headers = ["engine"]
+    for c in cases:
+        headers += [f"{c} native us/step", "adapter / native"]
+    rows = []
+    for label in dict.fromkeys(nat["label"]):
+        row = [html.escape(label)]
+        for c in cases:
+            r = nat[(nat["label"] == label) & (nat["case"] == c)]
+            if not len(r):
+                row += ["–", "–"]
+            elif r["status"].iloc[0] != "ok":
+                row += [f'<span class="warn">{html.escape(r["status"].iloc[0])}</span>', "–"]
+            else:
+                row += [_fmt(r["native_us_per_step"].iloc[0], ".3g"), _fmt(r["adapter_to_native"].iloc[0], ".2f")]
+        rows.append(row)
+    return _table(headers, rows, "num")
 
 
 def order_table(summary: pd.DataFrame) -> str:
@@ -272,15 +325,27 @@ def render_bench_html(df: pd.DataFrame, summary: pd.DataFrame, info: dict) -> st
         "compare the ratios to Pinocchio (<i>x pin</i>), measured in the same process run, engines interleaved.</p>",
         "<h2>Engines</h2>",
         engine_table(df, summary) if len(df) else "<p>No measurements.</p>",
-        "<p class='note'>Harness share: the part of <code>run_engine</code>'s wall time not spent in engine "
-        "<code>load</code>/<code>step</code> (sampling, metrics, torques at the samples, docking transfer, feasibility). "
+        "<p class='note'>Harness share: the part of <code>run_engine</code>'s wall time spent in neither the engine's "
+        "<code>load</code>, <code>step</code> nor its sampling calls (state, body states, torques): sampling logic, "
+        "metrics, docking transfer. The mission's plan is compiled once before the engines run, in no engine's time. "
         "Cost per step: minimum over the repeats; <i>x pin</i>: median over the repeats of the ratio to Pinocchio "
         "measured in the same repeat. Exponent: log-log slope of the cost per step against N over all N, and between "
         "the two largest N (the asymptotic growth); above 2 in red.</p>",
     ]
     for title, fig in (("Mission", fig_mission(df, styles)),
-                       ("Scaling with module count", fig_scaling(df, summary, styles)),
-                       ("Accuracy per cost", fig_work_precision(df, styles)),
+                       ("Scaling with module count", fig_scaling(df, summary, styles))):
+        if fig is not None:
+            parts += [f"<h2>{title}</h2>", _div(fig)]
+    robots = robots_table(df, summary) if len(df) else ""
+    if robots:
+        parts += ["<h2>Robots</h2>", "<p class='note'>URDF robots on a platform, every joint moving 30 deg (a prismatic "
+                  "joint 2 cm): cost per step (minimum over repeats) and median ratio to Pinocchio.</p>", robots]
+    native = native_table(df) if len(df) else ""
+    if native:
+        parts += ["<h2>Native cost</h2>", "<p class='note'>The engine's own calls of one step "
+                  "(<code>native_step</code>) with no harness around them, minimum over repeats; adapter / native: "
+                  "the adapter's cost per step inside <code>run_engine</code> over it.</p>", native]
+    for title, fig in (("Accuracy per cost", fig_work_precision(df, styles)),
                        ("Convergence", fig_convergence(df, summary, styles))):
         if fig is not None:
             parts += [f"<h2>{title}</h2>", _div(fig)]

@@ -1,5 +1,6 @@
-"""Test-only engines for the isolation, nightly and history tests: a real engine (Pinocchio) that
-segfaults, hangs, produces NaN, or runs a slightly different model, from a given simulated time on.
+"""Test-only engines for the isolation, nightly, history and bench tests: a real engine (Pinocchio)
+that segfaults, hangs, produces NaN, or runs a slightly different model, from a given simulated time
+on; and Pinocchio with or without a ``native_step`` (the bench's native measure).
 
 Used through engine specs such as ``crash=fake_engines:CrashEngine`` (see harness.ops.isolation); the
 child process imports this module through the parent's ``sys.path``.
@@ -99,3 +100,28 @@ class ScaledPlatformEngine(PinocchioEngine):
     @classmethod
     def versions(cls):
         return {**PinocchioEngine.versions(), "fake-scaled": "1"}
+
+
+class NativeStepEngine(PinocchioEngine):
+    """Pinocchio with a ``native_step`` that is its own ``step`` (for the bench's native measure)."""
+
+    name = "native"
+
+    def native_step(self, t0, t1, motion):
+        PinocchioEngine.step(self, t0, t1, motion)
+
+
+class NoNativeStepEngine(PinocchioEngine):
+    """Pinocchio declaring that it has no native step (``native_step = None``)."""
+
+    name = "no-native"
+    native_step = None
+
+
+class NativeNotImplementedEngine(PinocchioEngine):
+    """Pinocchio whose ``native_step`` raises NotImplementedError."""
+
+    name = "native-not-implemented"
+
+    def native_step(self, t0, t1, motion):
+        raise NotImplementedError("no native step for this engine")
