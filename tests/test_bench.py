@@ -200,6 +200,15 @@ def test_every_timed_measurement_is_one_run_engine_run(monkeypatch):
     assert "no native step for this engine" in nat.loc["nie", "message"]
     q = summary[(summary["label"] == "native") & (summary["quantity"] == "adapter_to_native")]
     assert len(q) == 1 and q["value"].iloc[0] == pytest.approx(nat.loc["native", "adapter_to_native"])
+    # the Markdown native table: the fake engine's row carries those numbers, the others say why not
+    from harness.ops.bench.markdown import bench_markdown
+
+    md = bench_markdown(df, summary, info)
+    section = md[md.index("### Native cost per step and the adapter's ratio to it: chain"):]
+    cells = next(line for line in section.splitlines() if line.startswith("| native |")).strip("|").split("|")
+    assert float(cells[1]) == pytest.approx(nat.loc["native", "native_us_per_step"], rel=5e-4)
+    assert float(cells[2]) == pytest.approx(nat.loc["native", "adapter_to_native"], abs=5e-3)
+    assert "- `nie` (chain10): unsupported: NotImplementedError: no native step for this engine" in section
 
 
 def test_native_run_times_consecutive_steps():
@@ -257,9 +266,9 @@ def test_markdown_tables_carry_provenance_and_the_csv_numbers(quick):
     tables = [i for i, line in enumerate(lines) if line.startswith("### ")]
     titles = [lines[i] for i in tables]
     for title in ("### Mission: time split per engine", "### Cost per step and ratio to Pinocchio: chain",
-                  "### Cost per step and ratio to Pinocchio: tree", "### Native cost per step and the adapter's ratio "
-                  "to it: chain", "### Observed orders", "### Scaling exponents"):
+                  "### Cost per step and ratio to Pinocchio: tree", "### Observed orders", "### Scaling exponents"):
         assert title in titles, title
+    assert any(t.startswith("### Native cost per step and the adapter's ratio to it") for t in titles)
     la = info["load_average_start"][0], info["load_average_end"][0]
     for i in tables:
         head = lines[i + 2]

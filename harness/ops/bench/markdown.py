@@ -118,7 +118,9 @@ def _not_measured(rows: pd.DataFrame) -> list[str]:
     bad = rows[~rows["status"].isin(OK)].fillna({"message": ""})
     out = []
     for (label, status, message), g in bad.groupby(["label", "status", "message"], sort=False):
-        out.append(f"- `{label}` ({', '.join(dict.fromkeys(g['case']))}): {status}: {message}")
+        cases = list(dict.fromkeys(g["case"]))
+        every = len(cases) == rows["case"].nunique() and len(cases) > 1
+        out.append(f"- `{label}` ({'every case' if every else ', '.join(cases)}): {status}: {message}")
     return (["Not measured:", "", *out, ""]) if out else []
 
 
@@ -156,14 +158,24 @@ def cost_table(df: pd.DataFrame, summary: pd.DataFrame, info: dict) -> list[str]
     return lines
 
 
+NATIVE_NOTE = ("Native: the engine's own calls of one step (`native_step`) with no harness around them, timed over "
+               "consecutive steps after a few steps through the adapter, minimum over repeats (microseconds per step). "
+               "Adapter / native: the adapter's cost per step inside `run_engine` (minimum over repeats) over the "
+               "native cost.")
+
+
 def native_table(df: pd.DataFrame, info: dict) -> list[str]:
-    """Per scaling kind: engines by rows, per case the native cost per step and the adapter's ratio."""
+    """Per scaling kind with a native measurement: engines by rows, per case the native cost per step
+    and the adapter's ratio; then the engines that gave none (once, with their reasons)."""
     nat = df[df["measure"] == "native"]
     if nat.empty:
         return []
+    title = "### Native cost per step and the adapter's ratio to it"
     lines = []
     for kind in _kinds(nat):
         part = nat[nat["kind"] == kind]
+        if not (part["status"] == "ok").any():
+            continue
         cases = list(dict.fromkeys(part["case"]))
         headers = ["engine"]
         for c in cases:
@@ -180,12 +192,10 @@ def native_table(df: pd.DataFrame, info: dict) -> list[str]:
                 else:
                     row += [_num(r["native_us_per_step"].iloc[0]), _ratio(r["adapter_to_native"].iloc[0])]
             rows.append(row)
-        lines += [f"### Native cost per step and the adapter's ratio to it: {kind}", "", provenance_line(info), "",
-                  "Native: the engine's own calls of one step (`native_step`) with no harness around them, timed "
-                  "over consecutive steps after a few steps through the adapter, minimum over repeats (microseconds "
-                  "per step). Adapter / native: the adapter's cost per step inside `run_engine` (minimum over "
-                  "repeats) over the native cost.", "", *_table(headers, rows), "", *_not_measured(part)]
-    return lines
+        lines += [f"{title}: {kind}", "", provenance_line(info), "", NATIVE_NOTE, "", *_table(headers, rows), ""]
+    if not lines:
+        lines = [title, "", provenance_line(info), "", NATIVE_NOTE, "", "No engine of this run measured a native step.", ""]
+    return lines + _not_measured(nat)
 
 
 def order_table(summary: pd.DataFrame, info: dict) -> list[str]:
