@@ -34,19 +34,16 @@ def _progress_printer(stream):
 
 
 def cmd_validate(args) -> int:
+    import json
+
+    from harness.mission.facts import facts_lines, plan_facts
     from harness.mission.plan import compile_mission
 
-    plan = compile_mission(args.scenario)
-    sc = plan.source
-    print(f"{plan.path}: ok — scenario {sc.name!r}")
-    print(f"  modules: {len(sc.modules)} x {next(iter(sc.modules.values())).mass:g} kg (edge {sc.edge:g} m), "
-          f"platform {sc.platform.mass:g} kg, total mass {sc.total_mass:.6g} kg")
-    for stage in plan.stages:
-        lat = stage.lattice
-        L = " ".join(str(v) for v in lat.inboard_list)
-        moving = ", ".join(f"m{m} {d:+g} deg" for m, d in sc.stages[stage.index].motion_deg.items()) or "none"
-        print(f"  stage {stage.number} ({stage.name}): {lat.n_bodies} bodies, {stage.tree.n_joints} hinges, L = ({L}); "
-              f"motion {moving}; events {len(stage.events)}; closest module approach {lat.min_distance_cells:.3f} cells")
+    facts = plan_facts(compile_mission(args.scenario))
+    if args.json:
+        print(json.dumps(facts, indent=1))
+    else:
+        print("\n".join(facts_lines(facts)))
     return 0
 
 
@@ -102,8 +99,11 @@ def cmd_run(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="msr-harness", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
-    v = sub.add_parser("validate", help="check a scenario file and its lattice feasibility")
+    v = sub.add_parser("validate", help="check a scenario file and its lattice feasibility, and print its stages")
     v.add_argument("scenario")
+    v.add_argument("--json", action="store_true",
+                   help="print the facts (per stage: L, bodies, hinges, closest approach, every module's cell "
+                        "and orientation at the stage end) as one JSON document")
     v.set_defaults(func=cmd_validate)
     e = sub.add_parser("export", help="export the tree of a stage (after its events)")
     e.add_argument("scenario")

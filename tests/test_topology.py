@@ -98,3 +98,85 @@ def test_loops_and_disconnected_parts_are_rejected():
         structure(a)
     with pytest.raises(TopologyError, match="already in use"):
         Assembly((1, 2), ()).dock(Port("platform", "arm"), Port("m1.active", "+y")).dock(Port("m1.active", "+y"), Port("m2.active", "+x"))
+
+
+# --- the lattice check's sweep and docking hints ------------------------------------------------------
+def _brute_force_centres(scenario, assembly, poses, turned_deg):
+    """Module centres with each moving hinge turned, root first, by rotating every part outboard of
+    it about its current axis and pivot (the definition the composed transforms must reproduce)."""
+    from harness.model.conventions import DIAGONAL, axis_angle_matrix
+    from harness.model.topology import PLATFORM, half_name
+
+    R = {p: pose.R.astype(float) for p, pose in poses.items() if p != PLATFORM}
+    c = {p: pose.cell.astype(float) for p, pose in poses.items() if p != PLATFORM}
+    st = structure(assembly)
+    parent_of = {child: parent for _, parent, child, _ in st.hinges}
+    for m, parent, child, parent_active in st.hinges:
+        side = half_name(m, "active" if parent_active else "passive")
+        Q = axis_angle_matrix(R[side] @ DIAGONAL * (1.0 if parent_active else -1.0), np.radians(turned_deg.get(m, 0.0)))
+        pivot = c[side].copy()
+        for b in range(len(st.clusters)):
+            x = b
+            while x in parent_of and x != child:
+                x = parent_of[x]
+            if x == child:
+                for part in st.clusters[b]:
+                    if part != PLATFORM:
+                        R[part] = Q @ R[part]
+                        c[part] = pivot + Q @ (c[part] - pivot)
+    return np.array([c[half_name(m, "active")] for m in scenario.module_ids])
+
+
+@pytest.mark.parametrize("stage", [1, 2, 3])
+def test_sweep_centres_compose_the_hinge_turns(paper, stage):
+    from harness.mission.feasibility import _Sweep
+    from harness.model.topology import lattice_poses
+
+    lat = check_feasibility(paper)[stage - 1]
+    poses = lattice_poses(lat.assembly, lat.steps_start, paper.platform.ports)
+    rng = np.random.default_rng(stage)
+    turned = {m: float(rng.uniform(-240, 240)) for m in paper.module_ids}
+    sweep = _Sweep(paper, structure(lat.assembly), poses)
+    np.testing.assert_allclose(sweep.centres(turned), _brute_force_centres(paper, lat.assembly, poses, turned),
+                               rtol=0, atol=1e-12)
+    # no turn: the lattice cells
+    cells = np.array([poses[f"m{m}.active"].cell for m in paper.module_ids], dtype=float)
+    np.testing.assert_array_equal(sweep.centres({}), cells)
+
+
+def test_integer_axis_angle_of_every_cube_rotation():
+    from harness.mission.facts import integer_axis_angle, rotation_text
+    from harness.model.conventions import axis_angle_matrix
+    from harness.model.lattice import rotations
+
+    seen = set()
+    for R in rotations():
+        angle, axis = integer_axis_angle(R)
+        seen.add((angle, axis))
+        if angle == 0:
+            assert np.array_equal(R, np.eye(3)) and rotation_text(R) == "identity"
+            continue
+        assert axis[next(i for i, v in enumerate(axis) if v)] > 0
+        np.testing.assert_allclose(axis_angle_matrix(np.array(axis) / np.linalg.norm(axis), np.radians(angle)), R, atol=1e-12)
+    assert len(seen) == 24
+    assert rotation_text([[1, 0, 0], [0, 0, 1], [0, -1, 0]]) == "-90 about (1,0,0)"
+
+
+def test_dock_hint_names_the_faces_that_fit(paper):
+    from harness.mission.feasibility import dock_hint
+    from harness.model.topology import lattice_poses
+
+    lat = check_feasibility(paper)[0]  # the lattice at the end of stage 1, where stage 2 docks m6 to m1
+    poses = lattice_poses(lat.assembly, lat.steps_end, paper.platform.ports)
+    a = Port("m1.active", "+x")
+    assert dock_hint(poses, lat.assembly, a, Port("m6.active", "+y"), paper.platform.ports) == (
+        "; faces of m6 adjacent to and opposite m1.active.+x: m6.active.+x")
+    # the other side is named when b's face is the one that points at a
+    assert dock_hint(poses, lat.assembly, Port("m1.active", "+z"), Port("m6.active", "+x"), paper.platform.ports) == (
+        "; faces of m1 adjacent to and opposite m6.active.+x: m1.active.+x")
+    assert dock_hint(poses, lat.assembly, a, Port("m8.active", "+y"), paper.platform.ports) == (
+        "; no face of m8 is adjacent to m1.active.+x (m8 is in cell (2, 1, 0), m1.active.+x points to cell (1, 0, 0), "
+        "which holds m6, whose face m6.active.+x is opposite)")
+    # a face already docked is marked: m5.passive.-y holds m6.active.+y at the end of stage 1
+    assert dock_hint(poses, lat.assembly, Port("m5.passive", "-y"), Port("m6.active", "+x"), paper.platform.ports) == (
+        "; faces of m6 adjacent to and opposite m5.passive.-y: m6.active.+y (in use)")

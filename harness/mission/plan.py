@@ -29,7 +29,7 @@ from harness.mission.scenario import Scenario, parse_scenario
 from harness.model.conventions import joint_name
 from harness.model.lattice import angle_to_steps
 from harness.model.metrics import SAMPLE_COLUMNS
-from harness.model.motion import JointMotion, Trapezoid
+from harness.model.motion import JointMotion
 from harness.model.topology import PLATFORM, Assembly, build_tree, lattice_poses
 from harness.model.tree import MultibodyTree, TreeState
 
@@ -146,15 +146,16 @@ def start_trees(plan: MissionPlan) -> list[MultibodyTree]:
     return out
 
 
-def _trapezoid_motion(stage, tree: MultibodyTree, q0: np.ndarray, start: float) -> JointMotion:
-    profiles = {joint_name(m): Trapezoid(start, stage.duration, stage.accel_time, math.radians(deg))
-                for m, deg in stage.motion_deg.items()}
-    return JointMotion(tuple(tree.joint_names), q0, profiles, start, start + stage.duration)
+def stage_motion(stage, tree: MultibodyTree, q0: np.ndarray, start: float) -> JointMotion:
+    """A stage's joint profiles (trapezoids, quintic segments, cubic splines: each joint's
+    displacement, :meth:`harness.mission.scenario.Stage.profiles`) in ``tree``'s joint order, from
+    the tree coordinates ``q0`` at ``start`` (s)."""
+    return JointMotion(tuple(tree.joint_names), q0, stage.profiles(start), start, start + stage.duration)
 
 
 def stage_motion_profiles(scenario, k: int, tree: MultibodyTree, t_start: float) -> JointMotion:
-    """Stage k's trapezoids in ``tree``'s joint order, starting at ``t_start`` from the tree's zero."""
-    return _trapezoid_motion(scenario.stages[k], tree, np.zeros(tree.n_joints), t_start)
+    """Stage k's motion in ``tree``'s joint order, starting at ``t_start`` from the tree's zero."""
+    return stage_motion(scenario.stages[k], tree, np.zeros(tree.n_joints), t_start)
 
 
 def scenario_description(scenario) -> dict:
@@ -189,7 +190,7 @@ def compile_scenario(scenario) -> MissionPlan:
                                        f"stage {k + 1}")
         else:
             q0 = q_end
-        motion = _trapezoid_motion(stage, tree, q0, start)
+        motion = stage_motion(stage, tree, q0, start)
         q_end = motion.evaluate(start + stage.duration)[0]
         stages.append(StagePlan(k, stage.name, start, start + stage.duration, stage.events, tree, motion, transition, lat))
     path = Path(scenario.path).resolve() if scenario.path else None
