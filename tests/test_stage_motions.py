@@ -2,6 +2,7 @@
 (``[stages.polynomial.m<k>]``) and CSV trajectories (``trajectory``), compiled into the plan, checked
 against the lattice (absolute start, end a multiple of 120 deg, the sweep along the actual path) and
 run on the reference engine."""
+import hashlib
 import math
 import re
 import tomllib
@@ -233,3 +234,10 @@ def test_path_positions_are_the_joint_coordinates_of_the_run(tmp_path):
     i = stage.tree.joint_names.index("m6")
     assert math.degrees(stage.tree.joints[i].offset + q[i]) == pytest.approx(-60.0, abs=1e-12)
     assert qd[i] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_scenario_hash_covers_its_trajectory_files(tmp_path):
+    a = paper_with('trajectory = "s2.csv"', tmp_path, {"s2.csv": "t,m6_deg,m7_deg\n0,-120,120\n5,-60,60\n10,0,0\n"})
+    b = paper_with('trajectory = "s2.csv"', tmp_path, {"s2.csv": "t,m6_deg,m7_deg\n0,-120,120\n4,-60,60\n10,0,0\n"})
+    assert a.checksum != b.checksum and len(a.checksum) == 16
+    assert compile_mission(PAPER).checksum == hashlib.sha256(PAPER.read_bytes()).hexdigest()[:16]

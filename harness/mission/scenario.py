@@ -117,6 +117,15 @@ def _stage_breakpoints(stage: Stage) -> int:
     return sum(1 for t in pts if 0.0 < t < stage.duration)
 
 
+def _digest(raw_bytes: bytes, stages) -> str:
+    """Hash of the scenario text and of the trajectory files it reads (16 hex digits)."""
+    h = hashlib.sha256(raw_bytes)
+    files = sorted({pm.source for s in stages for pm in s.paths.values() if pm.source is not None})
+    for f in files:
+        h.update(hashlib.sha256(Path(f).read_bytes()).digest())
+    return h.hexdigest()[:16]
+
+
 def _check_mission_size(path, meta, modules, stages):
     if len(modules) * len(stages) > MAX_MODULE_STAGES:
         raise ScenarioError(path, "stages", f"{len(stages)} stages of {len(modules)} modules; at most "
@@ -162,6 +171,6 @@ def parse_scenario_bytes(raw_bytes: bytes, path) -> Scenario:
         output_rate_hz=meta.output_rate_hz,
         dt=meta.dt,
         assumptions=dict(meta.assumptions),
-        raw_hash=hashlib.sha256(raw_bytes).hexdigest()[:16],
+        raw_hash=_digest(raw_bytes, stages),
         claims=claims,
     )

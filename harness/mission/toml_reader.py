@@ -150,8 +150,9 @@ class TomlReader:
             if bounds is not None:
                 self.fail(key, f"must be finite, in {bounds[0]:g} .. {bounds[1]:g}{u}, got {show(v)}")
             self.fail(key, f"must be finite, got {show(v)}")
-        if positive and not x > 0:
-            self.fail(key, f"must be positive, got {x:g}")
+        in_range = f" (in {bounds[0]:g} .. {bounds[1]:g}{u})" if bounds is not None else ""
+        if (positive or (bounds is not None and bounds[0] > 0)) and not x > 0:
+            self.fail(key, f"must be positive{in_range}, got {x:g}")
         if nonnegative and x < 0:
             self.fail(key, f"must not be negative, got {x:g}")
         if bounds is not None and not bounds[0] <= x <= bounds[1]:

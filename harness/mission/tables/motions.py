@@ -53,6 +53,7 @@ class PathMotion:
     field: str  # where the motion is given: stages[0].polynomial.m3, or stages[0].trajectory: FILE, column 'm3_deg'
     start_field: str  # the field holding the first position, e.g. stages[0].polynomial.m3.positions_deg[0]
     end_field: str  # the field holding the last position
+    source: Path | None = None  # the CSV file of a trajectory
 
     def profile(self, start: float = 0.0):
         """The displacement profile from the first position, at absolute times ``start + times``."""
@@ -167,7 +168,7 @@ def read_trajectory(sr: TomlReader, duration: float, module_ids, base_dir: Path)
                                                           f"{MAX_JOINT_EXCURSION_DEG:g} deg within a stage")
         out[m] = PathMotion(m, "trajectory", traj.times - traj.start, np.array(values), None, None,
                             joint in traj.degrees, f"{where}, column {col!r}", f"{where}: row 1, column {col!r}",
-                            f"{where}: row {n}, column {col!r}")
+                            f"{where}: row {n}, column {col!r}", path)
     return out
 
 
