@@ -24,7 +24,8 @@ MAX_MODULES = 1000
 MAX_STAGES = 200
 MAX_EVENTS_PER_STAGE = 4 * MAX_MODULES
 #: modules x stages: the lattice check of a stage costs about 1 s at 1000 modules (0.1 s at 100),
-#: so this keeps ``validate`` within about half a minute
+#: so this keeps ``validate`` within about half a minute (measured at the bound, 1000 modules x 20
+#: stages and 100 x 200: 27 s each on a loaded 2-core machine)
 MAX_MODULE_STAGES = 20000
 
 #: the scenario name is used as a directory name: an ASCII letter or digit, then letters, digits,
@@ -65,17 +66,13 @@ MAX_MISSION_SAMPLES = 1e6
 #: a joint's excursion within one stage (deg): trapezoid rotations, and every value of a polynomial
 #: or CSV trajectory relative to its first
 MAX_JOINT_EXCURSION_DEG = 3600.0
-#: knots of one polynomial table and the shortest interval between two of its knots (s)
+#: knots of one polynomial table and the shortest interval between two of its knots (s); every
+#: knot is a breakpoint of the time grid (two output rows, and a sample merge in harness/sim/grid.py
+#: whose cost grows as samples x breakpoints)
 MAX_POLYNOMIAL_KNOTS = 200
 MIN_KNOT_INTERVAL_S = 1e-6
 #: largest CSV trajectory file (bytes)
 MAX_TRAJECTORY_BYTES = 64 * 1024 * 1024
-
-
-def range_text(bounds, unit: str = "") -> str:
-    lo, hi = bounds
-    u = f" {unit}" if unit else ""
-    return f"{lo:g} .. {hi:g}{u}"
 
 
 # ------------------------------------------------------------------------------------------------ dt

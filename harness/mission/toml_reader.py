@@ -105,21 +105,20 @@ class TomlReader:
     def fail(self, key, message: str):
         raise ScenarioError(self.file, self.name(key), message)
 
-    def fail_table(self, message: str):
-        raise ScenarioError(self.file, self.prefix, message)
-
     def has(self, key: str) -> bool:
         return key in self.table
 
     def check_keys(self, known, accept=None, expected: str = ""):
         """Name the first key that is neither in ``known`` nor accepted by ``accept(key)``, with the
-        closest known key (and ``expected``, a short description of the accepted keys)."""
+        closest known key, or else ``expected`` (a short description of the accepted keys) or the
+        list of known keys."""
         for key in self.table:
             if key in known or (accept is not None and accept(key)):
                 continue
             hint = did_you_mean(key, known)
-            extra = f"; expected {expected}" if expected and not hint else ""
-            self.fail(key, f"unknown field{hint}{extra}")
+            if not hint:
+                hint = f" (expected {expected})" if expected else f" (fields: {', '.join(known)})"
+            self.fail(key, f"unknown field{hint}")
 
     # -- raw access
     def get(self, key: str, default=None, required: bool = False, what: str = ""):
@@ -219,7 +218,8 @@ class TomlReader:
             self.fail(key, "inertia must be symmetric")
         moments = np.linalg.eigvalsh(0.5 * (M + M.T))
         if moments.min() <= 0:
-            self.fail(key, f"inertia must be positive definite (principal moments {show([float(f'{m:.6g}') for m in moments])})")
+            listed = ", ".join(f"{m:.6g}" for m in moments)
+            self.fail(key, f"inertia must be positive definite (principal moments {listed} kg m^2)")
         if moments[0] + moments[1] < moments[2] * (1 - 1e-9):
             self.fail(key, f"principal moments {moments[0]:.6g}, {moments[1]:.6g}, {moments[2]:.6g} kg m^2 violate the "
                            "triangle inequality I1 + I2 >= I3 of a rigid body")

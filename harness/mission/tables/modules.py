@@ -42,7 +42,8 @@ def read_module_spec(r: TomlReader, defaults: dict | None = None) -> ModuleSpec:
                       bounds=LENGTH_M, unit="m")
     mass = r.number("mass", defaults.get("mass"), required="mass" not in defaults, bounds=MASS_KG, unit="kg")
     if not edge / 2 < radius < edge * math.sqrt(3) / 2 + 1e-15:
-        r.fail("sphere_radius", f"must lie between edge/2 and edge*sqrt(3)/2 ({edge / 2:g} .. {edge * math.sqrt(3) / 2:g} m) "
+        r.fail("sphere_radius", f"must lie between edge/2 and edge*sqrt(3)/2 "
+                                f"({edge / 2:g} .. {edge * math.sqrt(3) / 2:g} m) "
                                 f"so that the sphere truncates the cube, got {radius:g}")
     active = _half_override(r, "active", edge)
     passive = _half_override(r, "passive", edge)
