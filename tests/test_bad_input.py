@@ -112,6 +112,8 @@ HOSTILE = {
     "huge integer": ("count = 10 ", "count = 1" + "0" * 5000 + " ", "toml", "an integer of more than 4300 digits$"),
     "non-string name": ('name = "paper_mission"', "name = 5", r"scenario\.name", "expected a string, got 5$"),
     "non-string stage name": ('name = "stage 1: joint rotations"', "name = 7", r"stages\[0\]\.name", "expected a string, got 7$"),
+    "newline in a key": ("[platform]\nmass", '[platform]\n"a\\nb" = 1\nmass', r'platform\."a\\nb"', "unknown field"),
+    "line separator in a key": ("[platform]\nmass", '[platform]\n"a\\u2028b" = 1\nmass', r'platform\."a\\u2028b"', "unknown field"),
     "table for a number": ("duration = 10.0", "duration = { s = 10 }", r"stages\[0\]\.duration", "expected a number, got"),
     # bounds that keep the work bounded
     "module count": ("count = 10 ", "count = 1000000000000 ", r"modules\.count", r"expected a module count in 1 \.\. 1000, got 1000000000000$"),
