@@ -6,6 +6,7 @@ and no output file written.  Set MSR_DEBUG=1 to see tracebacks of internal error
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from pathlib import Path
@@ -81,18 +82,19 @@ def cmd_export(args) -> int:
 def cmd_run(args) -> int:
     from adapters.registry import parse_engine_list
     from harness.api import run_scenario
+    from harness.mission.limits import check_dt
     from harness.mission.plan import compile_mission
 
-    if args.dt is not None and not args.dt > 0:
-        raise CLIError(f"--dt: must be positive, got {args.dt:g}")
     out = Path(args.out)
     if args.jobs < 1:
         raise CLIError(f"--jobs: must be at least 1, got {args.jobs}")
-    if args.timeout is not None and not args.timeout > 0:
-        raise CLIError(f"--timeout: must be positive, got {args.timeout:g}")
+    if args.timeout is not None and not (args.timeout > 0 and math.isfinite(args.timeout)):
+        raise CLIError(f"--timeout: must be a positive number of seconds, got {args.timeout:g}")
     check_output_dir(out, "--out")
     parse_engine_list(args.engines)  # bad engine lists end here, before any work
     plan = compile_mission(args.scenario)
+    if args.dt is not None:
+        check_dt(plan, args.dt, "--dt")
     printer = ProgressPrinter(sys.stderr)
     result = run_scenario(plan, engines=args.engines, dt=args.dt, out_dir=out, progress=printer,
                           on_engine_done=printer.engine_done, isolate=not args.in_process, timeout=args.timeout,

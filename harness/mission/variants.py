@@ -15,13 +15,13 @@ from __future__ import annotations
 import json
 import math
 import re
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from harness.errors import ScenarioError
 from harness.mission.scenario import Scenario, parse_scenario_bytes
+from harness.mission.toml_reader import load_toml
 
 SPECIAL = ("modules.mass", "platform.mass", "platform.inertia_scale", "stages.duration", "stages.accel_time", "dt")
 
@@ -159,13 +159,13 @@ def apply_params(data: dict, params: dict, scenario_path) -> tuple[dict, float |
 
 
 def read_toml(path) -> dict:
+    """The parsed TOML of a scenario file (the scenario reader's size, nesting and encoding checks)."""
     path = Path(path)
     try:
-        return tomllib.loads(path.read_text())
+        raw = path.read_bytes()
     except OSError as exc:
         raise ScenarioError(path, "file", f"cannot read: {exc.strerror}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ScenarioError(path, "toml", f"malformed TOML: {exc}") from None
+    return load_toml(raw, path)
 
 
 def variant(path, params: dict) -> tuple[Scenario, float | None]:

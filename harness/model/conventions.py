@@ -24,7 +24,7 @@ def joint_name(module_id: int) -> str:
 
 
 def module_of_joint(name: str) -> int:
-    if not name.startswith("m") or not name[1:].isdigit():
+    if not name.startswith("m") or not (name[1:].isascii() and name[1:].isdigit()):
         raise ValueError(f"not a module joint name: {name!r}")
     return int(name[1:])
 

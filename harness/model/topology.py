@@ -67,7 +67,7 @@ def parse_port(text: str, module_ids, platform_ports) -> Port:
         if len(pieces) != 2 or pieces[1] not in platform_ports:
             raise ValueError(f"unknown platform port {text!r} (ports: {', '.join(sorted(platform_ports))})")
         return Port(PLATFORM, pieces[1])
-    if len(pieces) != 3 or not pieces[0].startswith("m") or not pieces[0][1:].isdigit():
+    if len(pieces) != 3 or not pieces[0].startswith("m") or not (pieces[0][1:].isascii() and pieces[0][1:].isdigit()):
         raise ValueError(f"malformed port {text!r} (expected m<k>.<active|passive>.<face> or platform.<port>)")
     mod = int(pieces[0][1:])
     if mod not in module_ids:

@@ -46,7 +46,6 @@ import os
 import re
 import tempfile
 import time
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,7 +56,7 @@ from adapters.registry import EngineSpec, parse_engine_list, parse_spec
 from harness.errors import ScenarioError, UsageError
 from harness.outputs import check_output_dir
 from harness.mission.claims import Claims
-from harness.mission.variants import VariantError, apply_params, dumps_toml
+from harness.mission.variants import VariantError, apply_params, dumps_toml, read_toml
 
 DEFAULT_ENGINE = "pinocchio"
 SweepError = VariantError  # a bad sweep parameter: ``SCENARIO: --param NAME: what is wrong`` (exit code 2)
@@ -253,7 +252,7 @@ def run_sweep(scenario_path, params: list[Param], engines=None, scheduler: str |
     scenario_path = Path(scenario_path).resolve()
     plan = compile_mission(scenario_path)  # the scenario as written must be valid (one-line error otherwise)
     claims = sweep_claims(plan.claims)
-    data = tomllib.loads(scenario_path.read_text())
+    data = read_toml(scenario_path)
     specs, _ = parse_engine_list(engines or DEFAULT_ENGINE, where=scenario_path, field="--engines")
     if stages is not None:
         if not 1 <= stages <= len(data["stages"]):
