@@ -15,8 +15,9 @@ import math
 import numpy as np
 import pandas as pd
 import plotly.graph_objects as go
-from plotly.offline import get_plotlyjs
 from plotly.subplots import make_subplots
+
+from reports.plotlyjs import figure_div, plotly_script
 
 PALETTE = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#7f7f7f",
            "#bcbd22", "#393b79", "#637939"]
@@ -30,8 +31,8 @@ def _styles(labels) -> dict:
     return {lab: dict(color=PALETTE[i % len(PALETTE)], symbol=SYMBOLS[i % len(SYMBOLS)]) for i, lab in enumerate(labels)}
 
 
-def _div(fig: go.Figure) -> str:
-    return fig.to_html(full_html=False, include_plotlyjs=False, config=CONFIG)
+def _div(fig: go.Figure, div_id: str) -> str:
+    return str(figure_div(fig, div_id, CONFIG))
 
 
 def _finite(v) -> bool:
@@ -263,7 +264,7 @@ def render_bench_html(df: pd.DataFrame, summary: pd.DataFrame, info: dict) -> st
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
         "<title>msr-harness bench</title>",
         f"<style>{STYLE}</style>",
-        f"<script type='text/javascript'>{get_plotlyjs()}</script>",
+        str(plotly_script()),
         "</head><body>",
         "<h1>msr-harness bench" + (" (quick)" if settings.get("quick") else "") + "</h1>",
         f"<p class='note'>{info.get('cpu_count', '?')} cores; load average {_fmt(la0, '.2f')} at the start, "
@@ -283,7 +284,7 @@ def render_bench_html(df: pd.DataFrame, summary: pd.DataFrame, info: dict) -> st
                        ("Accuracy per cost", fig_work_precision(df, styles)),
                        ("Convergence", fig_convergence(df, summary, styles))):
         if fig is not None:
-            parts += [f"<h2>{title}</h2>", _div(fig)]
+            parts += [f"<h2>{title}</h2>", _div(fig, "bench-" + title.lower().replace(" ", "-"))]
             if title == "Convergence":
                 parts.append(order_table(summary))
     bounds = info.get("agreement_bounds", {})

@@ -9,17 +9,18 @@ engine over time (engines overlaid, a menu to choose the stage), with each step 
 from __future__ import annotations
 
 import html
-import json
 import math
-from functools import lru_cache
 
 import numpy as np
 import pandas as pd
 
 from harness.results.summary import SUMMARY_COLUMNS
+from reports import plotlyjs
+from reports.plotlyjs import figure_div as plotly_figure_div
+from reports.plotlyjs import plotly_script
 
 PALETTE = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#7f7f7f", "#bcbd22"]
-PLOT_CONFIG = {"displaylogo": False, "responsive": True, "toImageButtonOptions": {"format": "svg"}}
+PLOT_CONFIG = plotlyjs.PLOT_CONFIG
 KIND_STYLE = {
     "tolerance": dict(symbol="x", color="#c00000", size=13, label="beyond tolerance"),
     "noise": dict(symbol="triangle-up", color="#e08000", size=12, label="beyond the usual noise"),
@@ -39,13 +40,6 @@ tr.tolerance td, tr.status td, tr.nondeterminism td { background: #fde8e8; }
 tr.noise td { background: #fff4e0; } tr.checksum td { background: #eef3fb; }
 .muted { color: #777; } code { font-size: 0.95em; }
 """
-
-
-@lru_cache(maxsize=1)
-def _plotlyjs() -> str:
-    from plotly.offline import get_plotlyjs
-
-    return get_plotlyjs()
 
 
 def _esc(x) -> str:
@@ -80,14 +74,11 @@ def _clean(v):
 
 
 def figure_div(fig: dict, div_id: str) -> str:
-    """A figure given as a plain dict {data, layout} as a div and its Plotly.newPlot call (plotly.js
-    must be loaded in the page).  Plain dicts instead of graph_objects: the page has dozens of
+    """A figure given as a plain dict {data, layout} as a div and its Plotly.newPlot call
+    (:func:`reports.plotlyjs.figure_div`).  Plain dicts instead of graph_objects: the page has dozens of
     figures and graph_objects' validation would dominate the nightly's reporting time."""
     height = fig.get("layout", {}).get("height", 420)
-    spec = json.dumps(_clean(fig), separators=(",", ":")).replace("</", "<\\/")
-    return (f'<div id="{div_id}" style="height:{height}px;width:100%"></div>\n'
-            f'<script type="text/javascript">(function(){{var f={spec};'
-            f'Plotly.newPlot("{div_id}",f.data,f.layout,{json.dumps(PLOT_CONFIG)});}})();</script>')
+    return str(plotly_figure_div(_clean(fig), div_id, PLOT_CONFIG, height=height))
 
 
 LAYOUT = dict(plot_bgcolor="white", paper_bgcolor="white", hovermode="closest",
@@ -252,5 +243,5 @@ def render_history(runs: pd.DataFrame, engines: pd.DataFrame, values: pd.DataFra
                 n += 1
     body = "\n".join(parts)
     return (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{_esc(title)}</title>"
-            f"<style>{CSS}</style><script type=\"text/javascript\">{_plotlyjs()}</script></head>"
+            f"<style>{CSS}</style>{plotly_script()}</head>"
             f"<body>\n{body}\n</body></html>\n")

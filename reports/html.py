@@ -5,8 +5,9 @@
 paper-claims table beside the scenario's assumptions, the agreement with the reference and between
 every pair of engines against ``scenarios/tolerances.toml``, the paper's figures with every engine
 overlaid, the docking events and the run's provenance.  Jinja2 templates in ``reports/templates/``
-with autoescaping; plotly.js (its basic bundle, which has the scatter traces the figures use) is
-embedded once (no network access needed to view the page).  The figures' traces are thinned for
+with autoescaping; plotly.js is embedded once, compressed (:mod:`reports.plotlyjs`; no network access
+needed to view the page).  The mission's animation (:mod:`reports.animation`) draws the robot from
+the engines' recorded body poses.  The figures' traces are thinned for
 display (:mod:`reports.thinning`); the page says by how much.
 
 A failed engine never hides the others: it is listed at the top, its completed stages are still
@@ -15,7 +16,6 @@ plotted, and a section whose construction fails shows its error instead of the w
 from __future__ import annotations
 
 import math
-import re
 from functools import lru_cache
 from pathlib import Path
 
@@ -26,9 +26,9 @@ from markupsafe import Markup
 from harness.results import compare
 from harness.results.claims import claims_of, evaluate_claims
 from reports import plots
+from reports.plotlyjs import plotly_script
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
-PLOTLY_BASIC = Path(__file__).resolve().parent / "vendor" / "plotly-basic.min.js"
 
 
 def fmt_number(v, digits: int = 6) -> str:
@@ -54,21 +54,6 @@ def _environment() -> Environment:
                       trim_blocks=True, lstrip_blocks=True)
     env.filters["num"] = fmt_number
     return env
-
-
-@lru_cache(maxsize=1)
-def _plotlyjs() -> Markup:
-    """The plotly.js basic bundle (scatter, bar and pie traces: 1.2 MB where the full bundle is 4.8 MB)
-    in ``reports/vendor/``, of the version plotly.py ships (``scripts/update_plotly_basic.sh``)."""
-    return Markup(PLOTLY_BASIC.read_text(encoding="utf-8"))
-
-
-def plotlyjs_version(js: str) -> str:
-    """The version in a plotly.js bundle's header comment ('* plotly.js (basic - minified) v4.1.1')."""
-    m = re.search(r"\* plotly\.js[^\n]* v(\d+\.\d+\.\d+)", js[:500])
-    if m is None:
-        raise ValueError("no plotly.js version in the bundle's header")
-    return m.group(1)
 
 
 def _harness_version() -> str:
@@ -298,7 +283,7 @@ def render_report(result, tolerances=None) -> str:
     figures, thinning = figures_context(result, errors)
     ctx = dict(
         harness_version=_harness_version(),
-        plotlyjs=_plotlyjs(),
+        plotlyjs=plotly_script(),
         scenario=dict(name=info.get("scenario", {}).get("name", "run"), path=info.get("scenario", {}).get("path", ""),
                       hash=info.get("scenario", {}).get("hash", "")),
         created=info.get("created", ""),

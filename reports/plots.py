@@ -33,11 +33,12 @@ from _plotly_utils.utils import to_typed_array_spec
 from plotly.subplots import make_subplots
 
 from harness.model.metrics import orientation_difference_deg
+from reports import plotlyjs
 from reports.thinning import MAX_POINTS, thin_indices
 
 PALETTE = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#7f7f7f", "#bcbd22"]
 DASHES = ["solid", "dash", "dot", "dashdot", "longdash", "longdashdot"]
-PLOT_CONFIG = {"displaylogo": False, "responsive": True, "toImageButtonOptions": {"format": "svg"}}
+PLOT_CONFIG = plotlyjs.PLOT_CONFIG
 STAGE_LINE = dict(color="#888888", width=1, dash="dash")
 EVENT_LINE = dict(color="#e08000", width=1.5, dash="dot")
 TAU_PREFIX = "tau_"
@@ -450,8 +451,5 @@ FIGURES = (
 
 
 def figure_div(fig: dict, div_id: str) -> str:
-    """The figure as an HTML div plus its script (plotly.js must already be loaded in the page)."""
-    height = fig.get("layout", {}).get("height") or 500
-    return pio.to_html({"data": fig.get("data", []), "layout": fig.get("layout", {})}, validate=False, full_html=False,
-                       include_plotlyjs=False, div_id=div_id, config=PLOT_CONFIG, default_height=f"{height}px",
-                       default_width="100%")
+    """The figure as an HTML div plus its script (:func:`reports.plotlyjs.figure_div`)."""
+    return str(plotlyjs.figure_div({"data": fig.get("data", []), "layout": fig.get("layout", {})}, div_id, PLOT_CONFIG))

@@ -14,7 +14,8 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from reports.history_html import PALETTE, PLOT_CONFIG, _plotlyjs
+from reports.history_html import PALETTE, PLOT_CONFIG
+from reports.plotlyjs import figure_div, plotly_script
 
 CSS = """
 body { font-family: system-ui, sans-serif; margin: 1.5em auto; max-width: 1300px; color: #222; }
@@ -86,8 +87,7 @@ def render_sweep(table, limits, params, info) -> str:
     parts.append("</ul>")
     for i, p in enumerate(params):
         fig = param_figure(table, limits, p, params, info.get("claims", {}))
-        parts.append(fig.to_html(full_html=False, include_plotlyjs=False, div_id=f"sweep-{i}", config=PLOT_CONFIG,
-                                 default_height="460px", default_width="100%"))
+        parts.append(str(figure_div(fig, f"sweep-{i}", PLOT_CONFIG, height=460)))
     shown = [c for c in table.columns if c.startswith("param:")] + [c for c in (
         "engine", "status", "message", "max_base_attitude_deg", "max_final_base_rate_deg_s", "holds:max_base_attitude_deg",
         "holds:max_final_base_rate_deg_s", "max_momentum_drift_rel", "peak_abs_torque_Nm", "wall_time_s") if c in table.columns]
@@ -100,4 +100,4 @@ def render_sweep(table, limits, params, info) -> str:
     parts.append("</table>")
     body = "\n".join(parts)
     return (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>sweep</title><style>{CSS}</style>"
-            f"<script type=\"text/javascript\">{_plotlyjs()}</script></head><body>\n{body}\n</body></html>\n")
+            f"{plotly_script()}</head><body>\n{body}\n</body></html>\n")

@@ -22,6 +22,7 @@ from harness.cli import main as cli_main
 from harness.results.run_result import read_result
 from harness.testing import paper_claims
 from reports.html import fmt_number, render_report
+from reports.plotlyjs import BUNDLE_ID, PROMISE
 from reports.plots import FIGURES
 from test_compare import flaky_run, shared_run  # noqa: F401  (session fixtures shared with test_compare)
 
@@ -60,6 +61,14 @@ class Tables(HTMLParser):
             self._cell[0] += data
 
 
+def assert_no_network_resources(page: str) -> None:
+    """No http(s) URL anywhere in the page (the compressed bundle is base64, which has no ':'),
+    no script or stylesheet loaded by reference."""
+    assert "http://" not in page and "https://" not in page
+    assert not re.search(r"<script[^>]+src=", page) and not re.search(r"<link[^>]+href=", page)
+    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", page)
+
+
 def tables(html: str) -> dict:
     p = Tables()
     p.feed(html)
@@ -73,13 +82,9 @@ def page(shared_run) -> str:
 
 def test_run_writes_self_contained_report(shared_run, page):
     assert (shared_run.out_dir / "index.html").is_file()
-    # plotly.js embedded exactly once, nothing fetched from the network
-    headers = list(re.finditer(r"\* plotly\.js[^\n]* v\d+\.\d+\.\d+", page))
-    assert len(headers) == 1
-    start = headers[0].start()
-    rest = page[:start] + page[page.index("</script>", start):]  # the page without plotly.js itself
-    assert not re.search(r"<script[^>]+src=", rest) and "https://" not in rest and "http://" not in rest
-    assert not re.search(r"<link[^>]+href=", rest)
+    # plotly.js embedded exactly once (compressed), nothing fetched from the network
+    assert page.count(f'id="{BUNDLE_ID}"') == 1 and page.count(f"window.{PROMISE} =") == 1
+    assert_no_network_resources(page)
     assert "report section failed" not in page
     # one plot div per figure, each drawn by its own Plotly.newPlot call
     for fid, _ in FIGURES:
@@ -411,12 +416,30 @@ def test_report_with_non_module_joint_names(shared_run):
     assert 'id="plot-attitude"' in html  # the other figures are still drawn
 
 
-def test_report_plotly_bundle_matches_plotly_py():
+def test_report_embeds_plotly_py_full_bundle_compressed(page):
     from plotly.offline import get_plotlyjs, get_plotlyjs_version
 
-    from reports.html import PLOTLY_BASIC, _plotlyjs, plotlyjs_version
+    from reports.plotlyjs import decompress_bundle, plotlyjs_version
 
-    js = str(_plotlyjs())
-    assert js.startswith("/**\n* plotly.js (basic - minified) v")
-    assert plotlyjs_version(js) == get_plotlyjs_version() == plotlyjs_version(get_plotlyjs())
-    assert len(js) < 0.3 * len(get_plotlyjs()) and PLOTLY_BASIC.stat().st_size == len(js.encode())
+    m = re.search(rf'<script type="application/octet-stream" id="{BUNDLE_ID}" data-plotlyjs-version="([0-9.]+)" '
+                  r'data-encoding="gzip\+base64">([A-Za-z0-9+/=]+)</script>', page)
+    assert m is not None
+    js = decompress_bundle(m.group(2))
+    assert js == get_plotlyjs()  # plotly.py's own full bundle, byte for byte
+    assert m.group(1) == plotlyjs_version(js) == get_plotlyjs_version()
+    assert len(m.group(2)) < 0.5 * len(js)  # compressed: ~2.0 MB of base64 for the 4.8 MB bundle
+    # every figure waits for the decompressed bundle
+    scripts = re.findall(r"<script type=\"text/javascript\">(.*?)</script>", page, flags=re.S)
+    draws = [s for s in scripts if "Plotly.newPlot(" in s]
+    assert draws and all(s.startswith(f"{PROMISE}.then(function (Plotly)") for s in draws)
+
+
+def test_every_page_uses_the_one_plotly_helper():
+    """bench, history and sweep pages embed plotly.js the same way as the report (no vendored copy)."""
+    from reports import bench_html, history_html, sweep_html
+
+    root = Path(__file__).resolve().parents[1]
+    assert not (root / "reports" / "vendor").exists()
+    for module in (bench_html, history_html, sweep_html):
+        text = Path(module.__file__).read_text()
+        assert "plotly_script()" in text and "get_plotlyjs" not in text and "include_plotlyjs" not in text, module

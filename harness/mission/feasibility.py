@@ -38,6 +38,8 @@ class LatticeStage:
     inboard_list: tuple
     n_bodies: int
     min_distance_cells: float  # closest approach of two module centres during the sweep
+    closest_pair: tuple = ()  # the two modules (ids, ascending) of that closest approach; () without motion
+    closest_fraction: float = float("nan")  # sweep fraction (0..1 of every joint's stage rotation) where it occurs
 
 
 def _fail(scenario, field, message):
@@ -154,7 +156,7 @@ def check_feasibility(scenario, sweep_samples: int = 24) -> list[LatticeStage]:
             _fail(scenario, f"stages[{k}]", str(exc))
         cells = _cells(scenario, poses)
         _check_cells(scenario, cells, f"at the end of stage {k + 1}", f"stages[{k}].motion")
-        dmin = np.inf
+        dmin, pair, fraction = np.inf, (), float("nan")
         if stage.motion_deg:
             ids = scenario.module_ids
             start_poses = lattice_poses(assembly, start, ports)
@@ -163,11 +165,14 @@ def check_feasibility(scenario, sweep_samples: int = 24) -> list[LatticeStage]:
                 _check_deck(scenario, centres, k)
                 diff = centres[:, None, :] - centres[None, :, :]
                 dist = np.linalg.norm(diff, axis=-1) + np.eye(len(ids)) * 1e9
-                dmin = min(dmin, float(dist.min()))
+                i, j = np.unravel_index(int(np.argmin(dist)), dist.shape)
+                if float(dist[i, j]) < dmin:
+                    dmin, pair, fraction = float(dist[i, j]), tuple(sorted((ids[i], ids[j]))), float(s)
         orientations = {m: tuple(tuple(int(v) for v in row) for row in poses[half_name(m, "active")].R)
                         for m in scenario.module_ids}
         cells = {m: tuple(int(v) for v in c) for m, c in cells.items()}
         plans.append(
-            LatticeStage(k, assembly, start, dict(steps), cells, orientations, st.inboard_list, len(st.clusters), dmin)
+            LatticeStage(k, assembly, start, dict(steps), cells, orientations, st.inboard_list, len(st.clusters), dmin,
+                         pair, fraction)
         )
     return plans

@@ -9,6 +9,8 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
+from harness.results.geometry import plan_geometry
+
 PACKAGES = ("msr-harness", "numpy", "scipy", "pandas", "pin", "dartpy", "pybullet", "exudyn", "mujoco", "drake", "plotly", "jinja2")
 
 
@@ -45,13 +47,14 @@ def machine() -> dict:
 
 
 def run_info(plan, runs, dt: float, output_rate_hz: float | None = None, notes=(), settings: dict | None = None) -> dict:
-    """The run.json of a run: the mission (plan description, claims), settings, versions, machine,
-    and per engine its status, versions, options and events."""
+    """The run.json of a run: the mission (plan description, claims, part geometry), settings,
+    versions, machine, and per engine its status, versions, options and events."""
     return {
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "scenario": dict(plan.description),
         "claims": plan.claims.as_dict(),
         "joints": list(plan.joints),
+        "geometry": plan_geometry(plan),
         "settings": {"engines": [r.engine for r in runs], "dt": dt,
                      "output_rate_hz": output_rate_hz or plan.output_rate_hz, **(settings or {})},
         "notes": list(notes),

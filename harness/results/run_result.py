@@ -1,4 +1,5 @@
-"""Run results: the :class:`RunResult` object and atomic writing of summary.csv, timeseries.csv, run.json."""
+"""Run results: the :class:`RunResult` object and atomic writing of summary.csv, timeseries.csv,
+run.json and poses.parquet (the body poses, docs/run-files.md)."""
 from __future__ import annotations
 
 import json
@@ -8,7 +9,13 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
+
+#: poses.parquet's columns: one row per (engine, stage, sample time, body); position of the body
+#: frame origin (m, world) and orientation body -> world as a unit quaternion (w, x, y, z)
+POSE_COLUMNS = ("engine", "stage", "t", "body", "px", "py", "pz", "qw", "qx", "qy", "qz")
+POSES_FILE = "poses.parquet"
 
 
 @dataclass
@@ -16,13 +23,44 @@ class RunResult:
     """A run of a mission on several engines: ``summary`` (summary.csv), ``timeseries``
     (timeseries.csv), ``info`` (run.json), ``out_dir`` once written (None while in memory), and
     ``runs``, the engines' :class:`~harness.sim.runner.EngineRun` objects (with their body poses)
-    when the run was made in this process."""
+    when the run was made in this process, and ``pose_table``, the body poses read from
+    poses.parquet (None: built from ``runs`` on first use).  :meth:`poses` gives the poses as a
+    frame of :data:`POSE_COLUMNS`, :meth:`body_poses` as arrays for one engine and stage."""
 
     summary: pd.DataFrame
     timeseries: pd.DataFrame
     out_dir: Path | None
     info: dict = field(default_factory=dict)
     runs: list = field(default_factory=list, repr=False)
+    pose_table: pd.DataFrame | None = field(default=None, repr=False)
+
+    def poses(self, engine: str | None = None, stage: int | None = None) -> pd.DataFrame:
+        """Every engine's body poses at every sample (rows in engine, stage, time, body order),
+        optionally of one engine and/or one stage (numbered from 1).  Empty when the run has none."""
+        if self.pose_table is None:
+            self.pose_table = poses_frame(self.runs)
+        df = self.pose_table
+        if engine is not None:
+            df = df[df["engine"] == engine]
+        if stage is not None:
+            df = df[df["stage"] == int(stage)]
+        return df
+
+    def body_poses(self, engine: str, stage: int) -> dict:
+        """One engine's poses in one stage as arrays, as :class:`~harness.sim.runner.EngineRun`
+        records them: ``dict(stage, t (S,), bodies (N names), quat (S, N, 4) wxyz, origin (S, N, 3))``."""
+        df = self.poses(engine, stage)
+        if df.empty:
+            raise KeyError(f"no body poses for engine {engine!r}, stage {stage!r}")
+        bodies = list(dict.fromkeys(df["body"].astype(str)))
+        n = len(bodies)
+        if len(df) % n:
+            raise ValueError(f"poses of engine {engine!r}, stage {stage}: {len(df)} rows is not a multiple of {n} bodies")
+        S = len(df) // n
+        t = df["t"].to_numpy(dtype=float).reshape(S, n)[:, 0]
+        return {"stage": int(stage), "t": t, "bodies": bodies,
+                "quat": df[["qw", "qx", "qy", "qz"]].to_numpy(dtype=float).reshape(S, n, 4),
+                "origin": df[["px", "py", "pz"]].to_numpy(dtype=float).reshape(S, n, 3)}
 
     @property
     def engines(self) -> list[str]:
@@ -46,6 +84,56 @@ def timeseries_frame(runs, columns=None) -> pd.DataFrame:
     if columns is not None:
         df = df[[c for c in columns if c in df.columns]]
     return df
+
+
+def poses_frame(runs) -> pd.DataFrame:
+    """The body poses of engine runs (``EngineRun.poses``) as one frame of :data:`POSE_COLUMNS`:
+    one row per (engine, stage, sample, body), in that order."""
+    parts = []
+    for run in runs:
+        for rec in getattr(run, "poses", None) or []:
+            t = np.asarray(rec["t"], dtype=float)
+            bodies = list(rec["bodies"])
+            S, N = len(t), len(bodies)
+            if S == 0:
+                continue
+            origin = np.asarray(rec["origin"], dtype=float)[:S].reshape(S * N, 3)
+            quat = np.asarray(rec["quat"], dtype=float)[:S].reshape(S * N, 4)
+            parts.append(pd.DataFrame({
+                "engine": np.full(S * N, run.engine, dtype=object), "stage": np.full(S * N, int(rec["stage"]), dtype=np.int32),
+                "t": np.repeat(t, N), "body": np.tile(np.asarray(bodies, dtype=object), S),
+                "px": origin[:, 0], "py": origin[:, 1], "pz": origin[:, 2],
+                "qw": quat[:, 0], "qx": quat[:, 1], "qy": quat[:, 2], "qz": quat[:, 3]}))
+    if not parts:
+        return pd.DataFrame({c: pd.Series(dtype=object if c in ("engine", "body") else np.int32 if c == "stage" else float)
+                             for c in POSE_COLUMNS})
+    return pd.concat(parts, ignore_index=True)
+
+
+def parquet_bytes(df: pd.DataFrame) -> bytes:
+    """poses.parquet's contents (pyarrow, zstd; engine and body names dictionary-encoded)."""
+    import io
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pandas(df[list(POSE_COLUMNS)], preserve_index=False)
+    buf = io.BytesIO()
+    pq.write_table(table, buf, compression="zstd", use_dictionary=["engine", "body"])
+    return buf.getvalue()
+
+
+def read_poses(path) -> pd.DataFrame:
+    """poses.parquet as a frame of :data:`POSE_COLUMNS` (engine and body as plain strings)."""
+    import pyarrow.parquet as pq
+
+    df = pq.read_table(path).to_pandas()
+    missing = [c for c in POSE_COLUMNS if c not in df.columns]
+    if missing:
+        raise KeyError(missing[0])
+    for c in ("engine", "body"):
+        df[c] = df[c].astype(str).astype(object)
+    return df[list(POSE_COLUMNS)]
 
 
 def write_files_atomically(out_dir: Path, files: dict[str, bytes]) -> None:
@@ -77,11 +165,15 @@ def write_result(result: RunResult, extra_files: dict[str, bytes] | None = None)
         "timeseries.csv": csv_bytes(result.timeseries),
         "run.json": json.dumps(result.info, indent=2, default=str).encode(),
     }
+    if not result.poses().empty:
+        files[POSES_FILE] = parquet_bytes(result.poses())
     files.update(extra_files or {})
     write_files_atomically(result.out_dir, files)
 
 
 def read_result(out_dir) -> RunResult:
+    """A run directory read back: summary.csv, timeseries.csv, run.json and, when present,
+    poses.parquet (a run directory without it has no poses: :meth:`RunResult.poses` is empty)."""
     out_dir = Path(out_dir)
     for name in ("summary.csv", "timeseries.csv", "run.json"):
         if not (out_dir / name).is_file():
@@ -91,4 +183,5 @@ def read_result(out_dir) -> RunResult:
     ts = pd.read_csv(out_dir / "timeseries.csv", dtype={"side": str})
     ts["side"] = ts["side"].fillna("")
     info = json.loads((out_dir / "run.json").read_text())
-    return RunResult(summary, ts, out_dir, info)
+    poses = read_poses(out_dir / POSES_FILE) if (out_dir / POSES_FILE).is_file() else None
+    return RunResult(summary, ts, out_dir, info, pose_table=poses)
