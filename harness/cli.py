@@ -1,4 +1,4 @@
-"""Command-line interface: ``msr-harness validate|export|run|report|check|bench|nightly|history|sweep``.
+"""Command-line interface: ``msr-harness validate|export|view|run|report|check|bench|nightly|history|sweep``.
 
 Bad input ends in one line ``error: FILE: field: what is wrong`` and exit code 2, with no traceback
 and no output file written.  Set MSR_DEBUG=1 to see tracebacks of internal errors.
@@ -50,23 +50,86 @@ def cmd_validate(args) -> int:
     return 0
 
 
+EXPORT_FORMATS = ("urdf", "mjcf")
+
+
+def _stage_of(plan, stage) -> int:
+    if not 1 <= stage <= len(plan.stages):
+        raise CLIError(f"{plan.path}: --stage: must be between 1 and {len(plan.stages)}, got {stage}")
+    return stage
+
+
+def _output_file(path: str, option: str = "-o") -> Path:
+    out = Path(path)
+    if out.is_dir():
+        raise CLIError(f"{out}: {option}: is a directory")
+    return out
+
+
 def cmd_export(args) -> int:
     from harness.mission.plan import compile_mission, start_trees
+    from harness.mission.scenario import Scenario
+    from harness.model.mesh import MESH_FILE_TYPES, mesh_files, part_shapes, relative_mesh_dir
+    from harness.model.mjcf import tree_to_mjcf
     from harness.model.urdf import tree_to_urdf
     from harness.results.run_result import write_files_atomically
 
-    if args.format != "urdf":
-        raise CLIError(f"--format: unsupported format {args.format!r} (supported: urdf)")
-    out = Path(args.output)
-    if out.is_dir():
-        raise CLIError(f"{out}: -o: is a directory")
+    if args.format not in EXPORT_FORMATS:
+        raise CLIError(f"--format: unsupported format {args.format!r} (supported: {', '.join(EXPORT_FORMATS)})")
+    if args.mesh_format not in MESH_FILE_TYPES:
+        raise CLIError(f"--mesh-format: unsupported mesh format {args.mesh_format!r} (supported: {', '.join(MESH_FILE_TYPES)})")
+    if args.segments is None:
+        from harness.model.mesh import DEFAULT_SEGMENTS
+
+        args.segments = DEFAULT_SEGMENTS
+    if args.segments < 8 or args.segments % 4:
+        raise CLIError(f"--segments: must be a multiple of 4, at least 8, got {args.segments}")
+    out = _output_file(args.output)
+    meshes = Path(args.meshes) if args.meshes is not None else None
+    if meshes is not None and meshes.exists() and not meshes.is_dir():
+        raise CLIError(f"{meshes}: --meshes: not a directory")
     plan = compile_mission(args.scenario)
-    if not 1 <= args.stage <= len(plan.stages):
-        raise CLIError(f"{plan.path}: --stage: must be between 1 and {len(plan.stages)}, got {args.stage}")
-    tree = start_trees(plan)[args.stage - 1]
-    text = tree_to_urdf(tree, name=f"{plan.name}_stage{args.stage}")
+    stage = _stage_of(plan, args.stage)
+    tree = start_trees(plan)[stage - 1]
+    name = f"{plan.name}_stage{stage}"
+    # every file's contents first: an error leaves no file behind
+    files: dict[str, bytes] = {}
+    mesh_ref = None
+    if meshes is not None:
+        if not isinstance(plan.source, Scenario):
+            raise CLIError(f"{plan.path}: --meshes: the source has no part geometry")
+        files = mesh_files(tree, part_shapes(plan.source.modules, plan.source.platform.size), args.segments,
+                           args.mesh_format)
+        mesh_ref = relative_mesh_dir(meshes, out)
+    if args.format == "urdf":
+        text = tree_to_urdf(tree, name=name, mesh_dir=mesh_ref, mesh_file_type=args.mesh_format)
+    else:
+        text = tree_to_mjcf(tree, name=name, mesh_dir=mesh_ref, mesh_file_type=args.mesh_format)
+    if meshes is not None:
+        write_files_atomically(meshes, files)
     write_files_atomically(out.parent if str(out.parent) else Path("."), {out.name: text.encode()})
-    print(f"wrote {out} ({tree.n_bodies} links, {tree.n_joints} revolute joints, total mass {tree.total_mass:.6g} kg)")
+    kinds = sorted({j.kind for j in tree.joints})
+    print(f"wrote {out} ({args.format}: {tree.n_bodies} bodies, {tree.n_joints} {'/'.join(kinds) or 'revolute'} joints, "
+          f"total mass {tree.total_mass:.6g} kg)" + (f" and {len(files)} {args.mesh_format} meshes in {meshes}" if meshes else ""))
+    return 0
+
+
+def cmd_view(args) -> int:
+    from harness.mission.plan import compile_mission
+    from harness.mission.scenario import Scenario
+    from harness.results.run_result import write_files_atomically
+    from reports.view import render_view
+
+    out = _output_file(args.output) if args.output else None
+    plan = compile_mission(args.scenario)
+    if not isinstance(plan.source, Scenario):
+        raise CLIError(f"{plan.path}: the view needs a lattice scenario")
+    stages = None if args.stage is None else [_stage_of(plan, args.stage)]
+    out = out or Path(f"{plan.name}_view.html")
+    page = render_view(plan, stages)
+    write_files_atomically(out.parent if str(out.parent) else Path("."), {out.name: page.encode()})
+    shown = "every stage" if stages is None else f"stage {stages[0]}"
+    print(f"wrote {out} ({len(page.encode()) / 1e6:.1f} MB: {shown} of {plan.name}, start / closest approach / end)")
     return 0
 
 
@@ -105,12 +168,28 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="check a scenario file and its lattice feasibility")
     v.add_argument("scenario")
     v.set_defaults(func=cmd_validate)
-    e = sub.add_parser("export", help="export the tree of a stage (after its events)")
-    e.add_argument("scenario")
-    e.add_argument("--stage", type=int, default=1)
-    e.add_argument("--format", default="urdf")
-    e.add_argument("-o", "--output", required=True)
+    e = sub.add_parser("export", help="export the tree of a stage (after its events) as URDF or MJCF, optionally "
+                                      "with part meshes")
+    e.add_argument("scenario", help="scenario file (TOML)")
+    e.add_argument("--stage", type=int, default=1, help="stage number (from 1) whose tree to export, at its start "
+                                                        "after its events (default: 1)")
+    e.add_argument("--format", default="urdf", help=f"model format: {' or '.join(EXPORT_FORMATS)} (default: urdf)")
+    e.add_argument("-o", "--output", required=True, help="model file to write (written atomically)")
+    e.add_argument("--meshes", default=None, metavar="DIR",
+                   help="also write one mesh file per part into DIR (created if missing) and refer to them from the "
+                        "model, relative to the model file's directory (default: no geometry in the model)")
+    e.add_argument("--mesh-format", default="stl", help="mesh file format: stl (binary) or obj (default: stl)")
+    e.add_argument("--segments", type=int, default=None,
+                   help="mesh resolution: segments per great circle of a module's sphere (a multiple of 4, at least 8; "
+                        "default: harness.model.mesh.DEFAULT_SEGMENTS, 64)")
     e.set_defaults(func=cmd_export)
+    w = sub.add_parser("view", help="write one self-contained HTML page with the assembly in 3D at the start, closest "
+                                    "approach and end of every stage (from the plan, no engine run)")
+    w.add_argument("scenario", help="scenario file (TOML)")
+    w.add_argument("--stage", type=int, default=None, help="show only this stage (number from 1; default: every stage)")
+    w.add_argument("-o", "--output", default=None, metavar="FILE.html",
+                   help="page to write (default: <scenario name>_view.html in the current directory)")
+    w.set_defaults(func=cmd_view)
     r = sub.add_parser("run", help="run a scenario on engines and write summary.csv, timeseries.csv, run.json")
     r.add_argument("scenario")
     r.add_argument("--engines", default="all",

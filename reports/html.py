@@ -26,7 +26,7 @@ from markupsafe import Markup
 from harness.results import compare
 from harness.results.claims import claims_of, evaluate_claims
 from reports import plots
-from reports.plotlyjs import plotly_script
+from reports.plotlyjs import figure_div, plotly_script
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 
@@ -259,6 +259,18 @@ def summary_context(result) -> dict:
     return dict(columns=list(df.columns), rows=[list(r) for r in df.itertuples(index=False)])
 
 
+def animation_page_context(result) -> dict:
+    """:func:`reports.animation.animation_context` with the figure's div (its script starts the animation)."""
+    from reports.animation import animation_context
+
+    ctx = animation_context(result)
+    if ctx.get("available"):
+        ctx["div"] = figure_div(ctx.pop("figure"), ctx["div_id"], plots.PLOT_CONFIG, height=640,
+                                after="return window.msrAnimationStart(div);")
+        ctx["data"] = Markup(ctx["data"])  # JSON with "</" escaped, read by the script as text
+    return ctx
+
+
 def render_report(result, tolerances=None) -> str:
     """The report page of ``result`` as an HTML string.
 
@@ -300,6 +312,8 @@ def render_report(result, tolerances=None) -> str:
         ref_table=section("reference table", lambda: reference_context(result, tol), dict(stages=[], rows=[])),
         matrix=section("agreement matrix", lambda: matrix_context(result, tol), dict(metrics=[], rows=[])),
         figures=figures,
+        animation=section("animation", lambda: animation_page_context(result),
+                          dict(available=False, reason="the animation could not be built (see above)")),
         thinning_note=thinning_note(thinning),
         com_label=section("com", lambda: plots.com_columns(result.timeseries)[0], ""),
         events=section("events", lambda: events_context(result), []),
