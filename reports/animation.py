@@ -167,11 +167,12 @@ def animation_context(result) -> dict:
         groups=[dict(name=g, colour=scene.GROUP_COLOURS[g], parts=[part_index[p] for p in groups[g].parts],
                      counts=[len(v) for v in groups[g].local],
                      local=b64(np.concatenate(groups[g].local) if groups[g].parts else np.zeros((0, 3)), "f4"),
-                     faces=b64(groups[g].faces, "i4")) for g in scene.GROUPS],
+                     faces=b64(groups[g].faces, "u2" if groups[g].n_vertices < 65536 else "i4"),
+                     faceType="u2" if groups[g].n_vertices < 65536 else "i4") for g in scene.GROUPS],
         stages=stages_out,
         frames=dict(t=b64(np.concatenate(frames_t), "f8"), stage=frames_stage, offset=[int(o) for o in frames_offset]),
         poses={e: b64(v, "f4") for e, v in engine_poses.items()},
-        triad=dict(origin=[0.0, 0.0, float(platform[2]) / 2 + scene.FACE_LIFT], length=2.0 * edge),
+        triad=dict(origin=[0.0, 0.0, float(platform[2]) / 2 + 1.2 * edge], length=2.0 * edge),
         modules=[(part_index[p], p.split(".")[0][1:]) for p in parts if p.endswith(".active")],
         edge=edge, stageStarts=[float(t) for t in (result.info.get("scenario") or {}).get("stage_starts_s", [])],
         events=events)
@@ -195,14 +196,12 @@ def _events(result) -> list[dict]:
 def _figure(groups, box) -> dict:
     """The empty scene the script fills: the shown engine's three meshes, the difference engine's
     three (hidden until chosen), the platform triad's three axes and the module numbers."""
-    data = []
+    data = []  # meshes without vertices or faces: the script sets both on its first draw
     for g in scene.GROUPS:
-        tr = groups[g].trace(np.zeros((groups[g].n_vertices, 3)), name=g)
-        data.append(tr)
+        data.append(groups[g].trace(np.zeros((0, 3)), name=g) | dict(i=[], j=[], k=[]))
     for g in scene.GROUPS:
-        tr = groups[g].trace(np.zeros((groups[g].n_vertices, 3)), name=f"difference {g}", colour=DIFF_COLOUR, opacity=0.45)
-        tr["visible"] = False
-        data.append(tr)
+        tr = groups[g].trace(np.zeros((0, 3)), name=f"difference {g}", colour=DIFF_COLOUR, opacity=0.45)
+        data.append(tr | dict(i=[], j=[], k=[], visible=False))
     for axis, colour in zip("xyz", ("#d62728", "#2ca02c", "#1f77b4")):
         data.append(scene.lines_trace([], f"platform {axis} axis", colour, width=7))
     data.append(scene.text_trace(np.zeros((0, 3)), [], "module numbers", size=15))

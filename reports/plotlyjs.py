@@ -16,9 +16,12 @@ from __future__ import annotations
 
 import base64
 import gzip
+import hashlib
 import json
+import os
 import re
 from functools import lru_cache
+from pathlib import Path
 
 from markupsafe import Markup
 
@@ -58,15 +61,38 @@ def plotlyjs_version(js: str) -> str:
     return m.group(1)
 
 
+def cache_dir() -> Path:
+    """Where the compressed bundle is kept between processes: ``$XDG_CACHE_HOME/msr-harness``
+    (default ``~/.cache/msr-harness``)."""
+    root = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(root) / "msr-harness"
+
+
 @lru_cache(maxsize=1)
 def compressed_bundle() -> tuple[str, str]:
     """(plotly.js version, the bundle gzip-compressed (mtime 0, so pages are reproducible) and
-    base64-encoded)."""
+    base64-encoded).  Compressing takes 0.2 s: the result is kept in :func:`cache_dir` under the
+    bundle's SHA-256 (an unwritable cache only costs the time)."""
     from plotly.offline import get_plotlyjs
 
-    js = get_plotlyjs()
-    data = gzip.compress(js.encode("utf-8"), compresslevel=GZIP_LEVEL, mtime=0)
-    return plotlyjs_version(js), base64.b64encode(data).decode("ascii")
+    js = get_plotlyjs().encode("utf-8")
+    version = plotlyjs_version(js[:500].decode("utf-8", errors="replace"))
+    cached = cache_dir() / f"plotly-{version}-{hashlib.sha256(js).hexdigest()[:16]}-gzip{GZIP_LEVEL}.b64"
+    try:
+        text = cached.read_text(encoding="ascii")
+        if text and len(text) % 4 == 0:  # written whole (os.replace), named by the source's hash
+            return version, text
+    except (OSError, ValueError):
+        pass
+    text = base64.b64encode(gzip.compress(js, compresslevel=GZIP_LEVEL, mtime=0)).decode("ascii")
+    try:
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        tmp = cached.with_name(f".{cached.name}.{os.getpid()}")
+        tmp.write_text(text, encoding="ascii")
+        os.replace(tmp, cached)
+    except OSError:
+        pass
+    return version, text
 
 
 def decompress_bundle(text: str) -> str:

@@ -2,8 +2,10 @@
 
 Shared by the view page (:mod:`reports.view`, configurations of the mission plan) and the run
 report's animation (:mod:`reports.animation`, recorded body poses).  Every part is drawn in its true
-geometry (:mod:`harness.model.mesh`, at :data:`DISPLAY_SEGMENTS` segments per great circle): the
-platform box in grey, module halves in the paper's colours (active green, passive white).  The parts
+geometry, the solids of :mod:`harness.model.mesh` at :data:`DISPLAY_SEGMENTS` segments per great
+circle (:func:`mesh_arrays` builds the same manifold3d solid as plain arrays: the report does not
+import trimesh, which would cost it half a second): the platform box in grey, module halves in the
+paper's colours (active green, passive white).  The parts
 of one colour form one ``mesh3d`` trace (:class:`MeshGroup`), their vertices in part order, so a new
 configuration only changes the traces' ``x``, ``y``, ``z``.
 
@@ -13,12 +15,12 @@ World frame: the platform frame at t = 0 (the lattice frame of the scenario), me
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from _plotly_utils.utils import to_typed_array_spec
 
 from harness.model.lattice import face_normal
-from harness.model.mesh import BoxShape, HalfShape
 
 #: segments per great circle of the displayed spheres (165 vertices per module half)
 DISPLAY_SEGMENTS = 32
@@ -38,26 +40,78 @@ GROUP_COLOURS = {"platform": PLATFORM_COLOUR, "active": ACTIVE_COLOUR, "passive"
 LIGHTING = dict(ambient=0.55, diffuse=0.75, specular=0.15, roughness=0.6, fresnel=0.1)
 
 
-def f32(v) -> dict:
-    """A float array as a single-precision typed-array spec (what the page's figure data holds)."""
-    return to_typed_array_spec(np.ascontiguousarray(np.asarray(v, dtype=np.float32)))
+def f32(v) -> dict | list:
+    """A float array as a single-precision typed-array spec (what the page's figure data holds); an
+    empty array as an empty list."""
+    a = np.ascontiguousarray(np.asarray(v, dtype=np.float32))
+    return to_typed_array_spec(a) if a.size else []
 
 
-def i32(v) -> dict:
-    return to_typed_array_spec(np.ascontiguousarray(np.asarray(v, dtype=np.int32)))
+def i32(v) -> dict | list:
+    a = np.ascontiguousarray(np.asarray(v, dtype=np.int32))
+    return to_typed_array_spec(a) if a.size else []
+
+
+@dataclass(frozen=True)
+class Half:
+    """A module half's geometry (as :class:`harness.model.mesh.HalfShape`): edge and sphere radius (m),
+    ``half`` 'active' or 'passive'."""
+
+    edge: float
+    sphere_radius: float
+    half: str
+
+
+@dataclass(frozen=True)
+class Box:
+    """The platform's geometry (as :class:`harness.model.mesh.BoxShape`): edge lengths (m)."""
+
+    size: tuple
 
 
 def shapes_from_geometry(geometry: dict) -> dict:
-    """Part shapes (:mod:`harness.model.mesh`) from run.json's ``geometry.parts``."""
+    """Part shapes from run.json's ``geometry.parts``."""
     out = {}
     for name, g in geometry["parts"].items():
         if g["shape"] == "box":
-            out[name] = BoxShape(tuple(float(s) for s in g["size_m"]))
+            out[name] = Box(tuple(float(s) for s in g["size_m"]))
         elif g["shape"] == "half":
-            out[name] = HalfShape(float(g["edge_m"]), float(g["sphere_radius_m"]), g["half"])
+            out[name] = Half(float(g["edge_m"]), float(g["sphere_radius_m"]), g["half"])
         else:
             raise ValueError(f"run.json: geometry.parts.{name}: unknown shape {g['shape']!r}")
     return out
+
+
+_BOX_FACES = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
+                       [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]], dtype=np.int64)
+
+
+@lru_cache(maxsize=64)
+def _mesh_arrays(kind: str, params: tuple, segments: int) -> tuple[np.ndarray, np.ndarray]:
+    if kind == "box":
+        h = np.asarray(params, dtype=float) / 2
+        corners = np.array([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1],
+                            [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], dtype=float) * h
+        return corners, _BOX_FACES
+    import manifold3d
+
+    edge, radius, half = params
+    solid = manifold3d.Manifold.sphere(radius, segments) ^ manifold3d.Manifold.cube([edge] * 3, True)
+    sign = 1.0 if half == "active" else -1.0
+    mesh = solid.trim_by_plane(sign * np.ones(3) / np.sqrt(3.0), 0.0).to_mesh64()
+    return np.asarray(mesh.vert_properties, dtype=float)[:, :3], np.asarray(mesh.tri_verts, dtype=np.int64)
+
+
+def mesh_arrays(shape, segments: int = DISPLAY_SEGMENTS) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (n, 3), outward triangles (m, 3)) of a part in its own frame: a module half (any
+    object with ``edge``, ``sphere_radius``, ``half``: the cube of edge ``edge`` intersected with the
+    ball of ``sphere_radius``, on its side of the plane x + y + z = 0, as harness.model.mesh builds
+    it) or the platform box (``size``)."""
+    if hasattr(shape, "size"):
+        V, F = _mesh_arrays("box", tuple(float(s) for s in shape.size), 0)
+    else:
+        V, F = _mesh_arrays("half", (float(shape.edge), float(shape.sphere_radius), str(shape.half)), int(segments))
+    return V.copy(), F.copy()
 
 
 def group_of(part: str) -> str:
@@ -101,10 +155,10 @@ def mesh_groups(shapes: dict, parts=None, segments: int = DISPLAY_SEGMENTS) -> d
         members = [n for n in names if group_of(n) == group]
         local, faces, offset = [], [], 0
         for n in members:
-            mesh = shapes[n].mesh(segments)
-            local.append(np.asarray(mesh.vertices, dtype=float))
-            faces.append(np.asarray(mesh.faces, dtype=np.int64) + offset)
-            offset += len(mesh.vertices)
+            V, F = mesh_arrays(shapes[n], segments)
+            local.append(V)
+            faces.append(F + offset)
+            offset += len(V)
         out[group] = MeshGroup(group, members, local, np.concatenate(faces) if faces else np.zeros((0, 3), np.int64))
     return out
 
@@ -119,13 +173,15 @@ def part_order(name: str):
 def face_patch(shape, part_pose, face: str) -> tuple[np.ndarray, np.ndarray]:
     """The flat docking face ``face`` ('+x', ...) of a module half: its triangles of the half's mesh
     (those in the cube face's plane), lifted by :data:`FACE_LIFT`, in the world; (vertices, faces)."""
-    mesh = shape.mesh(DISPLAY_SEGMENTS)
+    V, F = mesh_arrays(shape)
     n = face_normal(face).astype(float)
-    on_plane = np.abs(mesh.triangles_center @ n - shape.edge / 2) < 1e-9
-    facing = mesh.face_normals @ n > 1.0 - 1e-9
-    tri = mesh.faces[on_plane & facing]
-    used, inverse = np.unique(tri.ravel(), return_inverse=True)
-    local = mesh.vertices[used] + n * FACE_LIFT
+    corners = V[F]  # (m, 3, 3)
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    on_plane = np.abs(corners.mean(axis=1) @ n - shape.edge / 2) < 1e-9
+    facing = normals @ n > 1.0 - 1e-9
+    used, inverse = np.unique(F[on_plane & facing].ravel(), return_inverse=True)
+    local = V[used] + n * FACE_LIFT
     R, p = part_pose
     return local @ np.asarray(R).T + p, inverse.reshape(-1, 3)
 

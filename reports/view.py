@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from harness.model.kinematics import body_poses, world_axes
-from harness.model.mesh import part_shapes
+from harness.results.geometry import plan_geometry
 from harness.model.topology import PLATFORM, half_name, part_world_poses
 from reports import scene
 from reports.plotlyjs import PLOT_CONFIG, figure_div, plotly_script
@@ -105,7 +105,7 @@ class ViewScene:
     def __init__(self, plan):
         self.plan = plan
         self.sc = plan.source
-        self.shapes = part_shapes(self.sc.modules, self.sc.platform.size)
+        self.shapes = scene.shapes_from_geometry(plan_geometry(plan))
         self.groups = scene.mesh_groups(self.shapes)
 
     def traces(self, cfg: Configuration) -> list[dict]:

@@ -49,18 +49,40 @@ class RunResult:
     def body_poses(self, engine: str, stage: int) -> dict:
         """One engine's poses in one stage as arrays, as :class:`~harness.sim.runner.EngineRun`
         records them: ``dict(stage, t (S,), bodies (N names), quat (S, N, 4) wxyz, origin (S, N, 3))``."""
-        df = self.poses(engine, stage)
-        if df.empty:
+        groups, arrays = self._pose_index()
+        rows = groups.get((str(engine), int(stage)))
+        if rows is None:
             raise KeyError(f"no body poses for engine {engine!r}, stage {stage!r}")
-        bodies = list(dict.fromkeys(df["body"].astype(str)))
+        names = arrays["body"][rows]
+        bodies = list(dict.fromkeys(names))
         n = len(bodies)
-        if len(df) % n:
-            raise ValueError(f"poses of engine {engine!r}, stage {stage}: {len(df)} rows is not a multiple of {n} bodies")
-        S = len(df) // n
-        t = df["t"].to_numpy(dtype=float).reshape(S, n)[:, 0]
-        return {"stage": int(stage), "t": t, "bodies": bodies,
-                "quat": df[["qw", "qx", "qy", "qz"]].to_numpy(dtype=float).reshape(S, n, 4),
-                "origin": df[["px", "py", "pz"]].to_numpy(dtype=float).reshape(S, n, 3)}
+        if len(rows) % n or list(names[:n]) * (len(rows) // n) != list(names):
+            raise ValueError(f"poses of engine {engine!r}, stage {stage}: rows are not {n} bodies per sample in one order")
+        S = len(rows) // n
+        return {"stage": int(stage), "t": arrays["t"][rows].reshape(S, n)[:, 0],
+                "bodies": bodies, "quat": arrays["quat"][rows].reshape(S, n, 4),
+                "origin": arrays["origin"][rows].reshape(S, n, 3)}
+
+    def _pose_index(self):
+        """(engine, stage) -> row indices (in table order), and the table's columns as arrays (cached
+        per pose table)."""
+        table = self.poses()
+        cache = getattr(self, "_pose_cache", None)
+        if cache is not None and cache[0] is table:
+            return cache[1], cache[2]
+        engine_code, engines = pd.factorize(table["engine"].to_numpy(dtype=object))
+        stage = table["stage"].to_numpy(dtype=np.int64)
+        span = int(stage.max()) + 1 if len(stage) else 1
+        codes = engine_code * span + stage
+        order = np.argsort(codes, kind="stable")
+        keys, starts = np.unique(codes[order], return_index=True)
+        bounds = list(starts) + [len(order)]
+        groups = {(str(engines[key // span]), int(key % span)): order[bounds[k]:bounds[k + 1]] for k, key in enumerate(keys)}
+        arrays = {"t": table["t"].to_numpy(dtype=float), "body": table["body"].to_numpy(dtype=object),
+                  "quat": table[["qw", "qx", "qy", "qz"]].to_numpy(dtype=float),
+                  "origin": table[["px", "py", "pz"]].to_numpy(dtype=float)}
+        self._pose_cache = (table, groups, arrays)
+        return groups, arrays
 
     @property
     def engines(self) -> list[str]:

@@ -11,9 +11,13 @@
   }
   function f32(text) { return new Float32Array(bytes(text)); }
   function f64(text) { return new Float64Array(bytes(text)); }
-  function i32(text) { return new Int32Array(bytes(text)); }
+  function indices(text, type) { return type === "u2" ? new Uint16Array(bytes(text)) : new Int32Array(bytes(text)); }
 
-  var groups = A.groups.map(function (g) { return {local: f32(g.local), parts: g.parts, counts: g.counts}; });
+  var groups = A.groups.map(function (g) {
+    var F = indices(g.faces, g.faceType), n = F.length / 3, i = new Int32Array(n), j = new Int32Array(n), k = new Int32Array(n);
+    for (var t = 0; t < n; t++) { i[t] = F[3 * t]; j[t] = F[3 * t + 1]; k[t] = F[3 * t + 2]; }
+    return {local: f32(g.local), parts: g.parts, counts: g.counts, i: i, j: j, k: k};
+  });
   var stages = A.stages.map(function (s) {
     return {bodyOfPart: s.bodyOfPart, quat: f32(s.partQuat), pos: f32(s.partPos), bodies: s.bodies};
   });
@@ -113,37 +117,43 @@
     var engine = ui.engine.value, other = ui.diff.value, factor = parseFloat(ui.factor.value);
     var bodies = bodyPoses(engine, f);
     var diffBodies = other && other !== engine ? bodyPoses(engine, f, other, factor) : null;
-    var update = {x: [], y: [], z: [], visible: []}, traces = [], labels = null;
+    var update = {x: [], y: [], z: [], i: [], j: [], k: [], visible: []}, traces = [], labels = null;
+    function mesh(trace, g, xyz, visible) {
+      update.x.push(xyz[0][g]); update.y.push(xyz[1][g]); update.z.push(xyz[2][g]);
+      var empty = new Int32Array(0);
+      update.i.push(visible ? groups[g].i : empty); update.j.push(visible ? groups[g].j : empty);
+      update.k.push(visible ? groups[g].k : empty);
+      update.visible.push(visible); traces.push(trace);
+    }
+    function line(trace, x, y, z) {
+      update.x.push(x); update.y.push(y); update.z.push(z); update.i.push(null); update.j.push(null); update.k.push(null);
+      update.visible.push(true); traces.push(trace);
+    }
     var st = A.stages[frameStage[f]];
     ui.time.textContent = "t = " + frameT[f].toFixed(2) + " s, stage " + st.stage;
     ui.note.textContent = "";
     if (bodies) {
       var parts = partPoses(bodies, f), xyz = meshXYZ(parts);
-      for (var g = 0; g < 3; g++) { update.x.push(xyz[0][g]); update.y.push(xyz[1][g]); update.z.push(xyz[2][g]); update.visible.push(true); traces.push(g); }
+      for (var g = 0; g < 3; g++) mesh(g, g, xyz, true);
       var P = parts[0], o = rot(P.R, A.triad.origin), L = A.triad.length;
       o = [o[0] + P.p[0], o[1] + P.p[1], o[2] + P.p[2]];
-      for (var a = 0; a < 3; a++) {
-        update.x.push([o[0], o[0] + L * P.R[a]]); update.y.push([o[1], o[1] + L * P.R[3 + a]]);
-        update.z.push([o[2], o[2] + L * P.R[6 + a]]); update.visible.push(true); traces.push(6 + a);
-      }
+      for (var a = 0; a < 3; a++) line(6 + a, [o[0], o[0] + L * P.R[a]], [o[1], o[1] + L * P.R[3 + a]], [o[2], o[2] + L * P.R[6 + a]]);
       var lx = [], ly = [], lz = [], lt = [];
       A.modules.forEach(function (m) {
         var c = parts[m[0]].p;
         lx.push(c[0]); ly.push(c[1]); lz.push(c[2] + 0.75 * A.edge); lt.push(m[1]);
       });
-      update.x.push(lx); update.y.push(ly); update.z.push(lz); update.visible.push(true); traces.push(9);
+      line(9, lx, ly, lz);
       labels = lt;
     } else {
       ui.note.textContent = engine + " has no poses at this time (it did not complete)";
     }
     if (diffBodies) {
       var dxyz = meshXYZ(partPoses(diffBodies, f));
-      for (var d = 0; d < 3; d++) { update.x.push(dxyz[0][d]); update.y.push(dxyz[1][d]); update.z.push(dxyz[2][d]); update.visible.push(true); traces.push(3 + d); }
+      for (var d = 0; d < 3; d++) mesh(3 + d, d, dxyz, true);
     } else {
-      for (var h = 0; h < 3; h++) {
-        var e = new Float32Array(0);
-        update.x.push(e); update.y.push(e); update.z.push(e); update.visible.push(false); traces.push(3 + h);
-      }
+      var none = new Float32Array(0), nothing = [[none, none, none], [none, none, none], [none, none, none]];
+      for (var h = 0; h < 3; h++) mesh(3 + h, h, nothing, false);
       if (other && other !== engine && bodies) ui.note.textContent = other + " has no poses at this time";
     }
     var done = Plotly.restyle(div, update, traces);
