@@ -7,10 +7,13 @@
 # Writes DIR/report.png (1400 x HEIGHT px, default 9000: the whole page of a run with a few
 # engines), DIR/report.dom.html (the DOM after the page's scripts ran) and prints:
 #   * the number of Plotly figures that rendered (each plot div holds an svg.main-svg),
-#   * every browser console message (errors appear as INFO:CONSOLE ... "Uncaught ...").
+#   * every browser console message (errors appear as INFO:CONSOLE ... "Uncaught ..."), except the
+#     software renderer's performance notes ("GL Driver Message", "willReadFrequently").
+# WebGL (the mission animation's 3D scene) runs in software: SwiftShader.
 # Exit code 1 if a figure did not render or the console printed anything.
 # Needs the Debian package `chromium` (apt-get install -y chromium); no network access is used:
-# plotly.js is embedded in the page.  Look at the PNG with any image viewer.
+# plotly.js is embedded in the page.  Look at the PNG with any image viewer.  For a view page
+# (msr-harness view) use scripts/screenshot_view.sh.
 set -euo pipefail
 
 dir=${1:?usage: scripts/screenshot_report.sh DIR [HEIGHT]}
@@ -25,7 +28,8 @@ log=$(mktemp)
 trap 'rm -rf "$profile" "$log"' EXIT
 url="file://$(cd "$(dirname "$page")" && pwd)/$(basename "$page")"
 
-"$chromium" --headless --no-sandbox --disable-gpu --disable-quic --no-first-run \
+"$chromium" --headless --no-sandbox --disable-gpu --use-angle=swiftshader --enable-unsafe-swiftshader \
+  --disable-quic --no-first-run \
   --disable-background-networking --disable-component-update --disable-sync \
   --user-data-dir="$profile" --enable-logging=stderr --v=0 --virtual-time-budget=30000 \
   --window-size=1400,"$height" --screenshot="$dir/report.png" --dump-dom "$url" \
@@ -39,7 +43,7 @@ starts = [m.start() for m in re.finditer(r'<div id="plot-', html)] + [len(html)]
 print(sum('class="main-svg"' in html[a:b] for a, b in zip(starts, starts[1:])))
 EOF
 )
-console=$(grep -E 'CONSOLE|Uncaught' "$log" || true)
+console=$(grep -E 'CONSOLE|Uncaught' "$log" | grep -v -E 'GL Driver Message|willReadFrequently' || true)
 
 echo "screenshot: $dir/report.png (1400 x $height)"
 echo "DOM:        $dir/report.dom.html"

@@ -86,10 +86,11 @@ def test_run_writes_self_contained_report(shared_run, page):
     assert page.count(f'id="{BUNDLE_ID}"') == 1 and page.count(f"window.{PROMISE} =") == 1
     assert_no_network_resources(page)
     assert "report section failed" not in page
-    # one plot div per figure, each drawn by its own Plotly.newPlot call
+    # one plot div per figure, each drawn by its own Plotly.newPlot call, and the animation's scene
     for fid, _ in FIGURES:
         assert f'id="plot-{fid}"' in page
-    assert page.count("Plotly.newPlot(") == len(FIGURES)
+    assert 'id="anim-plot"' in page
+    assert page.count("Plotly.newPlot(") == len(FIGURES) + 1
 
 
 def test_figures_overlay_every_engine_and_mark_stages(shared_run):
@@ -198,7 +199,7 @@ def test_report_command_regenerates_atomically(shared_run, tmp_path, capsys):
     d = tmp_path / "run"
     shutil.copytree(shared_run.out_dir, d)
     (d / "index.html").unlink()
-    data = {name: (d / name).read_bytes() for name in ("summary.csv", "timeseries.csv", "run.json")}
+    data = {name: (d / name).read_bytes() for name in ("summary.csv", "timeseries.csv", "run.json", "poses.parquet")}
     assert cli_main(["report", str(d)]) == 0
     assert {name: (d / name).read_bytes() for name in data} == data  # the report never rewrites the data files
     out = capsys.readouterr().out
@@ -207,7 +208,7 @@ def test_report_command_regenerates_atomically(shared_run, tmp_path, capsys):
     # same tables as the page written by the run itself
     assert tables(html) == tables((shared_run.out_dir / "index.html").read_text())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no temporary directory left behind
-    assert sorted(p.name for p in d.iterdir()) == ["index.html", "run.json", "summary.csv", "timeseries.csv"]
+    assert sorted(p.name for p in d.iterdir()) == ["index.html", "poses.parquet", "run.json", "summary.csv", "timeseries.csv"]
 
 
 def test_report_command_not_a_run_directory(tmp_path, capsys):
@@ -229,7 +230,8 @@ def test_report_command_not_a_run_directory(tmp_path, capsys):
 
 def chromium(args: list[str], profile: Path, timeout: float = 120) -> subprocess.CompletedProcess:
     """Headless Chromium with no network side traffic; console messages are logged to stderr."""
-    cmd = [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    cmd = [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
+           "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",
            "--disable-background-networking", "--disable-component-update", "--disable-sync",
            f"--user-data-dir={profile}", "--enable-logging=stderr", "--v=0", "--virtual-time-budget=10000", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
@@ -241,8 +243,10 @@ def test_report_renders_in_headless_chromium(shared_run, tmp_path):
     png = tmp_path / "report.png"
     # one browser run: screenshot and the DOM after the page's scripts ran
     proc = chromium([f"--screenshot={png}", "--dump-dom", "--window-size=1400,3000", url], tmp_path / "profile")
-    console = [ln for ln in proc.stderr.splitlines() if "CONSOLE" in ln or "Uncaught" in ln]
-    assert not console, console  # any console message (errors print as INFO:CONSOLE ... "Uncaught ...")
+    from test_view import console_errors
+
+    console = console_errors(proc.stderr)
+    assert not console, console  # any console message but the software renderer's notes (errors: "Uncaught ...")
     html = proc.stdout
     assert html.lstrip().startswith("<!DOCTYPE html>") or html.lstrip().startswith("<html"), html[:200]
     # every figure div holds Plotly's rendered SVG with its traces
@@ -443,3 +447,151 @@ def test_every_page_uses_the_one_plotly_helper():
     for module in (bench_html, history_html, sweep_html):
         text = Path(module.__file__).read_text()
         assert "plotly_script()" in text and "get_plotlyjs" not in text and "include_plotlyjs" not in text, module
+
+
+# ------------------------------------------------------------------------------------- body poses, animation
+
+
+def test_poses_file_round_trips_the_engines_poses(shared_run):
+    """poses.parquet holds every engine's recorded body poses, bit for bit, one row per (engine,
+    stage, sample, body) with the documented columns."""
+    import pyarrow.parquet as pq
+
+    from harness.results.run_result import POSE_COLUMNS
+
+    path = shared_run.out_dir / "poses.parquet"
+    assert pq.read_schema(path).names == list(POSE_COLUMNS)
+    back = read_result(shared_run.out_dir)
+    assert list(back.poses().columns) == list(POSE_COLUMNS)
+    n_rows = 0
+    for run in shared_run.runs:
+        for rec in run.poses:
+            got = back.body_poses(run.engine, rec["stage"])
+            assert got["bodies"] == list(rec["bodies"])
+            assert np.array_equal(got["t"], rec["t"])
+            assert np.array_equal(got["quat"], rec["quat"]) and np.array_equal(got["origin"], rec["origin"])
+            n_rows += len(rec["t"]) * len(rec["bodies"])
+    assert len(back.poses()) == n_rows and set(back.poses()["engine"]) == {"reference", "pinocchio", "dart"}
+    # the same frame from the in-memory result (built from the engine runs) and from the file
+    pd.testing.assert_frame_equal(back.poses().reset_index(drop=True), shared_run.poses().reset_index(drop=True))
+    one = back.poses("dart", 2)
+    assert set(one["stage"]) == {2} and set(one["engine"]) == {"dart"}
+    # unit quaternions, and the platform's body frame at the recorded base pose
+    q = back.poses()[["qw", "qx", "qy", "qz"]].to_numpy()
+    assert np.abs(np.linalg.norm(q, axis=1) - 1).max() < 1e-12
+    with pytest.raises(KeyError, match="no body poses for engine 'nobody'"):
+        back.body_poses("nobody", 1)
+
+
+def test_run_directory_without_poses_still_reads(shared_run, tmp_path):
+    d = tmp_path / "old"
+    shutil.copytree(shared_run.out_dir, d)
+    (d / "poses.parquet").unlink()
+    old = read_result(d)
+    assert old.poses().empty
+    html = render_report(old)
+    assert "report section failed" not in html and "no animation: the run has no body poses" in html
+
+
+def anim_data(page: str) -> dict:
+    import json
+
+    m = re.search(r'<script type="application/json" id="anim-data">(.*?)</script>', page, flags=re.S)
+    assert m is not None
+    return json.loads(m.group(1))
+
+
+def b64_array(text: str, dtype) -> np.ndarray:
+    return np.frombuffer(base64.b64decode(text), dtype=dtype)
+
+
+def test_animation_data_are_the_recorded_poses_thinned(shared_run, page):
+    from reports.animation import FRAME_RATE_HZ
+
+    A = anim_data(page)
+    assert A["engines"] == ["reference", "pinocchio", "dart"]
+    t = b64_array(A["frames"]["t"], "<f8")
+    stage_of = np.asarray(A["frames"]["stage"])
+    offsets = np.asarray(A["frames"]["offset"])
+    geometry = shared_run.info["geometry"]
+    assert [s["stage"] for s in A["stages"]] == [1, 2, 3]
+    for k, st in enumerate(geometry["stages"]):
+        frames = np.flatnonzero(stage_of == k)
+        ref = shared_run.body_poses("reference", st["stage"])
+        # about FRAME_RATE_HZ frames per simulated second, first and last samples included
+        assert t[frames[0]] == ref["t"][0] and t[frames[-1]] == ref["t"][-1]
+        assert abs(len(frames) - (ref["t"][-1] - ref["t"][0]) * FRAME_RATE_HZ) <= 2
+        assert len(frames) < len(ref["t"])  # thinned for display
+        names = [b["name"] for b in st["bodies"]]
+        for engine in A["engines"]:
+            rec = shared_run.body_poses(engine, st["stage"])
+            poses = b64_array(A["poses"][engine], "<f4").reshape(-1, 7)
+            order = [rec["bodies"].index(b) for b in names]
+            for f in frames[::7]:
+                i = int(np.argmin(np.abs(rec["t"] - t[f])))
+                want = np.concatenate([rec["origin"][i][order], rec["quat"][i][order]], axis=1)
+                got = poses[offsets[f]:offsets[f] + len(names)]
+                np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)  # single precision in the page
+    # the part meshes in their own frames, as the geometry block describes them
+    parts = A["parts"]
+    assert parts[0] == "platform" and set(parts) == set(geometry["parts"])
+    assert sum(len(g["parts"]) for g in A["groups"]) == len(parts)
+    # a factor stated for every engine shown against the reference, a power of ten
+    assert set(A["factors"]) == {"reference", "pinocchio", "dart"}
+    for e, f in A["factors"].items():
+        assert float(f) == 10.0 ** round(np.log10(float(f)))
+    assert float(A["factors"]["dart"]) < float(A["factors"]["pinocchio"])  # dart differs more: less magnified
+
+
+def test_animation_difference_factor():
+    from reports.animation import default_factor
+
+    assert default_factor(1e-5, 0.15) == 1000.0  # 1e-5 m x 1000 = 1 cm, about half of 0.075 m / 10 .. 0.075 m
+    assert 0.0075 <= 1e-5 * default_factor(1e-5, 0.15) <= 0.075
+    assert default_factor(0.2, 0.15) == 1.0 and default_factor(0.0, 0.15) == 1.0 and default_factor(1e-30, 0.15) == 1e12
+
+
+def test_animation_part_positions_match_the_plan_at_t0(shared_run):
+    """At t = 0 every engine's bodies sit where the plan's initial tree puts them: the parts placed
+    from the recorded body poses with the geometry block's part poses are the lattice poses."""
+    from reports.animation import _pose_rows, part_positions
+
+    geometry = shared_run.info["geometry"]
+    st = geometry["stages"][0]
+    names = [b["name"] for b in st["bodies"]]
+    parts = sorted(geometry["parts"], key=lambda p: (p != "platform", int(p.split(".")[0][1:]) if "." in p else 0, p))
+    index = {p: k for k, p in enumerate(parts)}
+    body_of = np.zeros(len(parts), dtype=int)
+    pos = np.zeros((len(parts), 3))
+    for b, body in enumerate(st["bodies"]):
+        for part in body["parts"]:
+            body_of[index[part["part"]]] = b
+            pos[index[part["part"]]] = part["p"]
+    edge = shared_run.info["scenario"]["module_edge_m"]
+    for engine in ("reference", "dart"):
+        rec = shared_run.body_poses(engine, 1)
+        P = part_positions(_pose_rows(rec, names)[:1], body_of, pos)[0]
+        np.testing.assert_allclose(P[index["platform"]], geometry["platform_centre_m"], atol=1e-12)
+        np.testing.assert_allclose(P[index["m1.active"]], [0, 0, 0], atol=1e-12)  # module 1 on the arm port's cell
+        np.testing.assert_allclose(P[index["m2.active"]], [0, -edge, 0], atol=1e-12)  # the chain runs along -y
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="headless Chromium (/usr/bin/chromium) not installed")
+@pytest.mark.parametrize("fragment", ["", "#animation/frame=30/diff=dart"])
+def test_report_animation_renders_in_headless_chromium(shared_run, page, tmp_path, fragment):
+    pytest.importorskip("PIL")
+    from test_view import RESOURCE_PROBE, assert_drawn_scene, chromium_shot, console_errors, loaded_resources
+
+    path = tmp_path / "index.html"
+    path.write_text(page.replace("</body>", RESOURCE_PROBE + "</body>"))
+    png = tmp_path / "animation.png"
+    proc = chromium_shot(path.resolve().as_uri() + fragment, png, tmp_path / "profile", size=(1400, 1800))
+    assert not console_errors(proc.stderr), console_errors(proc.stderr)
+    assert loaded_resources(proc.stdout) == []
+    frame_time = re.search(r'<span id="anim-time">([^<]*)</span>', proc.stdout).group(1)
+    A = anim_data(page)
+    f = 0 if not fragment else 30
+    t = b64_array(A["frames"]["t"], "<f8")[f]
+    stage = A["stages"][A["frames"]["stage"][f]]["stage"]
+    assert frame_time == f"t = {t:.2f} s, stage {stage}" and (stage == 2 or not fragment)
+    assert_drawn_scene(png)

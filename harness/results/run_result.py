@@ -129,7 +129,10 @@ def poses_frame(runs) -> pd.DataFrame:
     if not parts:
         return pd.DataFrame({c: pd.Series(dtype=object if c in ("engine", "body") else np.int32 if c == "stage" else float)
                              for c in POSE_COLUMNS})
-    return pd.concat(parts, ignore_index=True)
+    df = pd.concat(parts, ignore_index=True)
+    for c in ("engine", "body"):
+        df[c] = df[c].astype(str)
+    return df
 
 
 def parquet_bytes(df: pd.DataFrame) -> bytes:
@@ -146,7 +149,8 @@ def parquet_bytes(df: pd.DataFrame) -> bytes:
 
 
 def read_poses(path) -> pd.DataFrame:
-    """poses.parquet as a frame of :data:`POSE_COLUMNS` (engine and body as plain strings)."""
+    """poses.parquet as a frame of :data:`POSE_COLUMNS` (engine and body as strings, stage int32:
+    the dtypes of :func:`poses_frame`)."""
     import pyarrow.parquet as pq
 
     df = pq.read_table(path).to_pandas()
@@ -154,7 +158,8 @@ def read_poses(path) -> pd.DataFrame:
     if missing:
         raise KeyError(missing[0])
     for c in ("engine", "body"):
-        df[c] = df[c].astype(str).astype(object)
+        df[c] = df[c].astype(str)
+    df["stage"] = df["stage"].astype(np.int32)
     return df[list(POSE_COLUMNS)]
 
 
