@@ -126,11 +126,12 @@ def figure_json(fig) -> tuple[str, str, str | None]:
 
 
 def figure_div(fig, div_id: str, config: dict | None = None, height=None, width: str = "100%",
-               after: str = "") -> Markup:
+               after: str = "", before: str = "") -> Markup:
     """A figure as a ``<div>`` and the script that draws it once plotly.js is loaded.
 
-    ``height``: CSS height (px if a number; default the layout's height, else 500 px).  ``after``:
-    JavaScript run after the figure is drawn, with ``Plotly`` and ``div`` (the element) in scope.
+    ``height``: CSS height (px if a number; default the layout's height, else 500 px).  ``before``:
+    JavaScript run before the figure is drawn, with ``data`` and ``layout`` in scope (it may change
+    them); ``after``: run once it is drawn, with ``Plotly`` and ``div`` (the element) in scope.
     """
     data, layout, frames = figure_json(fig)
     if height is None:
@@ -143,4 +144,5 @@ def figure_div(fig, div_id: str, config: dict | None = None, height=None, width:
     return Markup(
         f'<div id="{div_id}" class="plotly-graph-div" style="height:{css_height};width:{width};"></div>\n'
         f'<script type="text/javascript">{PROMISE}.then(function (Plotly) {{ var div = document.getElementById("{div_id}"); '
-        f"return Plotly.newPlot(div, {data}, {layout}, {cfg}){add_frames}{then}; }});</script>")
+        f"var data = {data}, layout = {layout}; {before}"
+        f"return Plotly.newPlot(div, data, layout, {cfg}){add_frames}{then}; }});</script>")

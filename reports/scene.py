@@ -254,7 +254,7 @@ def triad_segments(R, origin, length: float) -> list:
 #: camera presets of the scene (name -> plotly scene.camera)
 CAMERAS = {
     "oblique": dict(eye=dict(x=0.95, y=-0.55, z=0.6), center=dict(x=0.0, y=0.0, z=-0.15), up=dict(x=0, y=0, z=1)),
-    "top": dict(eye=dict(x=0.0, y=0.0, z=1.1), center=dict(x=0.0, y=0.0, z=-0.1), up=dict(x=0, y=1, z=0)),
+    "top": dict(eye=dict(x=0.0, y=0.15, z=0.9), center=dict(x=0.0, y=0.15, z=-0.1), up=dict(x=0, y=1, z=0)),
     "side": dict(eye=dict(x=1.2, y=0.0, z=0.15), center=dict(x=0.0, y=0.0, z=-0.1), up=dict(x=0, y=0, z=1)),
 }
 

@@ -7,7 +7,9 @@ the feasibility sweep (:attr:`harness.mission.feasibility.LatticeStage.closest_p
 with its distance), and its end (the motion evaluated at the stage end).  Body poses come from
 forward kinematics (:func:`harness.model.kinematics.body_poses`) with the platform at its place in
 the world (platform) frame; parts are placed with their pose in their body.  The faces that dock
-(orange) or undock (red) at a stage's events are highlighted at its start, platform ports outlined
+(orange) or undock (red) at a stage's events are highlighted at its start (the modules drawn
+translucent there and at the closest approach, since those faces and lines lie between modules),
+platform ports outlined
 (arm port, cabin), joint axes drawn through the module centres, modules numbered.
 
 :func:`render_view` returns one self-contained page (plotly.js embedded by :mod:`reports.plotlyjs`):
@@ -31,6 +33,8 @@ from reports import scene
 from reports.plotlyjs import PLOT_CONFIG, figure_div, plotly_script
 
 MOMENTS = ("start", "closest", "end")
+#: opacity of the module halves where docking faces or the closest approach are drawn (they lie between modules)
+EVENT_OPACITY = 0.35
 FIGURE_ID = "view"
 
 
@@ -110,7 +114,11 @@ class ViewScene:
 
     def traces(self, cfg: Configuration) -> list[dict]:
         sc, edge = self.sc, self.sc.edge
-        out = [self.groups[g].trace(self.groups[g].world(cfg.part_poses), name=g) for g in scene.GROUPS]
+        # docking faces lie between modules, and so does the closest approach's line between two
+        # neighbours: there the modules turn translucent to show them
+        opacity = EVENT_OPACITY if (cfg.docked or cfg.undocked or cfg.closest) else 1.0
+        out = [self.groups[g].trace(self.groups[g].world(cfg.part_poses), name=g, opacity=1.0 if g == "platform" else opacity)
+               for g in scene.GROUPS]
         for kind, faces, colour in (("docking faces", cfg.docked, scene.DOCK_COLOUR),
                                     ("undocking faces", cfg.undocked, scene.UNDOCK_COLOUR)):
             patches = [scene.face_patch(self.shapes[part], cfg.part_poses[part], face) for part, face in faces
@@ -159,7 +167,7 @@ class ViewScene:
         frames = []
         for cfg in configs:
             data = self.traces(cfg)
-            for tr in data[:len(scene.GROUPS)]:  # faces never change: a frame moves the vertices only
+            for tr in data[:len(scene.GROUPS)]:  # faces never change: a frame moves the vertices (and sets the opacity)
                 for key in ("i", "j", "k", "color", "lighting", "lightposition", "flatshading", "hoverinfo", "showlegend"):
                     tr.pop(key, None)
             frames.append(dict(name=cfg.name, data=data, traces=list(range(len(data))),
@@ -179,19 +187,19 @@ def _step_label(cfg: Configuration) -> str:
     return f"{cfg.stage.number} {cfg.moment}"
 
 
-_OPEN_FRAGMENT = """
-var parts = decodeURIComponent(location.hash.slice(1)).split("/");
-var names = %s, cameras = %s;
-var k = names.indexOf(parts[0]);
-var done = Promise.resolve();
+#: the URL fragment's camera, set in the layout before the figure is drawn
+_FRAGMENT_CAMERA = """
+var cameras = %s, wanted = decodeURIComponent(location.hash.slice(1)).split("/")[1];
+if (wanted && cameras[wanted]) layout.scene.camera = cameras[wanted];
+"""
+
+#: the URL fragment's configuration, shown once the figure is drawn
+_FRAGMENT_FRAME = """
+var names = %s, k = names.indexOf(decodeURIComponent(location.hash.slice(1)).split("/")[0]);
 if (k > 0) {
-  done = Plotly.animate(div, [parts[0]], {mode: "immediate", frame: {duration: 0, redraw: true}, transition: {duration: 0}})
+  return Plotly.animate(div, [names[k]], {mode: "immediate", frame: {duration: 0, redraw: true}, transition: {duration: 0}})
     .then(function () { return Plotly.relayout(div, {"sliders[0].active": k}); });
 }
-if (parts[1] && cameras[parts[1]]) {
-  done = done.then(function () { return Plotly.relayout(div, {"scene.camera": cameras[parts[1]]}); });
-}
-return done;
 """
 
 STYLE = """
@@ -235,7 +243,8 @@ def render_view(plan, stages=None) -> str:
     vs = ViewScene(plan)
     fig = vs.figure(configs)
     names = [c.name for c in configs]
-    div = figure_div(fig, FIGURE_ID, PLOT_CONFIG, height=760, after=_OPEN_FRAGMENT % (json.dumps(names), json.dumps(scene.CAMERAS)))
+    div = figure_div(fig, FIGURE_ID, PLOT_CONFIG, height=760, before=_FRAGMENT_CAMERA % json.dumps(scene.CAMERAS),
+                     after=_FRAGMENT_FRAME % json.dumps(names))
     legend = "".join(f"<span class='swatch' style='background:{c}'></span>{html.escape(t)}" for c, t in (
         (scene.ACTIVE_COLOUR, "active half"), (scene.PASSIVE_COLOUR, "passive half"), (scene.PLATFORM_COLOUR, "platform"),
         (scene.DOCK_COLOUR, "face docking at the stage start"), (scene.UNDOCK_COLOUR, "face undocking at the stage start"),
