@@ -109,7 +109,8 @@ class ViewScene:
     def __init__(self, plan):
         self.plan = plan
         self.sc = plan.source
-        self.shapes = scene.shapes_from_geometry(plan_geometry(plan))
+        self.geometry = plan_geometry(plan)
+        self.shapes = scene.shapes_from_geometry(self.geometry)
         self.groups = scene.mesh_groups(self.shapes)
 
     def traces(self, cfg: Configuration) -> list[dict]:
@@ -130,8 +131,7 @@ class ViewScene:
         centres = module_centres(sc, cfg)
         out.append(scene.text_trace(scene.label_points(centres, sc.platform.centre, edge), [str(m) for m in sc.module_ids],
                                     "module numbers"))
-        ports = {name: (face, np.asarray(cell, float) * edge - scene.face_normal(face) * edge / 2)
-                 for name, (face, cell) in sc.platform.ports.items()}
+        ports = {name: (g["face"], np.asarray(g["centre_m"], dtype=float)) for name, g in self.geometry["ports"].items()}
         highlighted = {f for part, f in cfg.docked + cfg.undocked if part == PLATFORM}
         normal = [s for name, (face, c) in ports.items() if name not in highlighted for s in scene.port_square(c, face, edge)]
         out.append(scene.lines_trace(normal, "platform ports", scene.PORT_COLOUR, width=6))
@@ -155,8 +155,8 @@ class ViewScene:
         return out
 
     def box(self, configs: list[Configuration]):
-        """The shown region: every module of every configuration and the ports, 1.5 edges around,
-        down to 1.5 edges below the platform's top (the platform is clipped to a slab)."""
+        """The shown region: the module centres of every configuration and the ports' cells, 1.5
+        edges around (the platform is clipped to a slab under the modules)."""
         edge = self.sc.edge
         points = [module_centres(self.sc, c) for c in configs]
         points += [np.asarray(cell, float) * edge for _, cell in self.sc.platform.ports.values()]
