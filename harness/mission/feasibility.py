@@ -49,6 +49,8 @@ class LatticeStage:
     inboard_list: tuple
     n_bodies: int
     min_distance_cells: float  # closest approach of two module centres during the sweep
+    closest_pair: tuple = ()  # the two modules (ids, ascending) of that closest approach; () without motion
+    closest_time: float = float("nan")  # s from the stage start at which that closest approach occurs
 
 
 def _fail(scenario, field, message):
@@ -271,8 +273,9 @@ def check_feasibility(scenario, sweep_samples: int = 24) -> list[LatticeStage]:
             _fail(scenario, f"stages[{k}]", str(exc))
         cells = _cells(scenario, poses)
         _check_cells(scenario, cells, f"at the end of stage {k + 1}", f"stages[{k}].motion")
-        dmin = np.inf
+        dmin, pair, when = np.inf, (), float("nan")
         if stage.moved and len(scenario.module_ids) > 1:
+            ids = scenario.module_ids
             sweep = _Sweep(scenario, st, lattice_poses(assembly, start, ports))
             profiles = stage.profiles(0.0)
             n = _sweep_samples(stage, sweep_samples)
@@ -281,12 +284,15 @@ def check_feasibility(scenario, sweep_samples: int = 24) -> list[LatticeStage]:
                 turned = {m: math.degrees(profiles[joint_name(m)].evaluate(t)[0]) for m in stage.moved}
                 centres = sweep.centres(turned)
                 _check_deck(scenario, centres, k, t)
-                dist, _ = cKDTree(centres).query(centres, k=2)
-                dmin = min(dmin, float(dist[:, 1].min()))
+                dist, nearest = cKDTree(centres).query(centres, k=2)
+                i = int(np.argmin(dist[:, 1]))
+                if float(dist[i, 1]) < dmin:
+                    dmin, pair, when = float(dist[i, 1]), tuple(sorted((ids[i], ids[int(nearest[i, 1])]))), t
         orientations = {m: tuple(tuple(int(v) for v in row) for row in poses[half_name(m, "active")].R)
                         for m in scenario.module_ids}
         cells = {m: tuple(int(v) for v in c) for m, c in cells.items()}
         plans.append(
-            LatticeStage(k, assembly, start, dict(steps), cells, orientations, st.inboard_list, len(st.clusters), dmin)
+            LatticeStage(k, assembly, start, dict(steps), cells, orientations, st.inboard_list, len(st.clusters), dmin,
+                         pair, when)
         )
     return plans
