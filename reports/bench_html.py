@@ -336,7 +336,7 @@ def render_bench_html(df: pd.DataFrame, summary: pd.DataFrame, info: dict) -> st
     for title, fig in (("Mission", fig_mission(df, styles)),
                        ("Scaling with module count", fig_scaling(df, summary, styles))):
         if fig is not None:
-            parts += [f"<h2>{title}</h2>", _div(fig)]
+            parts += [f"<h2>{title}</h2>", _div(fig, "bench-" + title.lower().replace(" ", "-"))]
     robots = robots_table(df, summary) if len(df) else ""
     if robots:
         parts += ["<h2>Robots</h2>", "<p class='note'>URDF robots on a platform, every joint moving 30 deg (a prismatic "
