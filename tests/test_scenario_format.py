@@ -12,7 +12,7 @@ from harness.errors import ScenarioError
 from harness.mission import limits
 from harness.mission.plan import compile_mission
 from harness.mission.scenario import parse_scenario_bytes
-from harness.mission.tables import TABLE_FIELDS
+from harness.mission.tables import ROBOT_TABLE_FIELDS, TABLE_FIELDS
 from harness.mission.tables.motions import POLYNOMIAL_FIELDS
 from harness.mission.trajectory import _QUINTIC_KEYS
 from harness.mission.variants import dumps_toml, read_toml
@@ -45,8 +45,9 @@ def doc_limits() -> dict:
 
 def test_the_document_lists_exactly_the_parsers_tables_and_fields():
     sections = doc_sections()
-    assert set(sections) == set(TABLE_FIELDS), set(sections) ^ set(TABLE_FIELDS)
-    for table, fields in TABLE_FIELDS.items():
+    tables = {**TABLE_FIELDS, **ROBOT_TABLE_FIELDS}
+    assert set(sections) == set(tables), set(sections) ^ set(tables)
+    for table, fields in tables.items():
         documented = sections[table]
         assert len(documented) == len(set(documented)), (table, documented)
         assert set(documented) == set(fields), (table, set(documented) ^ set(fields))

@@ -17,7 +17,7 @@ values the previous stage ended at.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +25,8 @@ import numpy as np
 from harness.mission.claims import Claims
 from harness.mission.feasibility import LatticeStage, check_feasibility
 from harness.mission.lattice_events import LatticeEvents
+from harness.errors import ScenarioError
+from harness.mission.robot_scenario import RobotScenario, stage_motions
 from harness.mission.scenario import Scenario, parse_scenario
 from harness.model.conventions import joint_name
 from harness.model.lattice import angle_to_steps
@@ -79,6 +81,8 @@ class MissionPlan:
     claims: Claims = field(default_factory=Claims)
     description: dict = field(default_factory=dict)  # the run.json "scenario" block
     checksum: str = ""  # of the source text
+    prismatic: frozenset = frozenset()  # joints whose coordinate is a length (m), not an angle
+    warnings: tuple = ()  # what the source noted without refusing it (e.g. URDF joint limits left)
 
     @property
     def duration(self) -> float:
@@ -87,8 +91,12 @@ class MissionPlan:
     @property
     def columns(self) -> list[str]:
         """The timeseries schema (timeseries.csv's header)."""
-        return (["engine", "stage", "t", "side"] + list(SAMPLE_COLUMNS) + [f"q_{j}_deg" for j in self.joints]
+        return (["engine", "stage", "t", "side"] + list(SAMPLE_COLUMNS) + [self.q_column(j) for j in self.joints]
                 + [f"tau_{j}" for j in self.joints])
+
+    def q_column(self, joint: str) -> str:
+        """``q_<joint>_deg`` (a revolute joint's angle) or ``q_<joint>_m`` (a prismatic joint)."""
+        return f"q_{joint}_m" if joint in self.prismatic else f"q_{joint}_deg"
 
     @property
     def max_bodies(self) -> int:
@@ -201,11 +209,49 @@ def compile_scenario(scenario) -> MissionPlan:
                        scenario.raw_hash)
 
 
+def robot_description(sc: RobotScenario) -> dict:
+    tree, info = sc.robot.tree, sc.robot.info
+    return {"path": str(Path(sc.path).resolve()), "name": sc.name, "hash": sc.raw_hash, "assumptions": sc.assumptions,
+            "source": "robot",
+            "robot": {"urdf": sc.robot.given, "urdf_path": str(sc.robot.urdf), "robot_name": info.robot_name,
+                      "joints": list(tree.joint_names), "prismatic": [j.name for j in tree.joints if j.kind == "prismatic"],
+                      "bodies": list(tree.body_names), "total_mass_kg": tree.total_mass, "platform": sc.robot.platform},
+            "stages": [s.name for s in sc.stages],
+            "stage_starts_s": [sc.stage_start(k) for k in range(len(sc.stages))], "duration_s": sc.duration,
+            "warnings": list(sc.warnings)}
+
+
+def compile_robot(sc: RobotScenario) -> MissionPlan:
+    """The plan of a robot scenario: one tree (the URDF robot, zero = the URDF zero configuration),
+    no events; each stage's motion starts where the previous one ended."""
+    tree = sc.robot.tree
+    names = tuple(tree.joint_names)
+
+    def fail(field_name, message):
+        raise ScenarioError(sc.path, field_name, message)
+
+    motions = stage_motions(sc, fail)
+    q0 = np.array([sc.initial.positions.get(j, 0.0) for j in names])
+    state = TreeState(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.array(sc.initial.base_velocity, dtype=float),
+                      np.array(sc.initial.base_angular_velocity, dtype=float), q0.copy(), np.zeros(len(names)))
+    if sc.gravity is not None and np.any(sc.gravity):
+        tree = replace(tree, gravity=np.asarray(sc.gravity, dtype=float))
+    stages = []
+    for k, (stage, motion) in enumerate(zip(sc.stages, motions)):
+        stages.append(StagePlan(k, stage.name, motion.start, motion.end, (), tree, motion))
+    prismatic = frozenset(j.name for j in tree.joints if j.kind == "prismatic")
+    return MissionPlan(sc.name, sc, Path(sc.path).resolve(), sc.dt, sc.output_rate_hz, tree, state, tuple(stages), names,
+                       dict(zip(names, q0)), sc.claims, robot_description(sc), sc.raw_hash, prismatic, sc.warnings)
+
+
 def compile_mission(source) -> MissionPlan:
-    """The plan of a mission source: a scenario path, a parsed Scenario, or a plan (returned as is)."""
+    """The plan of a mission source: a scenario path, a parsed Scenario or RobotScenario, or a plan
+    (returned as is)."""
     if isinstance(source, MissionPlan):
         return source
-    scenario = source if isinstance(source, Scenario) else parse_scenario(source)
+    scenario = source if isinstance(source, (Scenario, RobotScenario)) else parse_scenario(source)
+    if isinstance(scenario, RobotScenario):
+        return compile_robot(scenario)
     return compile_scenario(scenario)
 
 

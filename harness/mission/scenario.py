@@ -17,6 +17,7 @@ import numpy as np
 
 from harness.errors import ScenarioError
 from harness.mission.claims import Claims
+from harness.mission.robot_scenario import parse_robot_scenario
 from harness.mission.limits import (
     MAX_MISSION_SAMPLES,
     MAX_MODULE_STAGES,
@@ -133,11 +134,15 @@ def _check_mission_size(path, meta, modules, stages):
                             f"at most {MAX_MISSION_SAMPLES:.3g} are allowed (a lower rate or a shorter mission)")
 
 
-def parse_scenario_bytes(raw_bytes: bytes, path) -> Scenario:
+def parse_scenario_bytes(raw_bytes: bytes, path):
     """A scenario from its TOML text; ``path`` names it in errors and anchors its relative files (a
-    rewritten variant of a file keeps the original's path)."""
+    rewritten variant of a file keeps the original's path).  A file with a ``[robot]`` table is a
+    robot scenario (:class:`harness.mission.robot_scenario.RobotScenario`), else a lattice
+    :class:`Scenario`."""
     path = Path(path)
     top = TomlReader(path, load_toml(raw_bytes, path))
+    if "robot" in top.table:
+        return parse_robot_scenario(top, raw_bytes, path)
     top.check_keys(TOP_FIELDS)
     meta = read_meta(top, path.stem)
     default_spec, modules = read_modules(top)

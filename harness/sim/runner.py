@@ -15,7 +15,6 @@ kept.
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -237,12 +236,13 @@ def _columns(plan: MissionPlan, engine: str, records: list[StageRecord]) -> tupl
         part["side"] = np.array(rec.row_side, dtype=object)
         tree_joints = {j.name: i for i, j in enumerate(rec.tree.joints)}
         for name in plan.joints:
+            unit = (lambda x: x) if name in plan.prismatic else np.degrees  # the q column in m or deg
             if name in tree_joints:
                 i = tree_joints[name]
-                part[f"q_{name}_deg"] = np.degrees(rec.q[idx, i])
+                part[plan.q_column(name)] = unit(rec.q[idx, i])
                 part[f"tau_{name}"] = rec.tau[:, i]
             else:  # a locked joint (stowed module): its angle since the last event, no torque
-                part[f"q_{name}_deg"] = np.full(rec.n_rows, math.degrees(rec.locked.get(name, 0.0)))
+                part[plan.q_column(name)] = np.full(rec.n_rows, unit(rec.locked.get(name, 0.0)))
                 part[f"tau_{name}"] = np.full(rec.n_rows, np.nan)
         parts.append(part)
         poses.append({"stage": rec.stage, "t": rec.sample_t, "bodies": list(rec.tree.body_names),

@@ -11,6 +11,8 @@ from harness.mission.tables.meta import SCENARIO_FIELDS
 from harness.mission.tables.modules import HALF_FIELDS, MODULE_FIELDS, MODULES_FIELDS
 from harness.mission.tables.motions import POLYNOMIAL_FIELDS
 from harness.mission.tables.platform import PLATFORM_FIELDS, PORT_FIELDS
+from harness.mission.tables.robot import MOUNT_FIELDS, ROBOT_FIELDS
+from harness.mission.tables.robot_stages import ROBOT_INITIAL_FIELDS, ROBOT_STAGE_FIELDS
 from harness.mission.tables.stages import STAGE_FIELDS
 
 #: the top-level tables of a scenario file
@@ -33,4 +35,17 @@ TABLE_FIELDS = {
     "[stages.polynomial.m<k>]": POLYNOMIAL_FIELDS,
     "[claims]": CLAIMS_FIELDS,
     "[claims.columns.<column>]": COLUMN_BOUND_FIELDS,
+}
+
+#: the top-level tables of a robot scenario (a ``[robot]`` table instead of modules)
+ROBOT_TOP_FIELDS = ("scenario", "robot", "initial", "stages", "claims")
+
+#: the tables of a robot scenario that differ from a lattice scenario's ([scenario], [claims] and the
+#: polynomial tables are shared), under the names docs/scenario-format.md gives them
+ROBOT_TABLE_FIELDS = {
+    "robot: top level": ROBOT_TOP_FIELDS,
+    "robot: [robot]": ROBOT_FIELDS,
+    "robot: robot.platform": MOUNT_FIELDS,
+    "robot: [initial]": ROBOT_INITIAL_FIELDS,
+    "robot: [[stages]]": ROBOT_STAGE_FIELDS,
 }

@@ -41,12 +41,13 @@ POLYNOMIAL_FIELDS = ("knots_s", "positions", "positions_deg", "velocities", "vel
 @dataclass(frozen=True, eq=False)
 class PathMotion:
     """One joint moved along absolute positions from the stage start (t = 0): quintic segments
-    through knots (``form = "polynomial"``) or a cubic spline through CSV samples (``"trajectory"``)."""
+    through knots (``form = "polynomial"``) or a cubic spline through CSV samples (``"trajectory"``).
+    ``joint``: the joint's key in its scenario (a module number on the lattice, a URDF joint name)."""
 
-    module: int
+    joint: int | str
     form: str  # "polynomial" | "trajectory"
     times: np.ndarray  # s from the stage start: the knots, or the CSV's sample times
-    positions: np.ndarray  # rad, absolute joint angles at ``times``
+    positions: np.ndarray  # rad (m for a prismatic joint), absolute joint coordinates at ``times``
     velocities: np.ndarray | None  # rad/s at the knots (polynomial)
     accelerations: np.ndarray | None  # rad/s^2 at the knots (polynomial)
     degrees: bool  # given in degrees (for messages)
@@ -95,12 +96,14 @@ def _check_excursion(r: TomlReader, key: str, positions: np.ndarray, what: str):
                     f"{MAX_JOINT_EXCURSION_DEG:g} deg within a stage")
 
 
-def read_polynomials(sr: TomlReader, duration: float, module_ids) -> dict:
-    """``[stages.polynomial.m<k>]`` tables: module -> PathMotion."""
+def read_polynomials(sr: TomlReader, duration: float, resolve, prismatic=frozenset()) -> dict:
+    """``[stages.polynomial.<joint>]`` tables: joint key -> PathMotion.  ``resolve(reader, key)``
+    turns a table key into the joint's key (or fails); ``prismatic``: the keys of prismatic joints
+    (positions in m)."""
     pr = sr.sub("polynomial")
     out = {}
     for key in pr.table:
-        m = module_of_key(pr, key, module_ids)
+        m = resolve(pr, key)
         tr = pr.sub(key)
         tr.check_keys(POLYNOMIAL_FIELDS)
         knots = tr.get("knots_s")
@@ -108,7 +111,7 @@ def read_polynomials(sr: TomlReader, duration: float, module_ids) -> dict:
             tr.fail("knots_s", f"{len(knots)} knots; a polynomial table has at most {MAX_POLYNOMIAL_KNOTS} "
                                "(use a CSV trajectory for dense samples)")
         try:
-            q = quintic_from_table(tr.table, 0.0, duration, fail=tr.fail)
+            q = quintic_from_table(tr.table, 0.0, duration, fail=tr.fail, prismatic=m in prismatic)
         except TrajectoryError as exc:  # raised by the reader only if the callback returned
             tr.fail(exc.field, exc.message)
         gaps = np.diff(q.knots)
@@ -119,7 +122,8 @@ def read_polynomials(sr: TomlReader, duration: float, module_ids) -> dict:
         degrees = "positions_deg" in tr.table
         pkey = "positions_deg" if degrees else "positions"
         positions = np.array(q.positions)
-        _check_excursion(tr, pkey, positions, "position")
+        if m not in prismatic:
+            _check_excursion(tr, pkey, positions, "position")
         n = len(positions)
         out[m] = PathMotion(m, "polynomial", np.array(q.knots), positions, np.array(q.velocities),
                             np.array(q.accelerations), degrees, tr.prefix, tr.name(f"{pkey}[0]"),
@@ -127,8 +131,9 @@ def read_polynomials(sr: TomlReader, duration: float, module_ids) -> dict:
     return out
 
 
-def read_trajectory(sr: TomlReader, duration: float, module_ids, base_dir: Path) -> dict:
-    """``trajectory = "file.csv"``: module -> PathMotion, one per joint column of the CSV file."""
+def read_trajectory(sr: TomlReader, duration: float, joints: dict, base_dir: Path, prismatic=frozenset()) -> dict:
+    """``trajectory = "file.csv"``: joint key -> PathMotion, one per joint column of the CSV file.
+    ``joints``: joint name (the CSV column) -> the joint's key; ``prismatic``: keys of prismatic joints."""
     text = sr.get("trajectory")
     if text is None:
         return {}
@@ -150,19 +155,19 @@ def read_trajectory(sr: TomlReader, duration: float, module_ids, base_dir: Path)
     def fail(where: str, message: str):
         sr.fail("trajectory", f"{where}: {message}")
 
-    joints = tuple(joint_name(m) for m in sorted(module_ids))
+    slides = frozenset(name for name, key in joints.items() if key in prismatic)
     try:
-        traj = read_trajectory_csv(path, joints, 0.0, duration, fail=fail)
+        traj = read_trajectory_csv(path, tuple(joints), 0.0, duration, fail=fail, prismatic=slides)
     except TrajectoryError as exc:
         fail(exc.field, exc.message)
     out = {}
     n = len(traj.times)
     for joint, values in traj.values.items():
-        m = int(joint[1:])
+        m = joints[joint]
         col = traj.columns[joint]
         where = f"{sr.name('trajectory')}: {path}"
         far = np.abs(np.degrees(values - values[0]))
-        if far.max() > MAX_JOINT_EXCURSION_DEG:
+        if joint not in slides and far.max() > MAX_JOINT_EXCURSION_DEG:
             i = int(np.argmax(far))
             fail(f"{path}: row {i + 1}, column {col!r}", f"{far[i]:.6g} deg from the first row; a joint moves at most "
                                                           f"{MAX_JOINT_EXCURSION_DEG:g} deg within a stage")
@@ -172,16 +177,24 @@ def read_trajectory(sr: TomlReader, duration: float, module_ids, base_dir: Path)
     return out
 
 
+def merge_motion_forms(sr: TomlReader, fields: dict, *found: dict, label=str) -> dict:
+    """The path motions of a stage's forms, each joint in one form only (``fields``: joint key ->
+    where an earlier form already moves it; ``label(key)``: the joint's name in messages)."""
+    paths = {}
+    for forms in found:
+        for m, pm in forms.items():
+            if m in fields:
+                raise ScenarioError(sr.file, pm.field, f"joint {label(m)} also moves in {fields[m]}; a joint takes "
+                                                       "one motion form per stage")
+            fields[m] = pm.field
+            paths[m] = pm
+    return paths
+
+
 def read_motions(sr: TomlReader, duration: float, module_ids, base_dir: Path) -> tuple[dict, dict]:
     """(module -> trapezoid rotation (deg), module -> PathMotion); a joint given in two forms fails."""
     trapezoids = read_trapezoids(sr, module_ids)
     fields = {m: f"{sr.name('motion')}.{joint_name(m)}" for m in trapezoids}
-    paths = {}
-    for found in (read_polynomials(sr, duration, module_ids), read_trajectory(sr, duration, module_ids, base_dir)):
-        for m, pm in found.items():
-            if m in fields:
-                raise ScenarioError(sr.file, pm.field, f"joint m{m} also moves in {fields[m]}; a joint takes one "
-                                                       "motion form per stage")
-            fields[m] = pm.field
-            paths[m] = pm
-    return trapezoids, paths
+    polynomials = read_polynomials(sr, duration, lambda r, key: module_of_key(r, key, module_ids))
+    trajectory = read_trajectory(sr, duration, {joint_name(m): m for m in sorted(module_ids)}, base_dir)
+    return trapezoids, merge_motion_forms(sr, fields, polynomials, trajectory, label=joint_name)
