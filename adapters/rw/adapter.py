@@ -1,19 +1,27 @@
 """The native Roberson-Wittenburg engine: the paper's formulation (Section 3) integrated with RK4.
 
-* ``load`` builds the constant R-W data (S, T, C, d = -C T, axes, inertias) of the tree;
-* ``step`` advances the free base with classical RK4 (:mod:`adapters.rw.integrator`), the joints
-  following the prescribed profile at each stage time (piece chosen by the step midpoint); option
-  ``kernel``: the form of the per-time configurations, "compiled" (default, the Numba kernel of
-  :mod:`adapters.rw.kernel`) or "numpy" (the vectorised matrix form of :mod:`adapters.rw.dynamics`;
-  same equations, same results to round-off; the RK4 stages are the kernel's in both);
+* ``load`` builds the constant R-W data (S, T, C, d = -C T, axes, inertias) of the tree; turning
+  (revolute) and sliding (prismatic) hinges;
+* ``step`` / ``advance`` advance the free base with classical RK4 (:mod:`adapters.rw.integrator`), the
+  joints following the prescribed profile at each stage time (piece chosen by the step midpoint);
 * ``joint_torques`` solves the actuated rows of eq. (28) at the current state (mixed dynamics);
 * ``body_states`` comes from the formulation's own kinematics (eq. 1, 4, 14, 16), not the harness's.
+
+Option ``kernel``: "compiled" (default) runs the Numba kernel of :mod:`adapters.rw.kernel` -- every
+step between two samples in one call, and the torques and body states by its recursions; "numpy"
+forms the configurations, torques and body states in the vectorised matrix form of
+:mod:`adapters.rw.dynamics` (same equations, same results to round-off; the RK4 stages are the
+kernel's in both).  A motion whose profiles have no array form (:mod:`adapters.compiled_motion`)
+is stepped from Python with the compiled configurations.
+
+:meth:`RWEngine.native_step` gives the kernel's own work for one step (for the bench).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from adapters.base import Engine, EngineError
+from adapters.rw import kernel as compiled
 from adapters.rw.dynamics import com_velocities, kinematics, mixed_dynamics
 from adapters.rw.integrator import Stepper, quat_to_rotation
 from adapters.rw.matrices import RWModel, build_model
@@ -83,19 +91,52 @@ class RWEngine(Engine):
             self._checked_motion = motion  # a JointMotion is frozen: checked once
 
     def step(self, t0: float, t1: float, motion: JointMotion) -> None:
+        self.advance(t0, (t1,), motion)
+
+    def advance(self, t0: float, ends, motion: JointMotion) -> None:
+        """RK4 steps from ``t0`` through ``ends`` (increasing), in one compiled call when it can."""
         self._check(motion)
-        if not t1 > t0:
-            raise EngineError(f"rw: step end {t1} is not after its start {t0}")
+        t0 = float(t0)
+        ends = np.ascontiguousarray(ends, dtype=float).reshape(-1)
+        if ends.size == 0:
+            return
+        if not (ends[0] > t0 and (ends.size == 1 or np.all(ends[1:] > ends[:-1]))):
+            raise EngineError(f"rw: step ends {ends[:3]} ... are not increasing after their start {t0}")
         try:
-            y, (q, qd, _) = self._stepper.step(self._y, float(t0), float(t1), motion)
+            done, joints = self._stepper.advance(self._y, t0, ends, motion)
         except (FloatingPointError, ValueError, ZeroDivisionError, np.linalg.LinAlgError) as exc:
-            raise EngineError(f"rw: step {t0:.6g}->{t1:.6g} s failed: {exc}") from None
-        if not np.all(np.isfinite(y)):
-            raise EngineError(f"rw: non-finite base state after the step to t = {t1:.6g} s")
-        self._y = y
-        self._q = np.asarray(q, dtype=float)
-        self._qd = np.asarray(qd, dtype=float)
-        self.t = float(t1)
+            raise EngineError(f"rw: steps {t0:.6g}->{ends[-1]:.6g} s failed: {exc}") from None
+        if done:
+            self._q = np.array(joints[0], dtype=float)
+            self._qd = np.array(joints[1], dtype=float)
+            self.t = float(ends[done - 1])
+        if done < ends.size:
+            raise EngineError(f"rw: non-finite base state after the step to t = {ends[done]:.6g} s")
+
+    def native_step(self, t0: float, t1: float, motion: JointMotion):
+        """A callable that does the compiled kernel's work of one RK4 step [t0, t1] from the loaded state:
+        the configurations at the midpoint and the end (the start's is the previous step's end in a
+        run) and the four RK4 stages, on joint values evaluated here; nothing else.  Repeatable (it
+        does not advance the engine)."""
+        self._check(motion)
+        t0, t1 = float(t0), float(t1)
+        pt = motion.piece_time(t0, t1)
+        stepper = self._stepper
+        args = stepper._args
+        joints = [tuple(np.ascontiguousarray(x, dtype=float) for x in motion.evaluate(t, piece_time=pt))
+                  for t in (t0, t0 + 0.5 * (t1 - t0), t1)]
+        c0, cm, c1 = (np.empty(compiled.CFG_SIZE) for _ in range(3))
+        compiled.configuration(*args, *joints[0], c0)
+        y, h, gravity, has_gravity, total_mass = self._y.copy(), t1 - t0, stepper._gravity, stepper._has_gravity, args[-1]
+        configuration, rk4_step = compiled.configuration, compiled.rk4_step
+        (qm, qdm, qddm), (q1, qd1, qdd1) = joints[1], joints[2]
+
+        def run():
+            configuration(*args, qm, qdm, qddm, cm)
+            configuration(*args, q1, qd1, qdd1, c1)
+            rk4_step(y, h, c0, cm, c1, total_mass, gravity, has_gravity)
+
+        return run
 
     def state(self) -> TreeState:
         self._check()
@@ -108,26 +149,50 @@ class RWEngine(Engine):
 
     def body_states(self) -> BodyStates:
         self._check()
-        kin = self._kinematics(self._q, self._qd)
-        return BodyStates(R=kin.R, origin=kin.a.copy(), com=kin.r, v=com_velocities(self.model, kin), w=kin.omega)
+        if self.kernel == "numpy":
+            kin = self._kinematics(self._q, self._qd)
+            return BodyStates(R=kin.R, origin=kin.a.copy(), com=kin.r, v=com_velocities(self.model, kin), w=kin.omega)
+        N = self.model.n_bodies
+        R, origin, com, v, w = np.empty((N, 3, 3)), np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 3))
+        y = self._y
+        parents, axes, joint_origin, body_com = self._stepper._args[:4]
+        compiled.body_states(parents, axes, joint_origin, body_com, self._stepper._args[7], y[0:3],
+                             quat_to_rotation(y[3:7]), y[7:10], y[10:13], self._q, self._qd, R, origin, com, v, w)
+        return BodyStates(R=R, origin=origin, com=com, v=v, w=w)
+
+    def _joints(self, t: float, motion: JointMotion, piece_time: float):
+        arrays = self._stepper.motion_arrays(motion)
+        if arrays is None:
+            return tuple(np.ascontiguousarray(x, dtype=float) for x in motion.evaluate(t, piece_time=piece_time))
+        return arrays.evaluate(t, piece_time)
+
+    def _mixed(self, t: float, motion: JointMotion, piece_time: float, torques: bool = True):
+        """(base accelerations [v0', w0'] (world), joint torques or None) at the current base state."""
+        self._check(motion)
+        q, qd, qdd = self._joints(t, motion, piece_time)
+        try:
+            if self.kernel == "numpy":
+                return mixed_dynamics(self.model, self._kinematics(q, qd), qdd, self._gravity, torques=torques)
+            acc, tau = np.empty(6), np.empty(self.model.n_joints)
+            parents, axes, origin, com, inertia, mass, _, prismatic, _, total_mass = self._stepper._args
+            y = self._y
+            compiled.mixed_dynamics(parents, axes, origin, com, inertia, mass, prismatic, total_mass,
+                                    quat_to_rotation(y[3:7]), y[10:13], q, qd, qdd, self._stepper._gravity,
+                                    self._stepper._has_gravity, acc, tau)
+            return acc, tau
+        except (FloatingPointError, ValueError, ZeroDivisionError, np.linalg.LinAlgError) as exc:
+            raise EngineError(f"rw: mixed dynamics at t = {t:.6g} s failed: {exc}") from None
 
     def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         """Torques of the actuated rows of eq. (28) at the current base state and the motion at t."""
-        self._check(motion)
-        q, qd, qdd = motion.evaluate(t, piece_time=piece_time)
-        try:
-            _, tau = mixed_dynamics(self.model, self._kinematics(q, qd), qdd, self._gravity)
-        except (FloatingPointError, ValueError, ZeroDivisionError, np.linalg.LinAlgError) as exc:
-            raise EngineError(f"rw: joint torques at t = {t:.6g} s failed: {exc}") from None
+        _, tau = self._mixed(t, motion, piece_time)
         if not np.all(np.isfinite(tau)):
             raise EngineError(f"rw: non-finite joint torques at t = {t:.6g} s")
         return tau
 
     def base_acceleration(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         """[v0', w0'] (world) of the mixed dynamics at the current base state and the motion at t."""
-        self._check(motion)
-        q, qd, qdd = motion.evaluate(t, piece_time=piece_time)
-        acc, _ = mixed_dynamics(self.model, self._kinematics(q, qd), qdd, self._gravity, torques=False)
+        acc, _ = self._mixed(t, motion, piece_time, torques=False)
         return acc
 
     @classmethod

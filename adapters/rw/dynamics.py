@@ -21,6 +21,14 @@ for the mixed problem: joints prescribed (q, q', q''), base accelerations and jo
 residual forces ``f_i = m_i (r''_i - g)`` and torques ``n_i = J_i omega'_i + eps_i`` projected on the
 hinges (``(Z nu' - z)_j = p_j . sum_i path[j, i] ((r_i - a_j) x f_i + n_i)``), with the base block
 ``Z_bb`` (the system's 6x6 inertia about H1) formed in closed form.
+
+Sliding hinges (prismatic joints, :mod:`adapters.rw.matrices`): a sliding hinge j has
+``omega_rj = 0`` (it adds nothing to omega, sigma or beta) and moves the path vectors through it by
+``p_j q_j``, so every body i outboard of it gets the relative velocity ``p_j qd_j`` and, differentiating
+in the inboard body's rotating frame, the accelerations ``p_j qdd_j + 2 omega_L(j) x p_j qd_j``
+(relative and Coriolis).  Its partial velocities are ``alpha_ij = path[j, i] p_j``, ``beta_ij = 0``,
+its unit twist about H1 ``[0, p_j]`` (the torque of its row is the force along ``p_j``), and the
+Coriolis terms join ``w`` (eq. 24).
 """
 from __future__ import annotations
 
@@ -29,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from adapters.rw import kernel
-from adapters.rw.matrices import RWModel, rotate_blocks, world_path_vectors
+from adapters.rw.matrices import ConfigurationVectors, RWModel, configuration_vectors, rotate_blocks, world_path_vectors
 from harness.model.conventions import skew
 
 
@@ -114,6 +122,18 @@ class RWKinematics:
     w0: np.ndarray
     qd: np.ndarray
     omega_skew: np.ndarray  # (N,3,3) [omega_i x]
+    vectors: ConfigurationVectors  # hinge and path vectors of this configuration
+    slide_velocity: np.ndarray | None  # (N,3) sum_j path[j, i] p_j qd_j over sliding hinges (None: none slides)
+
+
+def _slides(model: RWModel, x: np.ndarray) -> np.ndarray:
+    """Per-hinge vectors kept on the sliding hinges only (zero rows elsewhere)."""
+    return x * model.prismatic[:, None]
+
+
+def _turns(model: RWModel, x: np.ndarray) -> np.ndarray:
+    """Per-hinge vectors kept on the turning hinges only (sliding rows zero)."""
+    return x * ~model.prismatic[:, None] if model.has_prismatic else x
 
 
 def kinematics(model: RWModel, r0, R0, v0, w0, q, qd) -> RWKinematics:
@@ -124,8 +144,9 @@ def kinematics(model: RWModel, r0, R0, v0, w0, q, qd) -> RWKinematics:
     N = model.n_bodies
     path = model.path
     R = orientations(model, R0, np.asarray(q, dtype=float))
+    vectors = configuration_vectors(model, q)
     # eq. (14): r_i - r_0 = sum_k path[k, i] A^k d'_ki
-    rho = rotate_blocks(model, R)
+    rho = rotate_blocks(model, R, vectors.d_flat)
     r = r0 + rho
     # hinge points a_i = r_i + A^i c_ii and world hinge axes p_i = A^i p'_i (a revolute axis has the
     # same coordinates in its inboard and outboard bodies; p_0 = 0) in one batched product
@@ -134,10 +155,11 @@ def kinematics(model: RWModel, r0, R0, v0, w0, q, qd) -> RWKinematics:
     a = r0 + arm
     p = own[:, :, 1]
     screw = np.empty((N, 6))
-    screw[:, :3] = p
+    screw[:, :3] = _turns(model, p)  # a sliding hinge's unit twist is [0, p]
     screw[:, 3:] = cross(arm, p)
+    p_qd = p * model.pad(qd)[:, None]
     # eq. (4): omega = -T^T omega_r
-    omega_r = p * model.pad(qd)[:, None]
+    omega_r = _turns(model, p_qd)
     omega_r[0] = w0
     omega = path.T @ omega_r
     # eq. (10): sigma = -T^T zeta, zeta_k = omega_L(k) x omega_rk (zeta_0 = 0: H1 hangs on inertial space)
@@ -146,15 +168,24 @@ def kinematics(model: RWModel, r0, R0, v0, w0, q, qd) -> RWKinematics:
     sigma = path.T @ zeta
     # eq. (24): w_i = sum_k [omega_k x (omega_k x d_ki) + sigma_k x d_ki] = sum_k W_k A^k d'_ki
     So = skew_rows(omega)
-    w = rotate_blocks(model, (skew_rows(sigma) + So @ So) @ R)
+    w = rotate_blocks(model, (skew_rows(sigma) + So @ So) @ R, vectors.d_flat)
+    slide_velocity = None
+    if model.has_prismatic:
+        screw[model.prismatic, 3:] = p[model.prismatic]
+        slide = _slides(model, p_qd)
+        slide_velocity = path.T @ slide
+        w += path.T @ (2.0 * cross(omega[model.parent_idx], slide))  # Coriolis of the sliding hinges
     J = R @ model.inertia @ R.transpose(0, 2, 1)
     eps = cross(omega, (J @ omega[:, :, None])[:, :, 0])
-    return RWKinematics(R, r0, r, a, rho, arm, p, screw, omega, omega_r, sigma, w, J, eps, v0, w0, qd, So)
+    return RWKinematics(R, r0, r, a, rho, arm, p, screw, omega, omega_r, sigma, w, J, eps, v0, w0, qd, So, vectors,
+                        slide_velocity)
 
 
 def com_velocities(model: RWModel, kin: RWKinematics) -> np.ndarray:
-    """Eq. (16): r'_i = r'_0 + sum_k path[k, i] omega_k x d_ki."""
-    return kin.v0 + rotate_blocks(model, kin.omega_skew @ kin.R)
+    """Eq. (16): r'_i = r'_0 + sum_k path[k, i] omega_k x d_ki, plus the sliding hinges' relative
+    velocities sum_j path[j, i] p_j qd_j."""
+    v = kin.v0 + rotate_blocks(model, kin.omega_skew @ kin.R, kin.vectors.d_flat)
+    return v if kin.slide_velocity is None else v + kin.slide_velocity
 
 
 # --------------------------------------------------------------------------------------------------
@@ -166,7 +197,7 @@ def jacobians(model: RWModel, kin: RWKinematics) -> tuple[np.ndarray, np.ndarray
     """alpha (N,3,nv) and beta (N,3,nv): r'_i = alpha_i nu, omega_i = beta_i nu."""
     N, nv = model.n_bodies, model.nv
     path = model.path
-    d = world_path_vectors(model, kin.R)  # (N,N,3)
+    d = world_path_vectors(model, kin.R, kin.vectors.d)  # (N,N,3)
     D = np.einsum("jk,kia->jia", path, d)  # D[j, i]: from hinge j to C_i (zero off the path)
     alpha = np.zeros((N, 3, nv))
     beta = np.zeros((N, 3, nv))
@@ -174,9 +205,14 @@ def jacobians(model: RWModel, kin: RWKinematics) -> tuple[np.ndarray, np.ndarray
     alpha[:, :, 0:3] = path[0][:, None, None] * np.eye(3)
     alpha[:, :, 3:6] = -skew(D[0]) * path[0][:, None, None]
     beta[:, :, 3:6] = path[0][:, None, None] * np.eye(3)
-    # module hinges: alpha_ij = p_j x D_ji, beta_ij = path[j, i] p_j
+    # module hinges: alpha_ij = p_j x D_ji, beta_ij = path[j, i] p_j (turning);
+    # alpha_ij = path[j, i] p_j, beta_ij = 0 (sliding)
     alpha[:, :, 6:] = cross(kin.p[1:, None, :], D[1:]).transpose(1, 2, 0)
     beta[:, :, 6:] = (path[1:, :, None] * kin.p[1:, None, :]).transpose(1, 2, 0)
+    if model.has_prismatic:
+        slides = model.prismatic[1:]
+        alpha[:, :, 6:][:, :, slides] = beta[:, :, 6:][:, :, slides]
+        beta[:, :, 6:][:, :, slides] = 0.0
     return alpha, beta
 
 
@@ -321,18 +357,27 @@ def configuration(model: RWModel, q, qd, qdd) -> RWConfiguration:
     Q_k = sum_i path[k,i] m_i rho_i d_ki^T give sum_i m_i w_i = sum_k sigma_k x e_k + omega_k x (omega_k x e_k)
     and sum_i m_i rho_i x w_i = sum_k (tr Q_k - Q_k^T) sigma_k + (Q_k omega_k) x omega_k - q_k |omega_k|^2
     (q_k = sum_i path[k,i] m_i rho_i x d_ki, the axial vector of Q_k); every term is then at most
-    quadratic in W and is collected into :class:`RWConfiguration`."""
+    quadratic in W and is collected into :class:`RWConfiguration`.
+
+    Sliding hinges add, for every body i outboard of sliding hinge j, the CoM acceleration
+    ``p_j qdd_j + 2 omega_L(j) x p_j qd_j``; with omega_L(j) = Om_L(j) + W its W-free part joins the
+    q'' terms and ``2 W x T_i`` (``T_i = sum_j path[j, i] p_j qd_j``) gives the force rows
+    ``-2 [(sum_i m_i T_i) x] W`` and the moment rows ``2 sum_i m_i ((rho_i . T_i) I - T_i rho_i^T) W``."""
     N = model.n_bodies
     path = model.path
     R = orientations(model, _I3, np.asarray(q, dtype=float))
+    vectors = configuration_vectors(model, q)
     # hinge positions from H1 (arm) and world hinge axes: a_k = a_L(k) + A^L(k) o'_k summed along the
     # paths; CoMs rho_i = a_i + A^i com_i (eq. 14 without the N x N path-vector product)
     X = np.empty((N, 6))
-    X[:, :3] = (R[model.parent_idx] @ model.joint_origin[:, :, None])[:, :, 0]
+    X[:, :3] = (R[model.parent_idx] @ vectors.joint_origin[:, :, None])[:, :, 0]
     X[0, :3] = 0.0
     own = R @ model.own_vectors  # columns: A^i c_ii (CoM -> inboard hinge), A^i p'_i
     p = own[:, :, 1]
     np.multiply(p, model.pad(np.asarray(qd, dtype=float))[:, None], out=X[:, 3:])
+    p_qd = X[:, 3:].copy() if model.has_prismatic else None
+    if model.has_prismatic:
+        X[model.prismatic, 3:] = 0.0  # a sliding hinge adds no angular velocity
     AO = path.T @ X
     arm, Om = AO[:, :3], AO[:, 3:]  # Om_i = sum_k path[k,i] p_k qd_k
     rho = arm - own[:, :, 0]
@@ -343,6 +388,10 @@ def configuration(model: RWModel, q, qd, qdd) -> RWConfiguration:
     pq = p * model.pad(np.asarray(qdd, dtype=float))[:, None]
     Y[:, 3:6] = pq
     Y[:, 6:] = cross(arm, pq)
+    if model.has_prismatic:
+        slides = model.prismatic
+        Y[slides, 3:6] = 0.0
+        Y[slides, 6:] = pq[slides] + 2.0 * cross(Om[model.parent_idx][slides], p_qd[slides])
     SU = path.T @ Y
     sq, U = SU[:, :3], SU[:, 3:6]
     dv_q = cross(U, rho) + SU[:, 6:]
@@ -350,8 +399,8 @@ def configuration(model: RWModel, q, qd, qdd) -> RWConfiguration:
     mcol = m[:, None]
     J = R @ model.inertia @ R.transpose(0, 2, 1)
     # per-hinge mass moments
-    e = (R @ model.mass_moments[:, :, None])[:, :, 0]
-    Qp = (rho.T @ model.mass_path_vectors).reshape(3, N, 3).transpose(1, 0, 2)  # sum_i m_i rho_i d'_ki^T
+    e = (R @ vectors.mass_moments[:, :, None])[:, :, 0]
+    Qp = (rho.T @ vectors.mass_path_vectors).reshape(3, N, 3).transpose(1, 0, 2)  # sum_i m_i rho_i d'_ki^T
     Q = Qp @ R.transpose(0, 2, 1)
     qk = np.stack([Q[:, 1, 2] - Q[:, 2, 1], Q[:, 2, 0] - Q[:, 0, 2], Q[:, 0, 1] - Q[:, 1, 0]], axis=1)
     K = J - Q
@@ -378,6 +427,11 @@ def configuration(model: RWModel, q, qd, qdd) -> RWConfiguration:
     L = np.empty((6, 3))
     L[:3] = 2.0 * skew(cross(e, Om).sum(axis=0))
     L[3:] = Lm
+    if model.has_prismatic:  # the Coriolis terms 2 W x T_i of the sliding hinges
+        T = path.T @ (p_qd * model.prismatic[:, None])
+        mT = mcol * T
+        L[:3] -= 2.0 * skew(mT.sum(axis=0))
+        L[3:] += 2.0 * (np.einsum("ia,ia->", mT, rho) * _I3 - mT.T @ rho)
     Mtot = model.total_mass
     E = e.sum(axis=0)
     cm = m @ rho / Mtot

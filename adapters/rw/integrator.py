@@ -10,8 +10,11 @@ the integrand is smooth within each step.
 :class:`Stepper` forms the joint-only terms once per distinct stage time (see
 :class:`adapters.rw.dynamics.RWConfiguration`) -- compiled (:func:`adapters.rw.kernel.configuration`)
 or in matrix form (:func:`adapters.rw.dynamics.configuration`) -- and runs the RK4 stages in
-:func:`adapters.rw.kernel.rk4_step`.  :func:`base_rates` is the same right-hand side from the
-world-frame formulation, for checks.
+:func:`adapters.rw.kernel.rk4_step`; :meth:`Stepper.advance` runs every step between two samples in
+one compiled call (:func:`adapters.rw.kernel.advance`, the motion evaluated inside from its arrays,
+:mod:`adapters.compiled_motion`) when the form is compiled and the motion has an array form, and
+step by step otherwise.  :func:`base_rates` is the same right-hand side from the world-frame
+formulation, for checks.
 """
 from __future__ import annotations
 
@@ -19,6 +22,7 @@ import bisect
 
 import numpy as np
 
+from adapters.compiled_motion import motion_arrays
 from adapters.rw import kernel
 from adapters.rw.dynamics import configuration, kinematics, mixed_dynamics
 from adapters.rw.matrices import RWModel
@@ -85,6 +89,8 @@ class Stepper:
             np.ascontiguousarray(model.inertia),
             np.ascontiguousarray(model.mass),
             np.ascontiguousarray(model.mass_moments),
+            np.ascontiguousarray(model.prismatic, dtype=np.bool_),
+            np.ascontiguousarray(model.subtree_mass),
             float(model.total_mass),
         )
         g = np.zeros(3) if gravity is None else np.asarray(gravity, dtype=float)
@@ -93,7 +99,39 @@ class Stepper:
         self._motion = None
         self._breakpoints: tuple = ()
         self._items: dict = {}
-        self.configurations = 0  # configurations computed (cache misses)
+        self.configurations = 0  # configurations computed by the Python path (cache misses)
+        self._arrays_motion = None  # the motion whose arrays are in _arrays (None: none yet)
+        self._arrays = None
+        self._key = np.array([np.nan, -1.0])  # compiled path: [t, piece] of the configuration in _cache
+        self._cache = np.empty(kernel.CFG_SIZE)
+        self._joints = np.empty((3, model.n_joints))
+
+    def motion_arrays(self, motion):
+        """The array form of ``motion`` for the compiled path (None: the Python path steps it)."""
+        if motion is not self._arrays_motion:
+            self._arrays_motion = motion
+            self._arrays = motion_arrays(motion) if self.form == "compiled" else None
+            self._key[:] = (np.nan, -1.0)
+        return self._arrays
+
+    def advance(self, y: np.ndarray, t0: float, ends: np.ndarray, motion) -> tuple[int, np.ndarray | tuple]:
+        """RK4 steps from ``t0`` through ``ends`` (increasing), ``y`` updated in place.  Returns the
+        steps done (fewer than ``len(ends)`` when a step gives a non-finite state; ``y`` then holds the
+        last finite one) and (q, q', q'') at the last end done."""
+        arrays = self.motion_arrays(motion)
+        if arrays is not None:
+            done = kernel.advance(y, float(t0), ends, *arrays.args, arrays.breakpoints, *self._args, self._gravity,
+                                  self._has_gravity, self._cache, self._key, self._joints)
+            return done, self._joints
+        joints = None
+        for i, t1 in enumerate(ends):
+            t1 = float(t1)
+            y1, joints1 = self.step(y, t0, t1, motion)
+            if not np.all(np.isfinite(y1)):
+                return i, joints
+            y[:] = y1
+            joints, t0 = joints1, t1
+        return len(ends), joints
 
     def _config(self, motion, t: float, pt: float) -> tuple[np.ndarray, tuple]:
         key = (t, bisect.bisect_right(self._breakpoints, pt))

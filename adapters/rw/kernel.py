@@ -16,7 +16,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from adapters import compiled_motion
+from adapters.jit import njit
 
 # layout of a packed configuration
 CFG_C = slice(0, 6)  # [F; N] at W = 0, no gravity
@@ -29,27 +31,27 @@ CFG_CHOL = slice(42, 48)  # Cholesky factor (l00, l10, l20, l11, l21, l22) of th
 CFG_SIZE = 48
 
 
-@njit(cache=True)
+@njit(error_model="numpy")
 def _mat3(A, B, out):
     for a in range(3):
         for b in range(3):
             out[a, b] = A[a, 0] * B[0, b] + A[a, 1] * B[1, b] + A[a, 2] * B[2, b]
 
 
-@njit(cache=True)
+@njit(error_model="numpy")
 def _matvec3(A, x, out):
     for a in range(3):
         out[a] = A[a, 0] * x[0] + A[a, 1] * x[1] + A[a, 2] * x[2]
 
 
-@njit(cache=True)
+@njit(error_model="numpy")
 def _cross(a, b, out):
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
     out[2] = a[0] * b[1] - a[1] * b[0]
 
 
-@njit(cache=True)
+@njit(error_model="numpy")
 def cholesky3(a00, a01, a02, a11, a12, a22):
     """Cholesky factor (l00, l10, l20, l11, l21, l22) of a symmetric positive definite 3x3 matrix
     (a non-positive pivot gives NaN, which the engine reports as a non-finite state)."""
@@ -62,7 +64,7 @@ def cholesky3(a00, a01, a02, a11, a12, a22):
     return l00, l10, l20, l11, l21, l22
 
 
-@njit(cache=True)
+@njit(error_model="numpy")
 def chol_solve3(l00, l10, l20, l11, l21, l22, b0, b1, b2):
     """x with L L^T x = b for the factor of :func:`cholesky3`."""
     y0 = b0 / l00
@@ -74,31 +76,58 @@ def chol_solve3(l00, l10, l20, l11, l21, l22, b0, b1, b2):
     return x0, x1, x2
 
 
-@njit(cache=True)
-def configuration(parents, axes, origin, com, inertia, mass, moments, total_mass, q, qd, qdd, out):
+@njit(error_model="numpy")
+def configuration(parents, axes, origin, com, inertia, mass, moments, prismatic, subtree_mass, total_mass, q, qd, qdd,
+                  out):
     """Packed :class:`adapters.rw.dynamics.RWConfiguration` of (q, q', q'') into ``out`` (CFG_SIZE,).
 
     ``parents``: inboard body of each body (-1 for the base); ``axes``/``origin``: hinge axis and position
     in the inboard body's frame (row 0 unused); ``com``/``inertia``/``mass``: body data (body frame);
-    ``moments``: e'_k = sum_i path[k, i] m_i d'_ki (body k's frame)."""
+    ``moments``: e'_k = sum_i path[k, i] m_i d'_ki (body k's frame) at q = 0; ``prismatic``: which
+    hinges slide; ``subtree_mass``: mass outboard of (and including) each body."""
     N = parents.shape[0]
     R = np.empty((N, 3, 3))
     arm = np.zeros((N, 3))  # hinge positions from H1
-    delta = np.zeros((N, 3))  # hinge k from its inboard body's hinge, A^L(k) o'_k
+    delta = np.zeros((N, 3))  # hinge k from its inboard body's hinge, A^L(k) (o'_k + sliding p'_k q_k)
     Om = np.zeros((N, 3))  # joints' share of omega
     sq = np.zeros((N, 3))  # joints' share of sigma
     U = np.zeros((N, 3))  # q'' share of omega'
-    V = np.zeros((N, 3))  # sum_k path[k,i] arm_k x p_k qdd_k
+    V = np.zeros((N, 3))  # sum_k path[k,i] arm_k x p_k qdd_k (turning), p_k qdd_k + 2 Om_L(k) x p_k qd_k (sliding)
+    Tv = np.zeros((N, 3))  # sum_k path[k,i] p_k qd_k over the sliding hinges
+    mom = moments.copy()  # e'_k at q: sliding children j add subtree_mass_j p'_j q_j
     A = np.empty((3, 3))
+    o = np.empty(3)
     p = np.empty(3)
     u = np.empty(3)
     pq = np.empty(3)
     tmp = np.empty(3)
+    slides = False
     for a in range(3):
         for b in range(3):
             R[0, a, b] = 1.0 if a == b else 0.0
     for i in range(1, N):
         par = parents[i]
+        _matvec3(R[par], axes[i], p)
+        for a in range(3):
+            u[a] = p[a] * qd[i - 1]
+            pq[a] = p[a] * qdd[i - 1]
+        if prismatic[i]:
+            slides = True
+            for a in range(3):
+                o[a] = origin[i, a] + axes[i, a] * q[i - 1]
+                mom[par, a] += subtree_mass[i] * axes[i, a] * q[i - 1]
+                for b in range(3):
+                    R[i, a, b] = R[par, a, b]
+            _matvec3(R[par], o, delta[i])
+            _cross(Om[par], u, tmp)
+            for a in range(3):
+                arm[i, a] = arm[par, a] + delta[i, a]
+                Om[i, a] = Om[par, a]
+                sq[i, a] = sq[par, a]
+                U[i, a] = U[par, a]
+                V[i, a] = V[par, a] + pq[a] + 2.0 * tmp[a]
+                Tv[i, a] = Tv[par, a] + u[a]
+            continue
         x, y, z = axes[i, 0], axes[i, 1], axes[i, 2]
         s = math.sin(q[i - 1])
         c1 = 1.0 - math.cos(q[i - 1])
@@ -114,16 +143,14 @@ def configuration(parents, axes, origin, com, inertia, mass, moments, total_mass
         A[2, 2] = 1.0 + c1 * (z * z - 1.0)
         _mat3(R[par], A, R[i])
         _matvec3(R[par], origin[i], delta[i])
-        _matvec3(R[par], axes[i], p)
         for a in range(3):
             arm[i, a] = arm[par, a] + delta[i, a]
-            u[a] = p[a] * qd[i - 1]
-            pq[a] = p[a] * qdd[i - 1]
         _cross(Om[par], u, tmp)
         for a in range(3):
             Om[i, a] = Om[par, a] + u[a]
             sq[i, a] = sq[par, a] + tmp[a]
             U[i, a] = U[par, a] + pq[a]
+            Tv[i, a] = Tv[par, a]
         _cross(arm[i], pq, tmp)
         for a in range(3):
             V[i, a] = V[par, a] + tmp[a]
@@ -136,7 +163,7 @@ def configuration(parents, axes, origin, com, inertia, mass, moments, total_mass
     Q = np.empty((N, 3, 3))
     for i in range(N):
         _matvec3(R[i], com[i], dcom[i])
-        _matvec3(R[i], moments[i], e[i])
+        _matvec3(R[i], mom[i], e[i])
         _mat3(R[i], inertia[i], RI)
         for a in range(3):
             rho[i, a] = arm[i, a] + dcom[i, a]
@@ -229,6 +256,21 @@ def configuration(parents, axes, origin, com, inertia, mass, moments, total_mass
             out[39 + a] += m * rho[i, a]
             for b in range(3):
                 out[27 + 3 * a + b] += Kk[a, b]
+        if slides:
+            # linear in W from the sliding hinges' Coriolis terms 2 W x T_i: force rows -2 [(m T) x],
+            # moment rows 2 ((m T . rho) I - m T rho^T)
+            for a in range(3):
+                w1[a] = m * Tv[i, a]
+            out[6 + 1] += 2.0 * w1[2]
+            out[6 + 2] -= 2.0 * w1[1]
+            out[6 + 3] -= 2.0 * w1[2]
+            out[6 + 5] += 2.0 * w1[0]
+            out[6 + 6] += 2.0 * w1[1]
+            out[6 + 7] -= 2.0 * w1[0]
+            mtr = w1[0] * rho[i, 0] + w1[1] * rho[i, 1] + w1[2] * rho[i, 2]
+            for a in range(3):
+                for b in range(3):
+                    out[6 + 3 * (3 + a) + b] += 2.0 * ((mtr if a == b else 0.0) - w1[a] * rho[i, b])
     # system inertia about its CoM: sum J_i + tr(Pc) I - Pc, Pc = sum m (rho - c)(rho - c)^T
     for a in range(3):
         out[39 + a] /= total_mass
@@ -247,7 +289,7 @@ def configuration(parents, axes, origin, com, inertia, mass, moments, total_mass
         out[42 + a] = chol[a]
 
 
-@njit(cache=True)
+@njit(error_model="numpy")
 def base_acceleration(cfg, R0, w0, total_mass, gravity, has_gravity, out):
     """[v0', w0'] (world, into ``out[:6]``) from a packed configuration: the base rows' polynomial in
     W = A^0^T w0 (base coordinates), then the block solve of Z_bb (as in
@@ -306,7 +348,7 @@ def base_acceleration(cfg, R0, w0, total_mass, gravity, has_gravity, out):
     out[5] = r20 * aw0 + r21 * aw1 + r22 * aw2
 
 
-@njit(cache=True)
+@njit(error_model="numpy")
 def _rates(y, cfg, total_mass, gravity, has_gravity, out):
     """dy/dt of the packed base state [r0, quat (w,x,y,z), v0, w0] (world) for one configuration."""
     qw, qx, qy, qz = y[3], y[4], y[5], y[6]
@@ -332,14 +374,14 @@ def _rates(y, cfg, total_mass, gravity, has_gravity, out):
     out[6] = 0.5 * (wz * qw + wx * qy - wy * qx)
 
 
-@njit(cache=True)
+@njit(error_model="numpy")
 def rates(y, cfg, total_mass, gravity, has_gravity):
     out = np.empty(13)
     _rates(y, cfg, total_mass, gravity, has_gravity, out)
     return out
 
 
-@njit(cache=True)
+@njit(error_model="numpy")
 def rk4_step(y, h, cfg0, cfgm, cfg1, total_mass, gravity, has_gravity):
     """Classical RK4 of the packed base state over one step (configurations at t0, the midpoint, t1);
     the quaternion is renormalised at the end."""
@@ -365,3 +407,236 @@ def rk4_step(y, h, cfg0, cfgm, cfg1, total_mass, gravity, has_gravity):
     for a in range(3, 7):
         out[a] /= n
     return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Whole advances between two samples, and the per-sample quantities (body states, torques)
+
+
+@njit(error_model="numpy", depends=(compiled_motion,))
+def advance(y, t0, ends, q0, trapezoids, deltas, knots, knot_ptr, orders, coefficients, coef_ptr, breakpoints,
+            parents, axes, origin, com, inertia, mass, moments, prismatic, subtree_mass, total_mass, gravity,
+            has_gravity, cache, key, joints):
+    """RK4 steps [t0, ends[0]], [ends[0], ends[1]], ... of the packed base state ``y`` (updated in
+    place), the motion (arrays of :class:`adapters.compiled_motion.MotionArrays`) evaluated at every
+    stage time on the piece of the step's midpoint, exactly as :class:`adapters.rw.integrator.Stepper`
+    does: a step's t0 configuration is the previous step's t1 one (``cache``, with ``key`` = [t,
+    piece index among ``breakpoints``]; piece -1: none) unless a breakpoint separates their pieces.
+    ``joints`` (3, n) receives q, q', q'' at the last step end.  Returns the number of steps done:
+    fewer than ``len(ends)`` when a step gives a non-finite state (``y`` then holds the last finite one)."""
+    n = q0.shape[0]
+    c0 = np.empty(CFG_SIZE)
+    cm = np.empty(CFG_SIZE)
+    jt = np.empty((3, n))
+    nb = breakpoints.shape[0]
+    for s in range(ends.shape[0]):
+        t1 = ends[s]
+        h = t1 - t0
+        pt = 0.5 * (t0 + t1)
+        piece = compiled_motion.bisect_right(breakpoints, pt, 0, nb)
+        if key[1] == piece and key[0] == t0:
+            c0[:] = cache
+        else:
+            compiled_motion.evaluate_into(q0, trapezoids, deltas, knots, knot_ptr, orders, coefficients, coef_ptr,
+                                          t0, pt, jt)
+            configuration(parents, axes, origin, com, inertia, mass, moments, prismatic, subtree_mass, total_mass,
+                          jt[0], jt[1], jt[2], c0)
+        compiled_motion.evaluate_into(q0, trapezoids, deltas, knots, knot_ptr, orders, coefficients, coef_ptr,
+                                      t0 + 0.5 * h, pt, jt)
+        configuration(parents, axes, origin, com, inertia, mass, moments, prismatic, subtree_mass, total_mass,
+                      jt[0], jt[1], jt[2], cm)
+        compiled_motion.evaluate_into(q0, trapezoids, deltas, knots, knot_ptr, orders, coefficients, coef_ptr,
+                                      t1, pt, joints)
+        configuration(parents, axes, origin, com, inertia, mass, moments, prismatic, subtree_mass, total_mass,
+                      joints[0], joints[1], joints[2], cache)
+        key[0] = t1
+        key[1] = piece
+        y1 = rk4_step(y, h, c0, cm, cache, total_mass, gravity, has_gravity)
+        for a in range(13):
+            if not math.isfinite(y1[a]):
+                return s
+        y[:] = y1
+        t0 = t1
+    return ends.shape[0]
+
+
+@njit(error_model="numpy")
+def forward_kinematics(parents, axes, origin, com, prismatic, R0, v0, w0, q, qd, R, arm, rho, p, omega, vel):
+    """World-frame kinematics of the formulation by recursion along the labelling, into the (N, ...)
+    arrays: orientations ``R`` (eq. 1), hinge points ``arm`` and CoMs ``rho`` from H1 (eq. 14),
+    hinge axes ``p`` (p[0] = 0), angular velocities ``omega`` (eq. 4) and CoM velocities ``vel``
+    (eq. 16 with the sliding hinges' relative velocities; v0: velocity of H1)."""
+    N = parents.shape[0]
+    A = np.empty((3, 3))
+    o = np.empty(3)
+    vh = np.empty((N, 3))  # hinge point velocities
+    tmp = np.empty(3)
+    for a in range(3):
+        arm[0, a] = 0.0
+        p[0, a] = 0.0
+        omega[0, a] = w0[a]
+        vh[0, a] = v0[a]
+        for b in range(3):
+            R[0, a, b] = R0[a, b]
+    for i in range(1, N):
+        par = parents[i]
+        slide = prismatic[i]
+        _matvec3(R[par], axes[i], p[i])
+        x, y, z = axes[i, 0], axes[i, 1], axes[i, 2]
+        s = 0.0 if slide else math.sin(q[i - 1])
+        c1 = 0.0 if slide else 1.0 - math.cos(q[i - 1])
+        A[0, 0] = 1.0 + c1 * (x * x - 1.0)
+        A[0, 1] = -s * z + c1 * x * y
+        A[0, 2] = s * y + c1 * x * z
+        A[1, 0] = s * z + c1 * x * y
+        A[1, 1] = 1.0 + c1 * (y * y - 1.0)
+        A[1, 2] = -s * x + c1 * y * z
+        A[2, 0] = -s * y + c1 * x * z
+        A[2, 1] = s * x + c1 * y * z
+        A[2, 2] = 1.0 + c1 * (z * z - 1.0)
+        _mat3(R[par], A, R[i])
+        for a in range(3):
+            o[a] = origin[i, a] + (axes[i, a] * q[i - 1] if slide else 0.0)
+        _matvec3(R[par], o, tmp)  # from hinge L(i) to hinge i
+        for a in range(3):
+            arm[i, a] = arm[par, a] + tmp[a]
+        _cross(omega[par], tmp, o)
+        for a in range(3):
+            vh[i, a] = vh[par, a] + o[a] + (p[i, a] * qd[i - 1] if slide else 0.0)
+            omega[i, a] = omega[par, a] + (0.0 if slide else p[i, a] * qd[i - 1])
+    for i in range(N):
+        _matvec3(R[i], com[i], tmp)
+        _cross(omega[i], tmp, o)
+        for a in range(3):
+            rho[i, a] = arm[i, a] + tmp[a]
+            vel[i, a] = vh[i, a] + o[a]
+
+
+@njit(error_model="numpy")
+def body_states(parents, axes, origin, com, prismatic, r0, R0, v0, w0, q, qd, R, hinge, centre, vel, omega):
+    """World-frame body states: orientations, frame origins (the inboard hinge points), CoMs, CoM
+    velocities and angular velocities, into the (N, ...) output arrays."""
+    N = parents.shape[0]
+    p = np.empty((N, 3))
+    forward_kinematics(parents, axes, origin, com, prismatic, R0, v0, w0, q, qd, R, hinge, centre, p, omega, vel)
+    for i in range(N):
+        for a in range(3):
+            hinge[i, a] += r0[a]
+            centre[i, a] += r0[a]
+
+
+@njit(error_model="numpy")
+def mixed_dynamics(parents, axes, origin, com, inertia, mass, prismatic, total_mass, R0, w0, q, qd, qdd, gravity,
+                   has_gravity, acc, tau):
+    """The mixed problem of eq. (28) at one state (base rotation R0 and angular velocity w0, world;
+    joints prescribed): base accelerations [v0', w0'] into ``acc`` (6,) and joint torques into
+    ``tau`` (n,), as :func:`adapters.rw.dynamics.mixed_dynamics` (residual wrenches of the bodies
+    about H1 with zero base acceleration, the base block solved about the system CoM, the base
+    acceleration's share added and the wrenches projected on each hinge's unit twist), with the
+    path sums taken by recursion along the labelling."""
+    N = parents.shape[0]
+    R = np.empty((N, 3, 3))
+    arm = np.empty((N, 3))
+    rho = np.empty((N, 3))
+    p = np.empty((N, 3))
+    omega = np.empty((N, 3))
+    vel = np.empty((N, 3))
+    forward_kinematics(parents, axes, origin, com, prismatic, R0, np.zeros(3), w0, q, qd, R, arm, rho, p, omega, vel)
+    # accelerations with v0' = w0' = 0: angular dw (U + sigma) and hinge points ah (eq. 23-24 with the
+    # q'' terms and, for sliding hinges, the relative and Coriolis accelerations)
+    dw = np.zeros((N, 3))
+    ah = np.zeros((N, 3))
+    W = np.empty((N, 6))  # residual wrench about H1 [moment; force], then summed over the subtrees
+    t1 = np.empty(3)
+    t2 = np.empty(3)
+    t3 = np.empty(3)
+    for i in range(1, N):
+        par = parents[i]
+        for a in range(3):
+            t1[a] = arm[i, a] - arm[par, a]
+        _cross(dw[par], t1, t2)
+        _cross(omega[par], t1, t3)
+        _cross(omega[par], t3, t1)
+        for a in range(3):
+            ah[i, a] = ah[par, a] + t2[a] + t1[a]
+            t3[a] = p[i, a] * qd[i - 1]
+        _cross(omega[par], t3, t2)
+        if prismatic[i]:
+            for a in range(3):
+                dw[i, a] = dw[par, a]
+                ah[i, a] += p[i, a] * qdd[i - 1] + 2.0 * t2[a]
+        else:
+            for a in range(3):
+                dw[i, a] = dw[par, a] + p[i, a] * qdd[i - 1] + t2[a]
+    J = np.empty((N, 3, 3))
+    RI = np.empty((3, 3))
+    Fb = np.zeros(3)
+    Nb = np.zeros(3)
+    cm = np.zeros(3)
+    for i in range(N):
+        m = mass[i]
+        # CoM acceleration ah + dw x dc + omega x (omega x dc), dc = rho - arm
+        for a in range(3):
+            t1[a] = rho[i, a] - arm[i, a]
+        _cross(dw[i], t1, t2)
+        _cross(omega[i], t1, t3)
+        _cross(omega[i], t3, t1)
+        for a in range(3):
+            W[i, 3 + a] = m * (ah[i, a] + t2[a] + t1[a] - (gravity[a] if has_gravity else 0.0))
+        _mat3(R[i], inertia[i], RI)
+        for a in range(3):
+            for b in range(3):
+                J[i, a, b] = RI[a, 0] * R[i, b, 0] + RI[a, 1] * R[i, b, 1] + RI[a, 2] * R[i, b, 2]
+        # moment about H1: rho x f + J dw + omega x J omega
+        _cross(rho[i], W[i, 3:], t1)
+        _matvec3(J[i], dw[i], t2)
+        _matvec3(J[i], omega[i], t3)
+        for a in range(3):
+            W[i, a] = t1[a] + t2[a]
+        _cross(omega[i], t3, t1)
+        for a in range(3):
+            W[i, a] += t1[a]
+            Nb[a] += W[i, a]
+            Fb[a] += W[i, 3 + a]
+            cm[a] += m * rho[i, a]
+    # the base rows: (J about the system CoM) w0' = c x F - N, v0' = c x w0' - F / M
+    for a in range(3):
+        cm[a] /= total_mass
+    Jc = np.zeros((3, 3))
+    for i in range(N):
+        for a in range(3):
+            t1[a] = rho[i, a] - cm[a]
+        r2 = mass[i] * (t1[0] * t1[0] + t1[1] * t1[1] + t1[2] * t1[2])
+        for a in range(3):
+            for b in range(3):
+                Jc[a, b] += J[i, a, b] - mass[i] * t1[a] * t1[b]
+            Jc[a, a] += r2
+    l00, l10, l20, l11, l21, l22 = cholesky3(Jc[0, 0], Jc[0, 1], Jc[0, 2], Jc[1, 1], Jc[1, 2], Jc[2, 2])
+    _cross(cm, Fb, t1)
+    aw0, aw1, aw2 = chol_solve3(l00, l10, l20, l11, l21, l22, t1[0] - Nb[0], t1[1] - Nb[1], t1[2] - Nb[2])
+    acc[3], acc[4], acc[5] = aw0, aw1, aw2
+    _cross(cm, acc[3:], t1)
+    for a in range(3):
+        acc[a] = t1[a] - Fb[a] / total_mass
+    # the base acceleration's share: f_i += m_i (v0' + w0' x rho_i), n_i += rho_i x that + J_i w0'
+    for i in range(N):
+        _cross(acc[3:], rho[i], t1)
+        for a in range(3):
+            t1[a] = mass[i] * (acc[a] + t1[a])
+            W[i, 3 + a] += t1[a]
+        _cross(rho[i], t1, t2)
+        _matvec3(J[i], acc[3:], t3)
+        for a in range(3):
+            W[i, a] += t2[a] + t3[a]
+    # subtree sums (highest body number first) projected on each hinge's unit twist about H1:
+    # [p, arm x p] for a turning hinge, [0, p] for a sliding one
+    for i in range(N - 1, 0, -1):
+        par = parents[i]
+        _cross(arm[i], p[i], t1)
+        if prismatic[i]:
+            tau[i - 1] = p[i, 0] * W[i, 3] + p[i, 1] * W[i, 4] + p[i, 2] * W[i, 5]
+        else:
+            tau[i - 1] = (p[i, 0] * W[i, 0] + p[i, 1] * W[i, 1] + p[i, 2] * W[i, 2]
+                          + t1[0] * W[i, 3] + t1[1] * W[i, 4] + t1[2] * W[i, 5])
+        for a in range(6):
+            W[par, a] += W[i, a]

@@ -15,6 +15,15 @@ is body ``j`` (regular labelling: every body's inboard hinge has the body's own 
 
 All vectors are stored in the body-fixed coordinates of the body they are fixed to (constant), and
 rotated to world coordinates with the bodies' direction cosine matrices when needed.
+
+Sliding hinges (prismatic joints): the paper's joint model (Section 3.1) gives a hinge a relative
+displacement ``h`` of its moving base point P from the local base point Q; for a sliding hinge j
+with unit direction p'_j (fixed in its inboard body L(j)) ``h = p'_j q_j`` and the bodies keep their
+relative orientation (``A^{L(j) j} = I``, ``omega_rj = 0``).  Hinge j's point on the outboard body
+then sits at ``origin_j + p'_j q_j`` in body L(j)'s frame, so the body-joint vector ``c[L(j), j]``
+and with it every path vector ``d[L(j), i]`` through hinge j (i outboard of j) gain ``p'_j q_j``:
+these vectors are constant for revolute hinges and linear in q for sliding ones
+(:func:`configuration_vectors`).
 """
 from __future__ import annotations
 
@@ -25,6 +34,10 @@ import numpy as np
 from harness.model.conventions import skew
 from harness.model.topology import incidence_matrix, path_matrix
 from harness.model.tree import MultibodyTree
+
+
+#: the joint kinds the formulation models: a turning hinge and a sliding hinge
+HINGE_KINDS = ("revolute", "prismatic")
 
 
 @dataclass(frozen=True)
@@ -53,6 +66,9 @@ class RWModel:
     mass: np.ndarray  # (N,)
     inertia: np.ndarray  # (N, 3, 3) about the CoM, body frame
     com: np.ndarray  # (N, 3) CoM in the body frame
+    prismatic: np.ndarray  # (N,) bool: hinge i slides (row 0, the virtual H1, False)
+    subtree_mass: np.ndarray  # (N,) mass of body i and every body outboard of it
+    has_prismatic: bool  # any hinge slides
 
     @property
     def n_bodies(self) -> int:
@@ -123,10 +139,19 @@ def build_model(tree: MultibodyTree) -> RWModel:
     d = path_vectors(C, T)
     axes = np.zeros((N, 3))
     origin = np.zeros((N, 3))
+    prismatic = np.zeros(N, dtype=bool)
     for j, joint in enumerate(tree.joints, start=1):
+        if joint.kind not in HINGE_KINDS:
+            raise ValueError(f"joint {joint.name}: no R-W hinge model for kind {joint.kind!r} ({', '.join(HINGE_KINDS)})")
         axes[j] = joint.axis
         origin[j] = joint.origin
+        prismatic[j] = joint.is_prismatic
     mass = np.array([b.mass for b in tree.bodies], dtype=float)
+    subtree_mass = mass.copy()
+    for i in range(N - 1, 0, -1):
+        subtree_mass[L[i] - 1] += subtree_mass[i]
+    # a sliding hinge does not turn its outboard body: zero Rodrigues basis (A = I for every q)
+    K = skew(axes[1:]) * ~prismatic[1:, None, None]
     return RWModel(
         tree=tree,
         L=L,
@@ -139,7 +164,7 @@ def build_model(tree: MultibodyTree) -> RWModel:
         d=d,
         d_flat=np.ascontiguousarray(d.transpose(0, 2, 1).reshape(3 * N, N)),
         axes=axes,
-        rodrigues_basis=np.stack([skew(axes[1:]), skew(axes[1:]) @ skew(axes[1:])], axis=1).reshape(N - 1, 2, 9),
+        rodrigues_basis=np.stack([K, K @ K], axis=1).reshape(N - 1, 2, 9),
         own_vectors=np.ascontiguousarray(np.stack([c[np.arange(N), np.arange(N)], axes], axis=2)),
         parent_idx=np.maximum(L - 1, 0),
         jump_rounds=jump_rounds(L - 1),
@@ -150,25 +175,74 @@ def build_model(tree: MultibodyTree) -> RWModel:
         mass=mass,
         inertia=np.array([b.inertia for b in tree.bodies], dtype=float),
         com=np.array([b.com for b in tree.bodies], dtype=float),
+        prismatic=prismatic,
+        subtree_mass=subtree_mass,
+        has_prismatic=bool(prismatic.any()),
     )
 
 
-def rotate_blocks(model: RWModel, X: np.ndarray) -> np.ndarray:
+@dataclass(frozen=True)
+class ConfigurationVectors:
+    """The hinge and path vectors of one joint configuration (body frames): the model's constants
+    for revolute hinges, with every sliding hinge's displacement ``p'_j q_j`` added."""
+
+    joint_origin: np.ndarray  # (N, 3) hinge j's point in body L(j)'s frame, origin_j + p'_j q_j
+    d: np.ndarray  # (N, N, 3) path vectors
+    d_flat: np.ndarray  # (3N, N) d in the layout of RWModel.d_flat
+    mass_moments: np.ndarray  # (N, 3) e'_k
+    mass_path_vectors: np.ndarray  # (N, 3N) m_i d'[k, i]
+
+
+def configuration_vectors(model: RWModel, q) -> ConfigurationVectors:
+    """Hinge and path vectors at joint positions ``q`` (the constants when no hinge slides): for a
+    sliding hinge j, ``c[L(j), j]`` and every ``d[L(j), i]`` with hinge j on body i's path gain
+    ``p'_j q_j`` (d = -C T: C[L(j), j] = c[L(j), j] and -T[j, i] = path[j, i])."""
+    if not model.has_prismatic:
+        return ConfigurationVectors(model.joint_origin, model.d, model.d_flat, model.mass_moments, model.mass_path_vectors)
+    N = model.n_bodies
+    slides = np.flatnonzero(model.prismatic)
+    shift = model.axes[slides] * np.asarray(q, dtype=float)[slides - 1][:, None]  # p'_j q_j
+    origin = model.joint_origin.copy()
+    origin[slides] += shift
+    d = model.d.copy()
+    np.add.at(d, model.parent[slides], model.path[slides][:, :, None] * shift[:, None, :])
+    return ConfigurationVectors(
+        joint_origin=origin,
+        d=d,
+        d_flat=np.ascontiguousarray(d.transpose(0, 2, 1).reshape(3 * N, N)),
+        mass_moments=np.einsum("kib,i->kb", d, model.mass),
+        mass_path_vectors=np.ascontiguousarray((model.mass[None, :, None] * d).transpose(1, 0, 2).reshape(N, 3 * N)),
+    )
+
+
+def rotate_blocks(model: RWModel, X: np.ndarray, d_flat: np.ndarray | None = None) -> np.ndarray:
     """sum_k X[k] d[k, i] for per-body 3x3 matrices X (N,3,3) -> (N, 3), as one matrix product.
 
     With X = A (the direction cosine matrices) this is sum_k path[k, i] d_world[k, i] (the mask is in
     d itself: d[k, i] = 0 off body i's path); with X = W A it applies a per-body linear map to the world
-    path vectors.
+    path vectors.  ``d_flat``: the path vectors of a configuration (default: the model's constants).
     """
     N = model.n_bodies
-    return (X.transpose(1, 0, 2).reshape(3, 3 * N) @ model.d_flat).T
+    if d_flat is None:
+        d_flat = _constant(model, model.d_flat)
+    return (X.transpose(1, 0, 2).reshape(3, 3 * N) @ d_flat).T
 
 
-def world_path_vectors(model: RWModel, R: np.ndarray) -> np.ndarray:
-    """d[k, i] in world coordinates (N, N, 3): A^k d'_ki (eq. 13)."""
-    return np.einsum("kab,kib->kia", R, model.d)
+def _constant(model: RWModel, value):
+    """A path-vector constant of the model, refused when a hinge slides (then it depends on q)."""
+    if model.has_prismatic:
+        raise ValueError("the path vectors of a tree with sliding hinges depend on q: pass the configuration's")
+    return value
 
 
-def com_positions(model: RWModel, r0: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Eq. (14): r_i = r_0 - sum_k T[k, i] d[k, i] (world), r_0 = position of hinge H1."""
-    return np.asarray(r0, dtype=float)[None, :] + rotate_blocks(model, R)
+def world_path_vectors(model: RWModel, R: np.ndarray, d: np.ndarray | None = None) -> np.ndarray:
+    """d[k, i] in world coordinates (N, N, 3): A^k d'_ki (eq. 13); ``d``: a configuration's path
+    vectors (default: the model's constants)."""
+    return np.einsum("kab,kib->kia", R, _constant(model, model.d) if d is None else d)
+
+
+def com_positions(model: RWModel, r0: np.ndarray, R: np.ndarray, q=None) -> np.ndarray:
+    """Eq. (14): r_i = r_0 - sum_k T[k, i] d[k, i] (world), r_0 = position of hinge H1 (``q``: the
+    joint positions, needed when a hinge slides)."""
+    d_flat = None if q is None else configuration_vectors(model, q).d_flat
+    return np.asarray(r0, dtype=float)[None, :] + rotate_blocks(model, R, d_flat)
