@@ -1,18 +1,20 @@
 """Pinocchio adapter: the reference-grade engine and the cost yardstick.
 
 The model is built in code from the canonical tree (:func:`build_model`): a free-flyer root whose joint
-frame is the base frame (origin at the base CoM), one ``JointModelRevoluteUnaligned`` per module joint
-with placement ``SE3(I, joint.origin)``, the body inertias appended to their joints, and a body frame
-``B<i>`` per body.  Because every joint placement has the identity rotation, Pinocchio's joint frames
-*are* the canonical body frames.
+frame is the base frame (origin at the base CoM), one ``JointModelRevoluteUnaligned`` per revolute
+joint and one ``JointModelPrismaticUnaligned`` per prismatic joint (the child frame slides to
+``origin + axis q``), with placement ``SE3(I, joint.origin)``, the body inertias appended to their
+joints, and a body frame ``B<i>`` per body (the base's carries the base inertia).  Because every joint
+placement has the identity rotation, Pinocchio's joint frames *are* the canonical body frames.  A
+joint kind without a Pinocchio model is an :class:`EngineError`.
 
 Mixed dynamics (joints prescribed, base free): the six unactuated rows of ``M v' + h = [0; tau]`` give
 
     M_bb a_base = -RNEA(q, v, [0; q''])[:6]
 
-with ``M_bb`` the composite inertia of the whole tree in the base frame (base inertia plus
-``computeSupportedInertiaByFrame`` of the base frame, O(n); the CRBA would be O(n^2) on a chain).
-Joint torques are RNEA on the full acceleration ``[a_base; q'']``.
+with ``M_bb`` the composite inertia of the whole tree in the base frame
+(``computeSupportedInertiaByFrame`` of the base frame with its subtree, O(n); the CRBA would be O(n^2)
+on a chain).  Joint torques are RNEA on the full acceleration ``[a_base; q'']``.
 
 Integration: classical RK4 written as a Runge-Kutta-Munthe-Kaas method on SE(3) for the base
 (``q_k = q_0 exp(Theta_k)``, stage slopes ``K = dexp^-1_Theta(nu)`` via ``Jlog6``), with the base
@@ -20,8 +22,13 @@ twist (Pinocchio's local-frame free-flyer velocity) a plain vector.  Dropping th
 correction (adding local twists of different stages directly, the naive "RK4 with pin.integrate")
 makes the scheme only second order on a rotating base: halving the step divides the attitude error by
 4.0 instead of 16.0 (tests/test_pinocchio.py measures both).
-The module joints are not integrated: every stage takes q, q', q'' from the prescribed motion at the
-stage time, using the piece selected by ``motion.piece_time(t0, t1)``.
+The joints are not integrated: every stage takes q, q', q'' from the prescribed motion at the stage
+time, using the piece selected by ``motion.piece_time(t0, t1)``.
+
+Cost.  ``advance`` evaluates the joint values of all stages of its steps in one compiled call
+(:mod:`adapters.compiled_motion`), keeps q, v, a in place, and does the few 6-vector operations
+between Pinocchio's calls in one compiled call per stage, so a step costs little more than
+Pinocchio's own calls (:meth:`PinocchioEngine.native_step` makes exactly those, for the bench).
 
 Pitfalls handled here (each one tested):
 
@@ -30,8 +37,10 @@ Pitfalls handled here (each one tested):
   takes w first and the harness uses (w, x, y, z): conversions go through
   :func:`harness.model.conventions.quat_xyzw` / ``quat_wxyz`` only;
 * the free-flyer velocity is the base twist in the *base's local frame*, the harness's is world;
-* ``JointModelRevoluteUnaligned`` keeps a non-unit axis as given (silently scaling the joint): the
+* the ``Unaligned`` joint models keep a non-unit axis as given (silently scaling the joint): the
   axis is normalised and checked on the built model;
+* ``computeSupportedInertiaByFrame`` reads the placements of ``forwardKinematics``, not those RNEA
+  computes: each stage calls both;
 * the model is never modified after it is built (``load`` rebuilds it).
 """
 from __future__ import annotations
@@ -42,6 +51,8 @@ from typing import ClassVar
 import numpy as np
 
 from adapters.base import Engine, EngineError, one_line
+from adapters.compiled_motion import motion_arrays
+from adapters.jit import njit
 from harness.model.conventions import quat_to_matrix, quat_wxyz, quat_xyzw
 from harness.model.motion import JointMotion
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
@@ -53,28 +64,38 @@ except ImportError as exc:  # pragma: no cover - reported through the registry
 
 BASE_JOINT = "root"
 
+#: Pinocchio joint model of each tree joint kind (an axis unit vector in the parent frame)
+JOINT_MODELS = {
+    "revolute": pin.JointModelRevoluteUnaligned,
+    "prismatic": pin.JointModelPrismaticUnaligned,
+}
+
 
 def build_model(tree: MultibodyTree) -> "pin.Model":
-    """Pinocchio model of a canonical tree (joint ids: base 1, joint j -> j + 2)."""
+    """Pinocchio model of a canonical tree (joint ids: base 1, joint j -> j + 2; configuration and
+    velocity index of joint j: 7 + j and 6 + j)."""
     model = pin.Model()
     model.name = tree.label or "tree"
     base = tree.bodies[0]
     jid = model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), BASE_JOINT)
-    model.appendBodyToJoint(jid, _inertia(base), pin.SE3.Identity())
-    frame_of_joint = {jid: model.addBodyFrame(base.name, jid, pin.SE3.Identity(), 0)}
+    # the base body's inertia sits on its frame (and, appended, on the free-flyer joint), so that
+    # computeSupportedInertiaByFrame(base frame, with_subtree) is the whole tree's locked inertia
+    base_frame = pin.Frame(base.name, jid, 0, pin.SE3.Identity(), pin.FrameType.BODY, _inertia(base))
+    frame_of_joint = {jid: model.addFrame(base_frame, True)}
     for j, joint in enumerate(tree.joints):
+        kind = JOINT_MODELS.get(joint.kind)
+        if kind is None:
+            raise EngineError(f"joint {joint.name}: pinocchio adapter has no joint model for kind {joint.kind!r}")
         axis = np.asarray(joint.axis, dtype=float)
         norm = float(np.linalg.norm(axis))
         if not abs(norm - 1.0) < 1e-9:
             raise EngineError(f"joint {joint.name}: axis {axis} is not a unit vector")
         axis = axis / norm
         parent = joint.parent + 1
-        jid = model.addJoint(
-            parent, pin.JointModelRevoluteUnaligned(axis), pin.SE3(np.eye(3), np.asarray(joint.origin, float)), joint.name
-        )
-        if jid != j + 2:
-            raise EngineError(f"joint {joint.name}: unexpected Pinocchio joint id {jid}")
-        # RevoluteUnaligned keeps whatever vector it is given: a scaled axis scales the joint.
+        jid = model.addJoint(parent, kind(axis), pin.SE3(np.eye(3), np.asarray(joint.origin, float)), joint.name)
+        if jid != j + 2 or model.joints[jid].idx_q != 7 + j or model.joints[jid].idx_v != 6 + j:
+            raise EngineError(f"joint {joint.name}: unexpected Pinocchio joint id {jid} or indices")
+        # the Unaligned joints keep whatever vector they are given: a scaled axis scales the joint.
         if abs(np.linalg.norm(model.joints[jid].extract().axis) - 1.0) > 1e-14:
             raise EngineError(f"joint {joint.name}: Pinocchio joint axis is not unit")
         child = tree.bodies[joint.child]
@@ -125,6 +146,84 @@ def velocity_map(R: np.ndarray, n_joints: int) -> np.ndarray:
     return T
 
 
+# -- the vector arithmetic between Pinocchio's calls in one RK4 step (compiled) ----------------------
+
+
+@njit(error_model="numpy")
+def _set_joints(stages, s, k, q, v, a):
+    """Joint parts of q, v, a from stage k (0: start, 1: midpoint, 2: end) of step s."""
+    n = stages.shape[3]
+    for j in range(n):
+        q[7 + j] = stages[s, k, 0, j]
+        v[6 + j] = stages[s, k, 1, j]
+        a[6 + j] = stages[s, k, 2, j]
+
+
+@njit(error_model="numpy")
+def _start(stages, s, q, v, a, half, nu0, K, twist):
+    """Stage 1 of step s: the joints at the step start, nu0 = the base twist, K_1 = nu0 and the next
+    stage's Theta_2 = (h / 2) K_1 (into ``twist``); the base rows of a zero."""
+    _set_joints(stages, s, 0, q, v, a)
+    for i in range(6):
+        nu0[i] = v[i]
+        K[0, i] = v[i]
+        twist[i] = half * v[i]
+        a[i] = 0.0
+
+
+@njit(error_model="numpy")
+def _stage(Yi, f, nu0, c, Jl, c_next, pose, stages, s, k, q, v, a, B, K, twist):
+    """After a stage's RNEA (``f``) and locked inertia inverse (``Yi``): B = Yi f[:6] (minus the base
+    acceleration), the next stage's twist nu = nu0 - c B and slope K = Jl nu (Jl = Jlog6(exp Theta)),
+    ``twist`` = c_next K (the Theta after it), and the next stage's q, v (pose, nu, joints of stage k)."""
+    for i in range(6):
+        x = 0.0
+        for j in range(6):
+            x += Yi[i, j] * f[j]
+        B[i] = x
+    for i in range(6):
+        v[i] = nu0[i] - c * B[i]
+    for i in range(6):
+        x = 0.0
+        for j in range(6):
+            x += Jl[i, j] * v[j]
+        K[i] = x
+        twist[i] = c_next * x
+    for i in range(7):
+        q[i] = pose[i]
+    _set_joints(stages, s, k, q, v, a)
+
+
+@njit(error_model="numpy")
+def _final_slopes(Yi, f, nu0, h, K, B, twist):
+    """B_4, then the step's increments: ``twist`` = (h / 6)(K1 + 2 K2 + 2 K3 + K4) and ``nu0`` becomes
+    nu0 - (h / 6)(B1 + 2 B2 + 2 B3 + B4), the base twist at the step end."""
+    for i in range(6):
+        x = 0.0
+        for j in range(6):
+            x += Yi[i, j] * f[j]
+        B[3, i] = x
+    c = h / 6.0
+    for i in range(6):
+        twist[i] = c * (K[0, i] + 2.0 * K[1, i] + 2.0 * K[2, i] + K[3, i])
+        nu0[i] = nu0[i] - c * (B[0, i] + 2.0 * B[1, i] + 2.0 * B[2, i] + B[3, i])
+
+
+@njit(error_model="numpy")
+def _finish(qb, nu, q, v):
+    """The step-end state: base pose ``qb`` (quaternion renormalised) and twist ``nu`` into q, v (the
+    joint parts are the last stage's); False when it is not finite."""
+    norm = math.sqrt(qb[3] * qb[3] + qb[4] * qb[4] + qb[5] * qb[5] + qb[6] * qb[6])
+    total = 0.0
+    for i in range(7):
+        q[i] = qb[i] / norm if i >= 3 else qb[i]
+        total += q[i] * q[i]
+    for i in range(6):
+        v[i] = nu[i]
+        total += nu[i] * nu[i]
+    return math.isfinite(total)
+
+
 class PinocchioEngine(Engine):
     name: ClassVar[str] = "pinocchio"
     nominal_order: ClassVar[int] = 4
@@ -133,6 +232,8 @@ class PinocchioEngine(Engine):
         super().__init__(dt, **options)
         self.model = None
         self.data = None
+        self._motion = None  # the motion whose array form is in _arrays
+        self._arrays = None
 
     # -- model and state ------------------------------------------------------------------------
     def load(self, tree: MultibodyTree, state: TreeState, t: float = 0.0) -> None:
@@ -147,12 +248,11 @@ class PinocchioEngine(Engine):
         self.model = model
         self.data = model.createData()
         self._base_frame = model.getFrameId(tree.bodies[0].name)
-        self._base_inertia = model.inertias[1]
         self._q = q
         self._v = v
         self._a = np.zeros(model.nv)
-        self._qw = np.zeros(model.nq)  # work arrays of the integrator stages
-        self._vw = np.zeros(model.nv)
+        self._stages = np.zeros((0, 3, 3, tree.n_joints))  # joint values of the RK4 stages of an advance
+        self._coms = np.array([b.com for b in tree.bodies], dtype=float)
         self._t = float(t)
 
     def state(self) -> TreeState:
@@ -165,90 +265,153 @@ class PinocchioEngine(Engine):
         return self._q.copy(), self._v.copy()
 
     def body_states(self) -> BodyStates:
-        """Body states from Pinocchio's own forward kinematics (joint frames = canonical body frames)."""
+        """Body states from Pinocchio's own forward kinematics (joint frames = canonical body frames):
+        placements ``oMi`` and the joint frames' local velocities ``v`` turned to world axes."""
         self._require()
         model, data = self.model, self.data
         try:
             pin.forwardKinematics(model, data, self._q, self._v)
+            N = self.tree.n_bodies
+            H = np.array([data.oMi[i].homogeneous for i in range(1, N + 1)])
+            local = np.array([data.v[i].vector for i in range(1, N + 1)])
         except Exception as exc:
             raise EngineError(f"pinocchio: forward kinematics failed: {one_line(exc)}") from None
-        N = self.tree.n_bodies
-        R = np.empty((N, 3, 3))
-        origin = np.empty((N, 3))
-        v_origin = np.empty((N, 3))
-        w = np.empty((N, 3))
-        for i in range(N):
-            jid = i + 1
-            M = data.oMi[jid]
-            R[i] = M.rotation
-            origin[i] = M.translation
-            nu = pin.getVelocity(model, data, jid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-            v_origin[i] = nu.linear
-            w[i] = nu.angular
-        com = origin + np.einsum("nij,nj->ni", R, np.array([b.com for b in self.tree.bodies], dtype=float))
+        R = np.ascontiguousarray(H[:, :3, :3])
+        origin = np.ascontiguousarray(H[:, :3, 3])
+        v_origin = np.einsum("nij,nj->ni", R, local[:, :3])
+        w = np.einsum("nij,nj->ni", R, local[:, 3:])
+        com = origin + np.einsum("nij,nj->ni", R, self._coms)
         v = v_origin + np.cross(w, com - origin)
         return BodyStates(R=R, origin=origin, com=com, v=v, w=w)
 
     # -- dynamics -------------------------------------------------------------------------------
     def _base_acceleration(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Base acceleration (Pinocchio local coordinates) for prescribed joint accelerations."""
-        model, data, a = self.model, self.data, self._a
+        a = self._a
         a[0:6] = 0.0
         a[6:] = qdd
+        return -self._locked_solve(q, v, a)
+
+    def _locked_solve(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """M_bb^-1 f with f the base rows of RNEA(q, v, a) (a's base part zero) and M_bb the whole
+        tree's inertia in the base frame: minus the base acceleration."""
+        model, data = self.model, self.data
         f = pin.rnea(model, data, q, v, a)[0:6]
         pin.forwardKinematics(model, data, q)
-        Y = pin.computeSupportedInertiaByFrame(model, data, self._base_frame, True) + self._base_inertia
-        return -(Y.inverse() @ f)
+        return pin.computeSupportedInertiaByFrame(model, data, self._base_frame, True).inverse() @ f
 
-    def _stage(self, Mb: "pin.SE3", nu: np.ndarray, joints) -> np.ndarray:
-        """Base acceleration at base pose ``Mb``, base twist ``nu`` and joint values ``joints``."""
-        q, v = self._qw, self._vw
-        q[0:7] = pin.SE3ToXYZQUAT(Mb)
-        q[7:] = joints[0]
-        v[0:6] = nu
-        v[6:] = joints[1]
-        return self._base_acceleration(q, v, joints[2])
+    def _motion_arrays(self, motion: JointMotion):
+        if motion is not self._motion:
+            self._motion = motion
+            self._arrays = motion_arrays(motion)
+        return self._arrays
+
+    def _stage_joints(self, t0: float, ends: np.ndarray, motion: JointMotion) -> np.ndarray:
+        """(S, 3, 3, n): q, q', q'' at every step's start, midpoint and end, on the step's piece."""
+        arrays = self._motion_arrays(motion)
+        S = ends.size
+        if self._stages.shape[0] < S:
+            self._stages = np.empty((S, 3, 3, self.tree.n_joints))
+        out = self._stages[:S]
+        if arrays is not None:
+            return arrays.evaluate_steps(t0, ends, out)
+        for s, t1 in enumerate(ends):
+            t1 = float(t1)
+            pt = motion.piece_time(t0, t1)
+            for k, t in enumerate((t0, t0 + 0.5 * (t1 - t0), t1)):
+                out[s, k] = motion.evaluate(t, piece_time=pt)
+            t0 = t1
+        return out
 
     def step(self, t0: float, t1: float, motion: JointMotion) -> None:
+        self.advance(t0, (t1,), motion)
+
+    def advance(self, t0: float, ends, motion: JointMotion) -> None:
+        """RK4 steps (RKMK on SE(3), module docstring) from ``t0`` through ``ends``: the joint values of
+        all their stages evaluated in one call, Pinocchio's calls in sequence, and the vector
+        arithmetic between them in one compiled call per stage (:func:`_stage`)."""
+        if type(self).step is not PinocchioEngine.step:  # a subclass with its own step
+            return super().advance(t0, ends, motion)
         self._require()
-        t0, t1 = float(t0), float(t1)
-        h = t1 - t0
-        if not h > 0:
-            raise EngineError(f"pinocchio: step [{t0}, {t1}] is empty")
-        pt = motion.piece_time(t0, t1)
-        try:
-            # joint values at the stage times, all on the step's own profile pieces
-            J0 = motion.evaluate(t0, piece_time=pt)
-            Jm = motion.evaluate(t0 + 0.5 * h, piece_time=pt)
-            J1 = motion.evaluate(t1, piece_time=pt)
-            M0 = pin.XYZQUATToSE3(self._q[0:7])
-            nu0 = self._v[0:6].copy()
-            # RKMK4 on SE(3): stage poses M0 exp(Theta_k), slopes K_k = dexp^-1_{Theta_k}(nu_k) = Jlog6(exp Theta_k) nu_k
-            K1 = nu0
-            A1 = self._stage(M0, nu0, J0)
-            E = pin.exp6(0.5 * h * K1)
-            nu = nu0 + 0.5 * h * A1
-            K2 = pin.Jlog6(E) @ nu
-            A2 = self._stage(M0 * E, nu, Jm)
-            E = pin.exp6(0.5 * h * K2)
-            nu = nu0 + 0.5 * h * A2
-            K3 = pin.Jlog6(E) @ nu
-            A3 = self._stage(M0 * E, nu, Jm)
-            E = pin.exp6(h * K3)
-            nu = nu0 + h * A3
-            K4 = pin.Jlog6(E) @ nu
-            A4 = self._stage(M0 * E, nu, J1)
-            M1 = M0 * pin.exp6((h / 6.0) * (K1 + 2.0 * K2 + 2.0 * K3 + K4))
-            nu1 = nu0 + (h / 6.0) * (A1 + 2.0 * A2 + 2.0 * A3 + A4)
-        except Exception as exc:
-            raise EngineError(f"pinocchio: step at t = {t0:.6g} s failed: {one_line(exc)}") from None
-        qb = pin.SE3ToXYZQUAT(M1)
-        qb[3:7] /= np.linalg.norm(qb[3:7])
-        q = np.concatenate([qb, J1[0]])
-        v = np.concatenate([nu1, J1[1]])
-        if not math.isfinite(float(q @ q + v @ v)):
-            raise EngineError(f"pinocchio: non-finite state after the step to t = {t1:.6g} s")
-        self._q, self._v, self._t = q, v, t1
+        t0 = float(t0)
+        ends = np.ascontiguousarray(ends, dtype=float).reshape(-1)
+        if ends.size == 0:
+            return
+        if not (ends[0] > t0 and (ends.size == 1 or np.all(ends[1:] > ends[:-1]))):
+            raise EngineError(f"pinocchio: step [{t0}, {ends[0]}] is empty or the step ends are not increasing")
+        stages = self._stage_joints(t0, ends, motion)
+        model, data, frame = self.model, self.data, self._base_frame
+        rnea, kinematics, supported = pin.rnea, pin.forwardKinematics, pin.computeSupportedInertiaByFrame
+        exp6, Jlog6, to_xyzquat, to_se3 = pin.exp6, pin.Jlog6, pin.SE3ToXYZQUAT, pin.XYZQUATToSE3
+        q, v, a = self._q, self._v, self._a
+        nu0, twist, K, B = np.empty(6), np.empty(6), np.empty((4, 6)), np.empty((4, 6))
+        for s in range(ends.size):
+            t1 = float(ends[s])
+            h = t1 - t0
+            half = 0.5 * h
+            try:
+                # RKMK4 on SE(3): stage poses M0 exp(Theta_k), slopes K_k = dexp^-1_{Theta_k}(nu_k) =
+                # Jlog6(exp Theta_k) nu_k; B_k = M_bb^-1 f_k = -(base acceleration of stage k)
+                M0 = to_se3(q[0:7])
+                _start(stages, s, q, v, a, half, nu0, K, twist)
+                f = rnea(model, data, q, v, a)
+                kinematics(model, data, q)
+                Yi = supported(model, data, frame, True).inverse()
+                E = exp6(twist)
+                _stage(Yi, f, nu0, half, Jlog6(E), half, to_xyzquat(M0 * E), stages, s, 1, q, v, a, B[0], K[1], twist)
+                f = rnea(model, data, q, v, a)
+                kinematics(model, data, q)
+                Yi = supported(model, data, frame, True).inverse()
+                E = exp6(twist)
+                _stage(Yi, f, nu0, half, Jlog6(E), h, to_xyzquat(M0 * E), stages, s, 1, q, v, a, B[1], K[2], twist)
+                f = rnea(model, data, q, v, a)
+                kinematics(model, data, q)
+                Yi = supported(model, data, frame, True).inverse()
+                E = exp6(twist)
+                _stage(Yi, f, nu0, h, Jlog6(E), 0.0, to_xyzquat(M0 * E), stages, s, 2, q, v, a, B[2], K[3], twist)
+                f = rnea(model, data, q, v, a)
+                kinematics(model, data, q)
+                Yi = supported(model, data, frame, True).inverse()
+                _final_slopes(Yi, f, nu0, h, K, B, twist)
+                finite = _finish(to_xyzquat(M0 * exp6(twist)), nu0, q, v)
+            except Exception as exc:
+                raise EngineError(f"pinocchio: step at t = {t0:.6g} s failed: {one_line(exc)}") from None
+            if not finite:
+                raise EngineError(f"pinocchio: non-finite state after the step to t = {t1:.6g} s")
+            self._t = t0 = t1
+
+    def native_step(self, t0: float, t1: float, motion: JointMotion):
+        """A callable that makes Pinocchio's own calls of one RK4 step [t0, t1] from the loaded state
+        (four RNEA + forward kinematics + supported inertia + its inverse, the exp6 / Jlog6 / SE(3)
+        products and conversions of the RKMK stages) on inputs prepared here, with no other work;
+        repeatable (it does not advance the engine)."""
+        self._require()
+        model, data, frame = self.model, self.data, self._base_frame
+        stages = self._stage_joints(float(t0), np.array([float(t1)]), motion)[0].copy()
+        h = float(t1) - float(t0)
+        qs, vs, as_ = (np.empty((4, n)) for n in (model.nq, model.nv, model.nv))
+        for k, (q, qd, qdd) in enumerate((stages[0], stages[1], stages[1], stages[2])):
+            qs[k, :7], qs[k, 7:] = self._q[:7], q
+            vs[k, :6], vs[k, 6:] = self._v[:6], qd
+            as_[k, :6], as_[k, 6:] = 0.0, qdd
+        qb = self._q[0:7].copy()
+        twists = [(c * h) * self._v[0:6] for c in (0.5, 0.5, 1.0, 1.0 / 6.0)]
+        rnea, kinematics, supported = pin.rnea, pin.forwardKinematics, pin.computeSupportedInertiaByFrame
+        exp6, Jlog6, to_xyzquat, to_se3 = pin.exp6, pin.Jlog6, pin.SE3ToXYZQUAT, pin.XYZQUATToSE3
+
+        def run():
+            M0 = to_se3(qb)
+            for k in range(4):
+                rnea(model, data, qs[k], vs[k], as_[k])
+                kinematics(model, data, qs[k])
+                supported(model, data, frame, True).inverse()
+            for k in range(3):
+                E = exp6(twists[k])
+                Jlog6(E)
+                to_xyzquat(M0 * E)
+            to_xyzquat(M0 * exp6(twists[3]))
+
+        return run
 
     def accelerations(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         """Pinocchio acceleration [a_base (local); q''] at the current state and time ``t``."""
@@ -274,5 +437,3 @@ class PinocchioEngine(Engine):
     @classmethod
     def versions(cls) -> dict:
         return {"pinocchio": pin.__version__}
-
-
