@@ -117,7 +117,7 @@ class RWEngine(Engine):
         """A callable that does the compiled kernel's work of one RK4 step [t0, t1] from the loaded state:
         the configurations at the midpoint and the end (the start's is the previous step's end in a
         run) and the four RK4 stages, on joint values evaluated here; nothing else.  Repeatable (it
-        does not advance the engine)."""
+        does not advance the engine); returns the base state the step reaches."""
         self._check(motion)
         t0, t1 = float(t0), float(t1)
         pt = motion.piece_time(t0, t1)
@@ -134,7 +134,7 @@ class RWEngine(Engine):
         def run():
             configuration(*args, qm, qdm, qddm, cm)
             configuration(*args, q1, qd1, qdd1, c1)
-            rk4_step(y, h, c0, cm, c1, total_mass, gravity, has_gravity)
+            return rk4_step(y, h, c0, cm, c1, total_mass, gravity, has_gravity)
 
         return run
 
@@ -153,12 +153,12 @@ class RWEngine(Engine):
             kin = self._kinematics(self._q, self._qd)
             return BodyStates(R=kin.R, origin=kin.a.copy(), com=kin.r, v=com_velocities(self.model, kin), w=kin.omega)
         N = self.model.n_bodies
-        R, origin, com, v, w = np.empty((N, 3, 3)), np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 3))
+        R, arm, rho, p, v, w = (np.empty((N, 3, 3)),) + tuple(np.empty((N, 3)) for _ in range(5))
         y = self._y
         parents, axes, joint_origin, body_com = self._stepper._args[:4]
-        compiled.body_states(parents, axes, joint_origin, body_com, self._stepper._args[7], y[0:3],
-                             quat_to_rotation(y[3:7]), y[7:10], y[10:13], self._q, self._qd, R, origin, com, v, w)
-        return BodyStates(R=R, origin=origin, com=com, v=v, w=w)
+        compiled.forward_kinematics(parents, axes, joint_origin, body_com, self._stepper._args[7], quat_to_rotation(y[3:7]),
+                                    y[7:10], y[10:13], self._q, self._qd, R, arm, rho, p, w, v)
+        return BodyStates(R=R, origin=arm + y[0:3], com=rho + y[0:3], v=v, w=w)
 
     def _joints(self, t: float, motion: JointMotion, piece_time: float):
         arrays = self._stepper.motion_arrays(motion)

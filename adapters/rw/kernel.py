@@ -52,6 +52,22 @@ def _cross(a, b, out):
 
 
 @njit(error_model="numpy")
+def _rodrigues(axis, s, c1, A):
+    """A = I + s K + c1 K^2 with K = [axis x] (K^2 = axis axis^T - I): the rotation by q about the unit
+    axis for s = sin q, c1 = 1 - cos q."""
+    x, y, z = axis[0], axis[1], axis[2]
+    A[0, 0] = 1.0 + c1 * (x * x - 1.0)
+    A[0, 1] = -s * z + c1 * x * y
+    A[0, 2] = s * y + c1 * x * z
+    A[1, 0] = s * z + c1 * x * y
+    A[1, 1] = 1.0 + c1 * (y * y - 1.0)
+    A[1, 2] = -s * x + c1 * y * z
+    A[2, 0] = -s * y + c1 * x * z
+    A[2, 1] = s * x + c1 * y * z
+    A[2, 2] = 1.0 + c1 * (z * z - 1.0)
+
+
+@njit(error_model="numpy")
 def cholesky3(a00, a01, a02, a11, a12, a22):
     """Cholesky factor (l00, l10, l20, l11, l21, l22) of a symmetric positive definite 3x3 matrix
     (a non-positive pivot gives NaN, which the engine reports as a non-finite state)."""
@@ -94,7 +110,10 @@ def configuration(parents, axes, origin, com, inertia, mass, moments, prismatic,
     U = np.zeros((N, 3))  # q'' share of omega'
     V = np.zeros((N, 3))  # sum_k path[k,i] arm_k x p_k qdd_k (turning), p_k qdd_k + 2 Om_L(k) x p_k qd_k (sliding)
     Tv = np.zeros((N, 3))  # sum_k path[k,i] p_k qd_k over the sliding hinges
-    mom = moments.copy()  # e'_k at q: sliding children j add subtree_mass_j p'_j q_j
+    mom = np.empty((N, 3))  # e'_k at q: sliding children j add subtree_mass_j p'_j q_j
+    for i in range(N):
+        for a in range(3):
+            mom[i, a] = moments[i, a]
     A = np.empty((3, 3))
     o = np.empty(3)
     p = np.empty(3)
@@ -128,19 +147,7 @@ def configuration(parents, axes, origin, com, inertia, mass, moments, prismatic,
                 V[i, a] = V[par, a] + pq[a] + 2.0 * tmp[a]
                 Tv[i, a] = Tv[par, a] + u[a]
             continue
-        x, y, z = axes[i, 0], axes[i, 1], axes[i, 2]
-        s = math.sin(q[i - 1])
-        c1 = 1.0 - math.cos(q[i - 1])
-        # Rodrigues: I + s K + (1 - cos) K^2, K = [axis x], K^2 = axis axis^T - I
-        A[0, 0] = 1.0 + c1 * (x * x - 1.0)
-        A[0, 1] = -s * z + c1 * x * y
-        A[0, 2] = s * y + c1 * x * z
-        A[1, 0] = s * z + c1 * x * y
-        A[1, 1] = 1.0 + c1 * (y * y - 1.0)
-        A[1, 2] = -s * x + c1 * y * z
-        A[2, 0] = -s * y + c1 * x * z
-        A[2, 1] = s * x + c1 * y * z
-        A[2, 2] = 1.0 + c1 * (z * z - 1.0)
+        _rodrigues(axes[i], math.sin(q[i - 1]), 1.0 - math.cos(q[i - 1]), A)
         _mat3(R[par], A, R[i])
         _matvec3(R[par], origin[i], delta[i])
         for a in range(3):
@@ -435,7 +442,8 @@ def advance(y, t0, ends, q0, trapezoids, deltas, knots, knot_ptr, orders, coeffi
         pt = 0.5 * (t0 + t1)
         piece = compiled_motion.bisect_right(breakpoints, pt, 0, nb)
         if key[1] == piece and key[0] == t0:
-            c0[:] = cache
+            for a in range(CFG_SIZE):
+                c0[a] = cache[a]
         else:
             compiled_motion.evaluate_into(q0, trapezoids, deltas, knots, knot_ptr, orders, coefficients, coef_ptr,
                                           t0, pt, jt)
@@ -455,7 +463,8 @@ def advance(y, t0, ends, q0, trapezoids, deltas, knots, knot_ptr, orders, coeffi
         for a in range(13):
             if not math.isfinite(y1[a]):
                 return s
-        y[:] = y1
+        for a in range(13):
+            y[a] = y1[a]
         t0 = t1
     return ends.shape[0]
 
@@ -482,19 +491,13 @@ def forward_kinematics(parents, axes, origin, com, prismatic, R0, v0, w0, q, qd,
         par = parents[i]
         slide = prismatic[i]
         _matvec3(R[par], axes[i], p[i])
-        x, y, z = axes[i, 0], axes[i, 1], axes[i, 2]
-        s = 0.0 if slide else math.sin(q[i - 1])
-        c1 = 0.0 if slide else 1.0 - math.cos(q[i - 1])
-        A[0, 0] = 1.0 + c1 * (x * x - 1.0)
-        A[0, 1] = -s * z + c1 * x * y
-        A[0, 2] = s * y + c1 * x * z
-        A[1, 0] = s * z + c1 * x * y
-        A[1, 1] = 1.0 + c1 * (y * y - 1.0)
-        A[1, 2] = -s * x + c1 * y * z
-        A[2, 0] = -s * y + c1 * x * z
-        A[2, 1] = s * x + c1 * y * z
-        A[2, 2] = 1.0 + c1 * (z * z - 1.0)
-        _mat3(R[par], A, R[i])
+        if slide:  # a sliding hinge keeps the orientation (A^{L(i) i} = I)
+            for a in range(3):
+                for b in range(3):
+                    R[i, a, b] = R[par, a, b]
+        else:
+            _rodrigues(axes[i], math.sin(q[i - 1]), 1.0 - math.cos(q[i - 1]), A)
+            _mat3(R[par], A, R[i])
         for a in range(3):
             o[a] = origin[i, a] + (axes[i, a] * q[i - 1] if slide else 0.0)
         _matvec3(R[par], o, tmp)  # from hinge L(i) to hinge i
@@ -510,19 +513,6 @@ def forward_kinematics(parents, axes, origin, com, prismatic, R0, v0, w0, q, qd,
         for a in range(3):
             rho[i, a] = arm[i, a] + tmp[a]
             vel[i, a] = vh[i, a] + o[a]
-
-
-@njit(error_model="numpy")
-def body_states(parents, axes, origin, com, prismatic, r0, R0, v0, w0, q, qd, R, hinge, centre, vel, omega):
-    """World-frame body states: orientations, frame origins (the inboard hinge points), CoMs, CoM
-    velocities and angular velocities, into the (N, ...) output arrays."""
-    N = parents.shape[0]
-    p = np.empty((N, 3))
-    forward_kinematics(parents, axes, origin, com, prismatic, R0, v0, w0, q, qd, R, hinge, centre, p, omega, vel)
-    for i in range(N):
-        for a in range(3):
-            hinge[i, a] += r0[a]
-            centre[i, a] += r0[a]
 
 
 @njit(error_model="numpy")
@@ -614,18 +604,20 @@ def mixed_dynamics(parents, axes, origin, com, inertia, mass, prismatic, total_m
     l00, l10, l20, l11, l21, l22 = cholesky3(Jc[0, 0], Jc[0, 1], Jc[0, 2], Jc[1, 1], Jc[1, 2], Jc[2, 2])
     _cross(cm, Fb, t1)
     aw0, aw1, aw2 = chol_solve3(l00, l10, l20, l11, l21, l22, t1[0] - Nb[0], t1[1] - Nb[1], t1[2] - Nb[2])
-    acc[3], acc[4], acc[5] = aw0, aw1, aw2
-    _cross(cm, acc[3:], t1)
+    aw = np.empty(3)
+    aw[0], aw[1], aw[2] = aw0, aw1, aw2
+    _cross(cm, aw, t1)
     for a in range(3):
         acc[a] = t1[a] - Fb[a] / total_mass
+        acc[3 + a] = aw[a]
     # the base acceleration's share: f_i += m_i (v0' + w0' x rho_i), n_i += rho_i x that + J_i w0'
     for i in range(N):
-        _cross(acc[3:], rho[i], t1)
+        _cross(aw, rho[i], t1)
         for a in range(3):
             t1[a] = mass[i] * (acc[a] + t1[a])
             W[i, 3 + a] += t1[a]
         _cross(rho[i], t1, t2)
-        _matvec3(J[i], acc[3:], t3)
+        _matvec3(J[i], aw, t3)
         for a in range(3):
             W[i, a] += t2[a] + t3[a]
     # subtree sums (highest body number first) projected on each hinge's unit twist about H1:
