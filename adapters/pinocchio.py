@@ -53,7 +53,7 @@ import numpy as np
 from adapters.base import Engine, EngineError, one_line
 from adapters.compiled_motion import motion_arrays
 from adapters.jit import njit
-from harness.model.conventions import quat_to_matrix, quat_wxyz, quat_xyzw
+from harness.model.conventions import quat_to_matrix, quat_wxyz, quat_xyzw, skew
 from harness.model.motion import JointMotion
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
@@ -252,7 +252,10 @@ class PinocchioEngine(Engine):
         self._v = v
         self._a = np.zeros(model.nv)
         self._stages = np.zeros((0, 3, 3, tree.n_joints))  # joint values of the RK4 stages of an advance
-        self._coms = np.array([b.com for b in tree.bodies], dtype=float)
+        coms = np.array([b.com for b in tree.bodies], dtype=float)
+        self._com_map = np.concatenate([np.broadcast_to(np.eye(3), (tree.n_bodies, 3, 3)), -skew(coms)], axis=2)
+        self._body_columns = np.empty((tree.n_bodies, 3, 3))  # [CoM velocity, angular velocity, CoM] per body
+        self._body_columns[:, :, 2] = coms
         self._t = float(t)
 
     def state(self) -> TreeState:
@@ -266,7 +269,8 @@ class PinocchioEngine(Engine):
 
     def body_states(self) -> BodyStates:
         """Body states from Pinocchio's own forward kinematics (joint frames = canonical body frames):
-        placements ``oMi`` and the joint frames' local velocities ``v`` turned to world axes."""
+        placements ``oMi`` and the joint frames' local twists ``v``, moved to the CoMs
+        (``v_c = v + w x c`` in the body frame) and turned to world axes in one batched product."""
         self._require()
         model, data = self.model, self.data
         try:
@@ -277,12 +281,12 @@ class PinocchioEngine(Engine):
         except Exception as exc:
             raise EngineError(f"pinocchio: forward kinematics failed: {one_line(exc)}") from None
         R = np.ascontiguousarray(H[:, :3, :3])
-        origin = np.ascontiguousarray(H[:, :3, 3])
-        v_origin = np.einsum("nij,nj->ni", R, local[:, :3])
-        w = np.einsum("nij,nj->ni", R, local[:, 3:])
-        com = origin + np.einsum("nij,nj->ni", R, self._coms)
-        v = v_origin + np.cross(w, com - origin)
-        return BodyStates(R=R, origin=origin, com=com, v=v, w=w)
+        X = self._body_columns
+        X[:, :, 0] = (self._com_map @ local[:, :, None])[:, :, 0]  # CoM velocity, body frame
+        X[:, :, 1] = local[:, 3:]
+        Y = R @ X
+        return BodyStates(R=R, origin=H[:, :3, 3].copy(), com=H[:, :3, 3] + Y[:, :, 2], v=Y[:, :, 0].copy(),
+                          w=Y[:, :, 1].copy())
 
     # -- dynamics -------------------------------------------------------------------------------
     def _base_acceleration(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray) -> np.ndarray:

@@ -42,6 +42,7 @@ class RWEngine(Engine):
             raise EngineError(f"rw: unknown kernel {kernel!r} ({', '.join(Stepper.FORMS)})")
         self.kernel = kernel
         self._stepper: Stepper | None = None
+        self._one = np.empty(1)  # the end of a single step
         self._checked_motion = None
         self.model: RWModel | None = None
         self._y: np.ndarray | None = None
@@ -91,7 +92,8 @@ class RWEngine(Engine):
             self._checked_motion = motion  # a JointMotion is frozen: checked once
 
     def step(self, t0: float, t1: float, motion: JointMotion) -> None:
-        self.advance(t0, (t1,), motion)
+        self._one[0] = t1
+        self.advance(t0, self._one, motion)
 
     def advance(self, t0: float, ends, motion: JointMotion) -> None:
         """RK4 steps from ``t0`` through ``ends`` (increasing), in one compiled call when it can."""
@@ -106,9 +108,8 @@ class RWEngine(Engine):
             done, joints = self._stepper.advance(self._y, t0, ends, motion)
         except (FloatingPointError, ValueError, ZeroDivisionError, np.linalg.LinAlgError) as exc:
             raise EngineError(f"rw: steps {t0:.6g}->{ends[-1]:.6g} s failed: {exc}") from None
-        if done:
-            self._q = np.array(joints[0], dtype=float)
-            self._qd = np.array(joints[1], dtype=float)
+        if done:  # the stepper's joint buffer (or the motion's arrays), written by nothing but advance
+            self._q, self._qd = joints[0], joints[1]
             self.t = float(ends[done - 1])
         if done < ends.size:
             raise EngineError(f"rw: non-finite base state after the step to t = {ends[done]:.6g} s")

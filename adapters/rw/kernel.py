@@ -429,8 +429,9 @@ def advance(y, t0, ends, q0, trapezoids, deltas, knots, knot_ptr, orders, coeffi
     stage time on the piece of the step's midpoint, exactly as :class:`adapters.rw.integrator.Stepper`
     does: a step's t0 configuration is the previous step's t1 one (``cache``, with ``key`` = [t,
     piece index among ``breakpoints``]; piece -1: none) unless a breakpoint separates their pieces.
-    ``joints`` (3, n) receives q, q', q'' at the last step end.  Returns the number of steps done:
-    fewer than ``len(ends)`` when a step gives a non-finite state (``y`` then holds the last finite one)."""
+    ``joints`` (3, n) receives q, q', q'' at the end of the last step done.  Returns the number of
+    steps done: fewer than ``len(ends)`` when a step gives a non-finite state (``y`` and ``joints``
+    then hold the last finite step's)."""
     n = q0.shape[0]
     c0 = np.empty(CFG_SIZE)
     cm = np.empty(CFG_SIZE)
@@ -454,9 +455,9 @@ def advance(y, t0, ends, q0, trapezoids, deltas, knots, knot_ptr, orders, coeffi
         configuration(parents, axes, origin, com, inertia, mass, moments, prismatic, subtree_mass, total_mass,
                       jt[0], jt[1], jt[2], cm)
         compiled_motion.evaluate_into(q0, trapezoids, deltas, knots, knot_ptr, orders, coefficients, coef_ptr,
-                                      t1, pt, joints)
+                                      t1, pt, jt)
         configuration(parents, axes, origin, com, inertia, mass, moments, prismatic, subtree_mass, total_mass,
-                      joints[0], joints[1], joints[2], cache)
+                      jt[0], jt[1], jt[2], cache)
         key[0] = t1
         key[1] = piece
         y1 = rk4_step(y, h, c0, cm, cache, total_mass, gravity, has_gravity)
@@ -465,6 +466,9 @@ def advance(y, t0, ends, q0, trapezoids, deltas, knots, knot_ptr, orders, coeffi
                 return s
         for a in range(13):
             y[a] = y1[a]
+        for a in range(3):
+            for j in range(n):
+                joints[a, j] = jt[a, j]
         t0 = t1
     return ends.shape[0]
 
