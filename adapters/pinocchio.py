@@ -328,14 +328,19 @@ class PinocchioEngine(Engine):
         return out
 
     def step(self, t0: float, t1: float, motion: JointMotion) -> None:
-        self.advance(t0, (t1,), motion)
+        self._advance(t0, (t1,), motion)
 
     def advance(self, t0: float, ends, motion: JointMotion) -> None:
+        """RK4 steps from ``t0`` through ``ends`` in one call (:meth:`_advance`); one ``step`` call per
+        step for a subclass that has its own ``step``."""
+        if type(self).step is not PinocchioEngine.step:
+            return super().advance(t0, ends, motion)
+        self._advance(t0, ends, motion)
+
+    def _advance(self, t0: float, ends, motion: JointMotion) -> None:
         """RK4 steps (RKMK on SE(3), module docstring) from ``t0`` through ``ends``: the joint values of
         all their stages evaluated in one call, Pinocchio's calls in sequence, and the vector
         arithmetic between them in one compiled call per stage (:func:`_stage`)."""
-        if type(self).step is not PinocchioEngine.step:  # a subclass with its own step
-            return super().advance(t0, ends, motion)
         self._require()
         t0 = float(t0)
         ends = np.ascontiguousarray(ends, dtype=float).reshape(-1)

@@ -271,3 +271,24 @@ def test_precompile_groups_run_the_engines_calls():
         compile_group("fortran")
     with pytest.raises(SystemExit):
         main(["fortran"])
+
+
+@pytest.mark.parametrize("name,cls", _engines(), ids=[n for n, _ in _engines()])
+def test_a_subclass_step_is_called_for_every_step(name, cls):
+    """An engine subclass that wraps ``step`` (fault injection, timing) sees every step of the run
+    loop's ``advance`` calls, and its ``super().step`` still steps."""
+
+    class Counting(cls):
+        steps = 0
+
+        def step(self, t0, t1, motion):
+            type(self).steps += 1
+            super().step(t0, t1, motion)
+
+    tree = mixed_tree()
+    motion = mixed_motion(tree)
+    ends = np.round(np.arange(1, 21) * 0.01, 12)
+    a = _run(Counting(), tree, TreeState.at_rest(tree.n_joints), motion, ends, 10)
+    b = _run(cls(), tree, TreeState.at_rest(tree.n_joints), motion, ends, 10)
+    assert Counting.steps == 20
+    assert np.array_equal(a.base_quat, b.base_quat)

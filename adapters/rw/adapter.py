@@ -93,9 +93,16 @@ class RWEngine(Engine):
 
     def step(self, t0: float, t1: float, motion: JointMotion) -> None:
         self._one[0] = t1
-        self.advance(t0, self._one, motion)
+        self._advance(t0, self._one, motion)
 
     def advance(self, t0: float, ends, motion: JointMotion) -> None:
+        """RK4 steps from ``t0`` through ``ends`` in one call (:meth:`_advance`); one ``step`` call per
+        step for a subclass that has its own ``step``."""
+        if type(self).step is not RWEngine.step:
+            return super().advance(t0, ends, motion)
+        self._advance(t0, ends, motion)
+
+    def _advance(self, t0: float, ends, motion: JointMotion) -> None:
         """RK4 steps from ``t0`` through ``ends`` (increasing), in one compiled call when it can."""
         self._check(motion)
         t0 = float(t0)
