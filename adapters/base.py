@@ -98,6 +98,14 @@ class Engine(ABC):
     @abstractmethod
     def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray: ...
 
+    def native_step(self, t0: float, t1: float, motion: JointMotion):
+        """A zero-argument callable that makes exactly the engine library's own calls of one
+        integration step [t0, t1] of ``motion`` from the loaded state, with its inputs (joint values
+        at the stage times, work arrays) prepared when it is made; it can be called repeatedly and
+        need not advance the engine.  The bench times it as the engine's native cost per step.
+        None (this default): the adapter provides no native measure."""
+        return None
+
     def close(self) -> None:
         pass
 

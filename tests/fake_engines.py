@@ -103,19 +103,21 @@ class ScaledPlatformEngine(PinocchioEngine):
 
 
 class NativeStepEngine(PinocchioEngine):
-    """Pinocchio with a ``native_step`` that is its own ``step`` (for the bench's native measure)."""
+    """Pinocchio whose native step is its adapter's own ``step`` (for the bench's native measure)."""
 
     name = "native"
 
     def native_step(self, t0, t1, motion):
-        PinocchioEngine.step(self, t0, t1, motion)
+        return lambda: PinocchioEngine.step(self, t0, t1, motion)
 
 
 class NoNativeStepEngine(PinocchioEngine):
-    """Pinocchio declaring that it has no native step (``native_step = None``)."""
+    """Pinocchio declaring that it has no native step (``native_step`` gives None)."""
 
     name = "no-native"
-    native_step = None
+
+    def native_step(self, t0, t1, motion):
+        return None
 
 
 class NativeNotImplementedEngine(PinocchioEngine):

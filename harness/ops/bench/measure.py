@@ -5,11 +5,12 @@
   the wrapper's times split the run into the engine's stepping (``step`` and ``advance`` calls), its
   sampling calls (``state``, ``body_states``, ``joint_torques``), its ``load`` and the rest.
 * :func:`native_run`: the engine's own calls of one step with no harness around them: the case is
-  loaded and advanced a few steps through the adapter's ``advance``, then ``native_step(t0, t1,
-  motion)`` (the adapter's method performing exactly the engine's own calls of one step on the
-  loaded state) is timed over consecutive steps of the case's step grid, several repeats; the
-  minimum over repeats per step is the native cost.  An engine without ``native_step`` (or whose
-  ``native_step`` raises NotImplementedError) is ``unsupported``.
+  loaded and advanced a few steps through the adapter's ``advance``; then, for consecutive steps of
+  the case's step grid, ``native_step(t0, t1, motion)`` gives a callable making exactly the engine's
+  own calls of that step (:meth:`adapters.base.Engine.native_step`, its inputs prepared outside the
+  timing), and the calls of those callables are timed, several repeats; the minimum over repeats per
+  step is the native cost.  An engine whose ``native_step`` gives None (the default) or raises
+  NotImplementedError is ``unsupported``.
 """
 from __future__ import annotations
 
@@ -163,10 +164,7 @@ def native_run(plan, spec: EngineSpec, dt: float, warmup_steps: int, steps: int,
         return out
     try:
         out.stepping, out.nominal_order = engine.stepping, float(engine.nominal_order)
-        native = getattr(engine, "native_step", None)
-        if native is None:
-            out.status, out.message = "unsupported", f"{type(engine).__name__} has no native_step"
-            return out
+        native = engine.native_step
         stage = plan.stages[0]
         motion = stage.motion
         grid = stage_grid(stage, dt, 1.0 / plan.output_rate_hz, engine.stepping == "adaptive")
@@ -184,10 +182,16 @@ def native_run(plan, spec: EngineSpec, dt: float, warmup_steps: int, steps: int,
             block = ends[i:i + per]
             if not block:
                 break
-            t = time.perf_counter()
+            calls = []
             for t1 in block:
-                native(t_prev, t1, motion)
+                calls.append(native(t_prev, t1, motion))
                 t_prev = t1
+            if any(c is None for c in calls):
+                out.status, out.message = "unsupported", f"{type(engine).__name__} has no native_step"
+                return out
+            t = time.perf_counter()
+            for call in calls:
+                call()
             elapsed = time.perf_counter() - t
             total += elapsed
             out.repeat_us.append(elapsed / len(block) * 1e6)
