@@ -52,8 +52,53 @@ def _motion_facts(source_stage, lat) -> dict:
     return out
 
 
+def robot_facts(plan) -> dict:
+    """The validate facts of a compiled robot mission: the robot's joints and bodies, the stages'
+    motions (start and end coordinates, rad or m) and the warnings (URDF limits left, meshes)."""
+    sc = plan.source
+    tree = plan.tree
+    stages = []
+    for stage in plan.stages:
+        q0, q1 = stage.motion.evaluate(stage.start)[0], stage.motion.evaluate(stage.end)[0]
+        src = sc.stages[stage.index]
+        motion = {j: {"form": "polynomial" if j in src.paths and src.paths[j].form == "polynomial" else
+                      "trajectory" if j in src.paths else "trapezoid",
+                      "start": float(a), "end": float(b), "unit": "m" if j in plan.prismatic else "rad"}
+                  for j, a, b in zip(plan.joints, q0, q1) if j in src.moved}
+        stages.append({"number": stage.number, "name": stage.name, "start_s": stage.start, "end_s": stage.end,
+                       "motion": motion})
+    return {
+        "path": str(plan.path), "name": plan.name, "ok": True, "source": "robot",
+        "robot": plan.description["robot"], "total_mass_kg": tree.total_mass,
+        "bodies": [{"name": b.name, "mass_kg": float(b.mass)} for b in tree.bodies],
+        "joints": [{"name": j.name, "kind": j.kind, "parent": tree.bodies[j.parent].name,
+                    "child": tree.bodies[j.child].name} for j in tree.joints],
+        "duration_s": plan.duration, "dt_s": plan.dt, "output_rate_hz": plan.output_rate_hz,
+        "stages": stages, "warnings": list(plan.warnings),
+    }
+
+
+def robot_facts_lines(facts: dict) -> list[str]:
+    robot = facts["robot"]
+    lines = [f"{facts['path']}: ok — robot scenario {facts['name']!r}",
+             f"  robot {robot['robot_name']!r} ({robot['urdf']}): {len(facts['joints'])} joints, "
+             f"{len(facts['bodies'])} bodies, total mass {facts['total_mass_kg']:.6g} kg"
+             + (f", on a {robot['platform']['mass']:g} kg platform" if robot.get("platform") else ", root floating"),
+             f"  duration {facts['duration_s']:g} s, dt {facts['dt_s']:g} s, output {facts['output_rate_hz']:g} Hz",
+             "  joints: " + ", ".join(f"{j['name']} ({j['kind']}, {j['parent']}->{j['child']})" for j in facts["joints"])]
+    for s in facts["stages"]:
+        moving = ", ".join(f"{j} {v['start']:.4g} -> {v['end']:.4g} {v['unit']}"
+                           + ("" if v["form"] == "trapezoid" else f" ({v['form']})") for j, v in s["motion"].items())
+        lines.append(f"  stage {s['number']} ({s['name']}): {s['start_s']:g} .. {s['end_s']:g} s; motion {moving or 'none'}")
+    lines += [f"  warning: {w}" for w in facts["warnings"]]
+    return lines
+
+
 def plan_facts(plan) -> dict:
-    """The validate facts of a compiled lattice mission (see the module docstring)."""
+    """The validate facts of a compiled mission (see the module docstring; robot missions:
+    :func:`robot_facts`)."""
+    if plan.description.get("source") == "robot":
+        return robot_facts(plan)
     sc = plan.source
     stages = []
     for stage in plan.stages:
@@ -91,6 +136,8 @@ def plan_facts(plan) -> dict:
 
 def facts_lines(facts: dict) -> list[str]:
     """The facts as the text ``validate`` prints."""
+    if facts.get("source") == "robot":
+        return robot_facts_lines(facts)
     mass = facts["module_mass_kg"]
     mass_text = f"{mass:g} kg" if not isinstance(mass, list) else f"{min(mass):g}..{max(mass):g} kg"
     lines = [f"{facts['path']}: ok — scenario {facts['name']!r}",
