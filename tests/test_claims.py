@@ -41,8 +41,29 @@ def test_claims_parsed_from_the_scenario(runs):
     c = Claims.from_dict(loose.info["claims"])
     assert c.max_base_attitude_deg == 5.0 and c.final_base_rate_deg_s == 1e-6 and c.source == "my loose bounds"
     assert [b.column for b in c.columns] == ["peak_abs_torque_Nm"]
-    assert compile_mission(PAPER).claims == PAPER_CLAIMS.__class__(**{**PAPER_CLAIMS.__dict__,
-                                                                      "source": compile_mission(PAPER).claims.source})
+    paper = compile_mission(PAPER).claims
+    assert (paper.max_base_attitude_deg, paper.final_base_rate_deg_s, paper.momentum_drift_rel) == (
+        PAPER_CLAIMS.max_base_attitude_deg, PAPER_CLAIMS.final_base_rate_deg_s, PAPER_CLAIMS.momentum_drift_rel)
+    assert (paper.max_joint_power_W, paper.max_joint_rate_deg_s) == (23.2, 384.0)  # the motor, 100:1 assumed
+    assert Claims.from_dict(paper.as_dict()) == paper
+
+
+def test_motor_claims_are_evaluated_from_joint_power_and_rate(runs):
+    """Peak |tau * qd| and |qd| per joint in summary.csv, judged by the motor claims."""
+    from harness.results.claims import evaluate_claims
+
+    s = runs["loose"].summary
+    rw = s[(s["engine"] == "rw") & (s["stage"] == "1")].iloc[0]
+    ts = runs["loose"].timeseries
+    part = ts[(ts["engine"] == "rw") & (ts["stage"] == 1)]
+    import numpy as np
+    p3 = np.abs(part["tau_m3"] * np.radians(part["qd_m3_deg_s"])).max()
+    assert rw["peak_abs_power_m3_W"] == p3 > 0
+    assert rw["peak_abs_rate_m3_deg_s"] == pytest.approx(240.0 / (0.4 - 0.1), rel=1e-9)  # cruise rate of 240 deg
+    rows = evaluate_claims(runs["loose"], Claims(max_joint_power_W=1e-3, max_joint_rate_deg_s=1e4))
+    power = [r for r in rows if r["claim"] == "peak joint power (W)"]
+    assert power and not any(r["passed"] for r in power)
+    assert all(r["passed"] for r in rows if r["claim"] == "peak joint rate (deg/s)")
 
 
 def test_testing_helpers_use_the_scenarios_claims(runs):

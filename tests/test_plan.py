@@ -60,7 +60,8 @@ def test_plan_stages_and_schema(short_path):
     assert [s.start for s in plan.stages] == pytest.approx([0.0, 0.2, 0.4]) and plan.duration == pytest.approx(0.6)
     assert plan.joints == tuple(f"m{k}" for k in range(1, 11))
     assert plan.columns[:4] == ["engine", "stage", "t", "side"]
-    assert plan.columns[-20:] == [f"q_m{k}_deg" for k in range(1, 11)] + [f"tau_m{k}" for k in range(1, 11)]
+    assert plan.columns[-30:] == ([f"q_m{k}_deg" for k in range(1, 11)] + [f"qd_m{k}_deg_s" for k in range(1, 11)]
+                                  + [f"tau_m{k}" for k in range(1, 11)])
     # each stage's motion is in its tree's joint order; events rebuild the tree
     for s in plan.stages:
         assert s.motion.joint_names == tuple(s.tree.joint_names)

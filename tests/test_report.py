@@ -123,7 +123,7 @@ def test_paper_claims_table_is_computed_from_the_run(shared_run, page):
     assert header == ["claim", "bound", "reference", "pinocchio", "dart"]
     rows = {r[0][0]: r for r in t[1:]}
     claims = paper_claims(shared_run)
-    assert len(rows) == len({c["claim"] for c in claims}) == 5
+    assert len(rows) == len({c["claim"] for c in claims}) == 7  # attitude, 3 stage-end rates, momentum, motor power, rate
     for c in claims:
         cell = rows[c["claim"]][header.index(c["engine"])]
         assert cell[0] == f"{fmt_number(c['value'], 4)} {'pass' if c['passed'] else 'FAIL'}"

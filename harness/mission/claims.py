@@ -7,6 +7,8 @@ each stage end).  Here they are data; :mod:`harness.results.claims` evaluates th
     max_base_attitude_deg = 0.32     # the base's largest attitude excursion over the mission (deg)
     final_base_rate_deg_s = 0.05     # the base's angular rate at the end of every stage (deg/s)
     momentum_drift_rel = 1e-6        # largest relative linear or angular momentum drift (conservation)
+    max_joint_power_W = 23.2         # peak mechanical power |tau * qd| at any joint (a motor's rating)
+    max_joint_rate_deg_s = 384.0     # peak rate of any revolute joint (a motor's no-load speed / gear ratio)
     source = "paper, Sec. 5"         # where the numbers come from (shown in the report)
     [claims.columns]                 # any summary.csv column, checked on every stage:
     peak_abs_torque_Nm = 0.6         #   an upper bound, or
@@ -50,10 +52,13 @@ class Claims:
     momentum_drift_rel: float | None = DEFAULT_MOMENTUM_DRIFT_REL
     columns: tuple[ColumnBound, ...] = ()
     source: str = "harness default: momentum conservation"
+    max_joint_power_W: float | None = None
+    max_joint_rate_deg_s: float | None = None
 
     def as_dict(self) -> dict:
         return {"max_base_attitude_deg": self.max_base_attitude_deg, "final_base_rate_deg_s": self.final_base_rate_deg_s,
                 "momentum_drift_rel": self.momentum_drift_rel, "source": self.source,
+                "max_joint_power_W": self.max_joint_power_W, "max_joint_rate_deg_s": self.max_joint_rate_deg_s,
                 "columns": [{"column": c.column, "min": c.min, "max": c.max} for c in self.columns]}
 
     @classmethod
@@ -63,7 +68,7 @@ class Claims:
             return cls()
         cols = tuple(ColumnBound(c["column"], c.get("min"), c.get("max")) for c in d.get("columns", ()))
         return cls(d.get("max_base_attitude_deg"), d.get("final_base_rate_deg_s"), d.get("momentum_drift_rel"), cols,
-                   d.get("source", ""))
+                   d.get("source", ""), d.get("max_joint_power_W"), d.get("max_joint_rate_deg_s"))
 
 
 PAPER_CLAIMS = Claims(PAPER_MAX_ATTITUDE_DEG, PAPER_FINAL_RATE_DEG_S, DEFAULT_MOMENTUM_DRIFT_REL, (),

@@ -92,11 +92,15 @@ class MissionPlan:
     def columns(self) -> list[str]:
         """The timeseries schema (timeseries.csv's header)."""
         return (["engine", "stage", "t", "side"] + list(SAMPLE_COLUMNS) + [self.q_column(j) for j in self.joints]
-                + [f"tau_{j}" for j in self.joints])
+                + [self.qd_column(j) for j in self.joints] + [f"tau_{j}" for j in self.joints])
 
     def q_column(self, joint: str) -> str:
         """``q_<joint>_deg`` (a revolute joint's angle) or ``q_<joint>_m`` (a prismatic joint)."""
         return f"q_{joint}_m" if joint in self.prismatic else f"q_{joint}_deg"
+
+    def qd_column(self, joint: str) -> str:
+        """``qd_<joint>_deg_s`` (a revolute joint's rate) or ``qd_<joint>_m_s`` (a prismatic joint)."""
+        return f"qd_{joint}_m_s" if joint in self.prismatic else f"qd_{joint}_deg_s"
 
     @property
     def max_bodies(self) -> int:

@@ -119,6 +119,11 @@ def sweep_claims(claims: Claims) -> dict:
                                             "stage end", claims.final_base_rate_deg_s)
     if claims.momentum_drift_rel is not None:
         out["max_momentum_drift_rel"] = (f"momentum drift < {claims.momentum_drift_rel:g}", claims.momentum_drift_rel)
+    if claims.max_joint_power_W is not None:
+        out["max_peak_joint_power_W"] = (f"peak joint power <= {claims.max_joint_power_W:g} W", claims.max_joint_power_W)
+    if claims.max_joint_rate_deg_s is not None:
+        out["max_peak_joint_rate_deg_s"] = (f"peak joint rate <= {claims.max_joint_rate_deg_s:g} deg/s",
+                                            claims.max_joint_rate_deg_s)
     for b in claims.columns:
         if b.max is not None:
             out[f"max_{b.column}"] = (f"{b.column} <= {b.max:g} in every stage", b.max)
@@ -161,6 +166,9 @@ def run_point(task: dict) -> list[dict]:
             row["max_momentum_drift_rel"] = float(stages[["max_linear_momentum_drift_rel",
                                                           "max_angular_momentum_drift_rel"]].max().max())
             row["peak_abs_torque_Nm"] = float(whole["peak_abs_torque_Nm"].iloc[0]) if len(whole) else math.nan
+            for col in ("peak_joint_power_W", "peak_joint_rate_deg_s"):
+                if col in stages.columns:
+                    row[f"max_{col}"] = float(stages[col].max())
             for b in plan.claims.columns:
                 if b.column in stages.columns:
                     row[f"max_{b.column}"] = float(stages[b.column].max())

@@ -56,6 +56,19 @@ def evaluate_claims(result, claims: Claims | None = None) -> list[dict]:
             stage = str(rows.loc[drifts.idxmax(), "stage"]) if drifts.notna().any() else "all"
             out.append(dict(claim="momentum conserved (max relative drift)", bound=f"< {claims.momentum_drift_rel:g}",
                             engine=engine, stage=stage, value=drift, passed=drift < claims.momentum_drift_rel))
+        for key, label, bound, unit in (("peak_joint_power_W", "peak joint power", claims.max_joint_power_W, "W"),
+                                        ("peak_joint_rate_deg_s", "peak joint rate", claims.max_joint_rate_deg_s,
+                                         "deg/s")):
+            if bound is None:
+                continue
+            col = rows[key].astype(float) if key in rows.columns else None
+            if col is None or not col.notna().any():
+                out.append(dict(claim=f"{label} ({unit})", bound=f"<= {bound:g}", engine=engine, stage="all",
+                                value="not recorded", passed=False))
+                continue
+            v = float(col.max())
+            out.append(dict(claim=f"{label} ({unit})", bound=f"<= {bound:g}", engine=engine,
+                            stage=str(rows.loc[col.idxmax(), "stage"]), value=v, passed=v <= bound))
         for bound in claims.columns:
             if bound.column not in rows.columns:
                 out.append(dict(claim=f"{bound.column} (every stage)", bound=bound.text, engine=engine, stage="all",

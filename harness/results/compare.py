@@ -44,7 +44,8 @@ ERROR_METRICS = ("attitude_error_deg", "final_attitude_error_deg", "torque_error
 DRIFT_METRICS = ("max_com_drift_m", "max_linear_momentum_drift", "max_angular_momentum_drift",
                  "max_linear_momentum_drift_rel", "max_angular_momentum_drift_rel")
 _NON_METRIC = {"engine", "stage", "status", "message", "dt", "steps", "wall_time_s"}
-_PEAK_TAU = re.compile(r"^peak_abs_tau_m\d+_Nm$")
+_PEAK_TAU = re.compile(r"^peak_abs_tau_.+_Nm$")
+_PER_JOINT = re.compile(r"^peak_abs_(tau_.+_Nm|power_.+_W|rate_.+_deg_s)$")
 
 #: metrics of the agreement matrix (summary columns compared between every pair of engines)
 PAIR_METRICS = ("max_base_attitude_deg", "final_base_attitude_deg", "final_base_rate_deg_s", "peak_abs_torque_Nm",
@@ -70,7 +71,7 @@ def metric_kind(metric: str) -> str:
 
 
 def is_metric(metric: str) -> bool:
-    return (metric in SUMMARY_COLUMNS and metric not in _NON_METRIC) or bool(_PEAK_TAU.match(metric))
+    return (metric in SUMMARY_COLUMNS and metric not in _NON_METRIC) or bool(_PER_JOINT.match(metric))
 
 
 class ToleranceError(ScenarioError):

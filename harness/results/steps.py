@@ -54,7 +54,7 @@ def tolerance_for(tolerances, engine: str, metric: str):
     t = tolerances.get(engine, metric)
     if t is None and metric in ("max_base_attitude_deg", "final_base_attitude_deg"):
         t = tolerances.get(engine, "attitude_error_deg")
-    if t is None and (metric == "peak_abs_torque_Nm" or (metric.startswith("peak_abs_tau_m") and metric.endswith("_Nm"))):
+    if t is None and (metric == "peak_abs_torque_Nm" or (metric.startswith("peak_abs_tau_") and metric.endswith("_Nm"))):
         t = tolerances.get(engine, "torque_error_Nm")
     return None if t is None else (t.tol, t.reason)
 

@@ -11,12 +11,13 @@ SUMMARY_COLUMNS = [
     "max_base_attitude_deg", "final_base_attitude_deg", "final_base_rate_deg_s", "max_base_rate_deg_s",
     "max_com_drift_m", "max_linear_momentum_drift", "max_angular_momentum_drift",
     "max_linear_momentum_drift_rel", "max_angular_momentum_drift_rel", "peak_abs_torque_Nm",
+    "peak_joint_power_W", "peak_joint_rate_deg_s",
     "attitude_error_deg", "final_attitude_error_deg", "rate_error_deg_s", "torque_error_Nm", "torque_error_rel",
 ]
 
 
 def tau_columns(df: pd.DataFrame) -> list[str]:
-    """The joint torque columns ``tau_<joint>``, in the frame's (the plan's joint) order."""
+    """The joint torque (force) columns ``tau_<joint>``, in the frame's (the plan's joint) order."""
     return [c for c in df.columns if c.startswith("tau_")]
 
 
@@ -57,9 +58,24 @@ def _stats(ts: pd.DataFrame) -> dict:
         "max_angular_momentum_drift_rel": ts["angular_momentum_drift_rel"].max(),
         "peak_abs_torque_Nm": np.nanmax(np.abs(ts[taus].to_numpy())) if taus else np.nan,
     }
+    powers, rates = [], []
     for c in taus:
         v = ts[c].abs()
         out[f"peak_abs_{c}_Nm"] = v.max() if v.notna().any() else np.nan
+        joint = c[4:]
+        rate_col = next((r for r in (f"qd_{joint}_deg_s", f"qd_{joint}_m_s") if r in ts.columns), None)
+        if rate_col is None:
+            continue
+        qd = ts[rate_col].to_numpy(dtype=float)
+        si = np.radians(qd) if rate_col.endswith("_deg_s") else qd  # rad/s or m/s
+        p = np.abs(ts[c].to_numpy(dtype=float) * si)  # mechanical power at the joint, W
+        out[f"peak_abs_power_{joint}_W"] = np.nanmax(p) if np.any(np.isfinite(p)) else np.nan
+        powers.append(out[f"peak_abs_power_{joint}_W"])
+        if rate_col.endswith("_deg_s"):
+            out[f"peak_abs_rate_{joint}_deg_s"] = float(np.max(np.abs(qd))) if len(qd) else np.nan
+            rates.append(out[f"peak_abs_rate_{joint}_deg_s"])
+    out["peak_joint_power_W"] = np.nanmax(powers) if np.any(np.isfinite(powers)) else np.nan
+    out["peak_joint_rate_deg_s"] = np.nanmax(rates) if np.any(np.isfinite(rates)) else np.nan
     return out
 
 

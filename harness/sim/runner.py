@@ -47,6 +47,7 @@ class StageRecord:
     v: np.ndarray  # (S, N, 3) CoM velocities
     w: np.ndarray  # (S, N, 3) angular velocities
     q: np.ndarray  # (S, n) absolute joint values of the tree's joints (offset + q)
+    qd: np.ndarray  # (S, n) joint rates
     row_sample: np.ndarray  # (rows,)
     row_side: tuple
     row_t: np.ndarray  # (rows,)
@@ -58,7 +59,8 @@ class StageRecord:
     def trimmed(self) -> "StageRecord":
         s, r = self.n_samples, self.n_rows
         return StageRecord(self.stage, self.tree, self.sample_t[:s], self.R[:s], self.origin[:s], self.com[:s],
-                           self.v[:s], self.w[:s], self.q[:s], self.row_sample[:r], self.row_side[:r], self.row_t[:r],
+                           self.v[:s], self.w[:s], self.q[:s], self.qd[:s], self.row_sample[:r], self.row_side[:r],
+                           self.row_t[:r],
                            self.tau[:r], self.locked, s, r)
 
 
@@ -193,7 +195,8 @@ def _run_stages(plan: MissionPlan, engine: Engine, run: EngineRun, dt: float, ou
 def _new_record(k: int, tree, grid) -> StageRecord:
     S, N, n, rows = grid.n_samples, tree.n_bodies, tree.n_joints, grid.n_rows
     return StageRecord(k, tree, grid.sample_t, np.empty((S, N, 3, 3)), np.empty((S, N, 3)), np.empty((S, N, 3)),
-                       np.empty((S, N, 3)), np.empty((S, N, 3)), np.empty((S, n)), grid.row_sample, grid.row_side,
+                       np.empty((S, N, 3)), np.empty((S, N, 3)), np.empty((S, n)), np.empty((S, n)), grid.row_sample,
+                       grid.row_side,
                        grid.row_t, np.empty((rows, n)))
 
 
@@ -205,7 +208,9 @@ def _record(engine: Engine, rec: StageRecord, s: int, t: float, motion, grid, ro
     if np.max(np.einsum("ij,ij->i", w, w)) > DIVERGENCE_RATE ** 2:
         raise Diverged(f"body angular velocity above {DIVERGENCE_RATE:g} rad/s at t = {t:.4f} s (stage {k})")
     rec.R[s], rec.origin[s], rec.com[s], rec.v[s], rec.w[s] = bs.R, bs.origin, bs.com, bs.v, w
-    rec.q[s] = offsets + engine.state().q
+    st = engine.state()
+    rec.q[s] = offsets + st.q
+    rec.qd[s] = st.qd
     rec.n_samples = s + 1
     n_rows = grid.n_rows
     while row < n_rows and grid.row_sample[row] == s:
@@ -240,9 +245,11 @@ def _columns(plan: MissionPlan, engine: str, records: list[StageRecord]) -> tupl
             if name in tree_joints:
                 i = tree_joints[name]
                 part[plan.q_column(name)] = unit(rec.q[idx, i])
+                part[plan.qd_column(name)] = unit(rec.qd[idx, i])
                 part[f"tau_{name}"] = rec.tau[:, i]
-            else:  # a locked joint (stowed module): its angle since the last event, no torque
+            else:  # a locked joint (stowed module): its angle since the last event, no rate, no torque
                 part[plan.q_column(name)] = np.full(rec.n_rows, unit(rec.locked.get(name, 0.0)))
+                part[plan.qd_column(name)] = np.zeros(rec.n_rows)
                 part[f"tau_{name}"] = np.full(rec.n_rows, np.nan)
         parts.append(part)
         poses.append({"stage": rec.stage, "t": rec.sample_t, "bodies": list(rec.tree.body_names),

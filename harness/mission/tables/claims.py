@@ -5,7 +5,8 @@ from harness.mission.claims import DEFAULT_MOMENTUM_DRIFT_REL, Claims, ColumnBou
 from harness.mission.limits import MAX_LABEL_CHARS
 from harness.mission.toml_reader import TomlReader
 
-CLAIMS_FIELDS = ("source", "max_base_attitude_deg", "final_base_rate_deg_s", "momentum_drift_rel", "columns")
+CLAIMS_FIELDS = ("source", "max_base_attitude_deg", "final_base_rate_deg_s", "momentum_drift_rel", "max_joint_power_W",
+                 "max_joint_rate_deg_s", "columns")
 COLUMN_BOUND_FIELDS = ("min", "max")
 
 
@@ -18,6 +19,8 @@ def read_claims(top: TomlReader) -> Claims:
     att = c.number("max_base_attitude_deg", nonnegative=True)
     rate = c.number("final_base_rate_deg_s", nonnegative=True)
     drift = c.number("momentum_drift_rel", DEFAULT_MOMENTUM_DRIFT_REL, positive=True)
+    power = c.number("max_joint_power_W", positive=True, unit="W")
+    speed = c.number("max_joint_rate_deg_s", positive=True, unit="deg/s")
     cols = c.sub("columns")
     bounds = []
     for name, value in cols.table.items():
@@ -34,4 +37,4 @@ def read_claims(top: TomlReader) -> Claims:
         else:
             lo, hi = None, cols.as_number(name, value)
         bounds.append(ColumnBound(name, lo, hi))
-    return Claims(att, rate, drift, tuple(bounds), source)
+    return Claims(att, rate, drift, tuple(bounds), source, power, speed)
