@@ -4,7 +4,8 @@ through DART's ACCELERATION actuators, base free.
 Model
 -----
 * one ``Skeleton`` with a ``FreeJoint`` (named ``base``) whose child body node ``B1`` *is* the canonical
-  base frame (origin at the base CoM); one ``RevoluteJoint`` ``m<k>`` per tree joint, placed at
+  base frame (origin at the base CoM); one ``RevoluteJoint`` (a revolute tree joint) or
+  ``PrismaticJoint`` (a prismatic one) per tree joint, named as the tree's joint, placed at
   ``joint.origin`` in the parent body node (identity rotation, identity child transform) with axis
   ``joint.axis``; each body node carries ``Inertia(mass, com, inertia about the CoM)``;
 * no shape nodes, so the collision detector has nothing to collide; every joint keeps DART's defaults
@@ -63,8 +64,18 @@ def _iso(R: np.ndarray, p: np.ndarray):
     return T
 
 
+#: tree joint kind -> the Skeleton method that creates that DART joint with its child body node
+JOINT_PAIRS = {"revolute": "createRevoluteJointAndBodyNodePair", "prismatic": "createPrismaticJointAndBodyNodePair"}
+
+
 def build_skeleton(tree: MultibodyTree):
-    """DART skeleton of a canonical tree: (skeleton, free joint, body nodes, revolute joints)."""
+    """DART skeleton of a canonical tree: (skeleton, free joint, body nodes, tree joints).
+
+    A revolute tree joint becomes a ``RevoluteJoint`` (the child turns about ``axis``), a prismatic
+    one a ``PrismaticJoint`` (the child's origin at ``origin + axis * q``, its orientation the
+    parent's): both placed at ``joint.origin`` in the parent body node with identity rotations, so
+    DART's joint positions are the tree's ``q``.  DART renames clashing names (a tree joint named
+    ``base``) without failing; the adapter holds the joint objects, never looks them up by name."""
     if _dart is None:
         raise EngineError("dartpy is not installed")
     skel = _dart.dynamics.Skeleton("msr")
@@ -74,7 +85,9 @@ def build_skeleton(tree: MultibodyTree):
     nodes = [base]
     joints = []
     for joint in tree.joints:
-        rev, node = skel.createRevoluteJointAndBodyNodePair(nodes[joint.parent])
+        if joint.kind not in JOINT_PAIRS:
+            raise EngineError(f"dart: joint {joint.name}: kind {joint.kind!r} is not supported ({', '.join(JOINT_PAIRS)})")
+        rev, node = getattr(skel, JOINT_PAIRS[joint.kind])(nodes[joint.parent])
         rev.setName(joint.name)
         node.setName(tree.bodies[joint.child].name)
         rev.setTransformFromParentBodyNode(_iso(np.eye(3), joint.origin))
@@ -88,7 +101,7 @@ def build_skeleton(tree: MultibodyTree):
 
 
 def _check_passive_defaults(free, joints) -> None:
-    """The free joint and the hinges must carry no damping, springs, friction or enforced limits."""
+    """The free joint and the tree joints must carry no damping, springs, friction or enforced limits."""
     for j in [free, *joints]:
         for i in range(j.getNumDofs()):
             if j.getDampingCoefficient(i) != 0.0 or j.getSpringStiffness(i) != 0.0 or j.getCoulombFriction(i) != 0.0:

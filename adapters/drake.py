@@ -5,9 +5,10 @@ dynamics at every evaluation, base free.
 Model
 -----
 * one ``RigidBody`` per tree body with ``SpatialInertia.MakeFromCentralInertia(mass, com, I_com)``
-  (about the body origin, body frame); one ``RevoluteJoint`` ``m<k>`` per tree joint from a
-  ``FixedOffsetFrame`` at ``joint.origin`` in the parent body frame to the child's body frame, about
-  ``joint.axis``, zero damping; the base ``B1`` is left unjoined, so ``Finalize`` gives it Drake's
+  (about the body origin, body frame); one ``RevoluteJoint`` (a revolute tree joint) or
+  ``PrismaticJoint`` (a prismatic one) per tree joint from a ``FixedOffsetFrame`` at ``joint.origin``
+  in the parent body frame to the child's body frame, about / along ``joint.axis``, zero damping,
+  infinite limits (names: see :func:`build_plant`); the base ``B1`` is left unjoined, so ``Finalize`` gives it Drake's
   quaternion floating joint; no geometry (no SceneGraph), so nothing can collide;
 * ``plant.mutable_gravity_field().set_gravity_vector(tree.gravity)`` (Drake's default is Earth gravity).
 
@@ -28,7 +29,7 @@ Modes
 * ``plant="discrete"`` (first order, ``stepping = "step"``): a discrete plant with ``time_step = t1 - t0``
   (rebuilt if a step of another length comes), advanced by exactly one discrete update per ``step``
   (``EvalUniquePeriodicDiscreteUpdate``; semi-implicit Euler ``v1 = v0 + h a(q0, v0)``,
-  ``q1 = q0 + h N(q0) v1``).  It does not renormalise the base quaternion (the issue's probe: norm
+  ``q1 = q0 + h N(q0) v1``).  It does not renormalise the base quaternion (a probe: norm
   1.00000014 after 12 s), so ``state()`` and ``body_states()`` normalise it.
 
 Prescribed motion
@@ -52,7 +53,7 @@ from harness.model.tree import BodyStates, MultibodyTree, TreeState
 try:  # the adapter module imports without drake; the engine then reports it
     import pydrake
     from pydrake.multibody.plant import MultibodyPlant
-    from pydrake.multibody.tree import FixedOffsetFrame, RevoluteJoint, RotationalInertia, SpatialInertia
+    from pydrake.multibody.tree import FixedOffsetFrame, PrismaticJoint, RevoluteJoint, RotationalInertia, SpatialInertia
     from pydrake.math import RigidTransform
     from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
     from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
@@ -63,8 +64,17 @@ except ImportError:  # pragma: no cover - depends on the environment
 _MODES = {"continuous": 3, "discrete": 1}
 
 
+#: tree joint kind -> the Drake joint class (a RevoluteJoint turns about ``axis``, a PrismaticJoint
+#: translates along it; both with infinite limits and zero damping)
+JOINT_CLASSES = {"revolute": "RevoluteJoint", "prismatic": "PrismaticJoint"}
+
+
 def build_plant(tree: MultibodyTree, time_step: float = 0.0):
-    """A finalized MultibodyPlant of a canonical tree: (plant, bodies, joints) in tree order."""
+    """A finalized MultibodyPlant of a canonical tree: (plant, bodies, joints) in tree order.
+
+    Names are the tree's, prefixed by kind (``body:<name>``, ``joint:<name>``, ``anchor:<joint name>``
+    for the joint's frame on the parent), so no tree name can clash with another kind's, with the
+    world body or with the floating joint Drake names after the base body."""
     if pydrake is None:
         raise EngineError("drake is not installed")
     plant = MultibodyPlant(time_step)
@@ -72,14 +82,17 @@ def build_plant(tree: MultibodyTree, time_step: float = 0.0):
     for body in tree.bodies:
         I = np.asarray(body.inertia, float)
         rot = RotationalInertia(I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2])
-        bodies.append(plant.AddRigidBody(body.name, SpatialInertia.MakeFromCentralInertia(
+        bodies.append(plant.AddRigidBody(f"body:{body.name}", SpatialInertia.MakeFromCentralInertia(
             float(body.mass), np.asarray(body.com, float), rot)))
     joints = []
     for joint in tree.joints:
-        F = plant.AddFrame(FixedOffsetFrame(f"{joint.name}_anchor", bodies[joint.parent].body_frame(),
+        if joint.kind not in JOINT_CLASSES:
+            raise EngineError(f"drake: joint {joint.name}: kind {joint.kind!r} is not supported ({', '.join(JOINT_CLASSES)})")
+        F = plant.AddFrame(FixedOffsetFrame(f"anchor:{joint.name}", bodies[joint.parent].body_frame(),
                                             RigidTransform(np.asarray(joint.origin, float))))
-        joints.append(plant.AddJoint(RevoluteJoint(joint.name, F, bodies[joint.child].body_frame(),
-                                                   np.asarray(joint.axis, float), 0.0)))
+        cls = RevoluteJoint if joint.kind == "revolute" else PrismaticJoint
+        joints.append(plant.AddJoint(cls(f"joint:{joint.name}", F, bodies[joint.child].body_frame(),
+                                         np.asarray(joint.axis, float), damping=0.0)))
     plant.mutable_gravity_field().set_gravity_vector(np.asarray(tree.gravity, float))
     if time_step > 0:
         # without sampled output ports the discrete plant's step is one plain periodic discrete update

@@ -10,8 +10,9 @@ Model (chosen after probes; their numbers are in "Probes" at the end of this doc
   ``R0 Rx(a) Ry(b) Rz(c)`` and starts at a = b = c = 0, far from the Cardan singularity
   (b = +-90 deg).  If |b| grows past ``reanchor_angle`` (default 1 rad) the model is rebuilt from the
   current state (``R0`` <- current orientation), so any base attitude can be reached.
-* Each module joint is a ``RevoluteZ`` link.  Exudyn's link frame is the joint frame, whose z axis is
-  the canonical joint axis: link frame = canonical body frame @ ``A_j`` with ``A_j[:, 2] = axis``; the
+* Each tree joint is a ``RevoluteZ`` link (a revolute joint) or a ``PrismaticZ`` link (a prismatic
+  one: the link frame slides along its z axis by q).  Exudyn's link frame is the joint frame, whose z
+  axis is the canonical joint axis (rotation axis or translation direction): link frame = canonical body frame @ ``A_j`` with ``A_j[:, 2] = axis``; the
   joint transformation from the parent link is ``A_P^T A_j``, the offset ``A_P^T origin``, the CoM and
   inertia are rotated into the link frame.  At u = 0 (joint part) the tree is in its canonical zero.
 * Prescribed motion: explicit integrators ignore the offsets of constraints (an ``ObjectConnectorCoordinate``
@@ -87,6 +88,8 @@ from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 _NB = 6  # base coordinates: 3 translations + 3 Cardan angles
 _EX, _EY, _EZ = np.eye(3)
+#: tree joint kind -> the kinematic tree's joint type (about / along the link frame's z = the joint axis)
+_TREE_JOINT_TYPES = {"revolute": "RevoluteZ", "prismatic": "PrismaticZ"}
 
 
 def _joint_frame(axis: np.ndarray) -> np.ndarray:
@@ -153,11 +156,14 @@ class ExudynEngine(Engine):
         inertias = [np.zeros((3, 3))] * 5 + [np.asarray(b0.inertia, dtype=float)]
         A = [np.eye(3)]  # Exudyn link frame in the canonical body frame, per body
         for joint in tree.joints:
+            if joint.kind not in _TREE_JOINT_TYPES:
+                raise EngineError(f"exudyn: joint {joint.name}: kind {joint.kind!r} is not supported "
+                                  f"({', '.join(_TREE_JOINT_TYPES)})")
             Aj = _joint_frame(joint.axis)
             Ap = A[joint.parent]
             body = tree.bodies[joint.child]
             A.append(Aj)
-            types.append(JT.RevoluteZ)
+            types.append(getattr(JT, _TREE_JOINT_TYPES[joint.kind]))
             parents.append(_NB - 1 + joint.parent)
             transforms.append(Ap.T @ Aj)
             offsets.append(Ap.T @ np.asarray(joint.origin, dtype=float))

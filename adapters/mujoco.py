@@ -1,11 +1,12 @@
-"""MuJoCo (4.0.1) adapter: the canonical tree built with ``mujoco.MjSpec``, prescribed joint motion by
+"""MuJoCo (4.x) adapter: the canonical tree built with ``mujoco.MjSpec``, prescribed joint motion by
 mixed dynamics inside MuJoCo's control callback, base free.
 
 Model
 -----
-* one body per tree body, nested as in the tree: the base ``B1`` under the world body at the state's
-  base pose with a free joint (``base``), every child at ``joint.origin`` in its parent with identity
-  orientation and a hinge ``m<k>`` at its origin about ``joint.axis``; so every MuJoCo body frame *is*
+* one body per tree body, nested as in the tree: the base under the world body at the state's base
+  pose with a free joint, every child at ``joint.origin`` in its parent with identity orientation and
+  at its origin a hinge about ``joint.axis`` (a revolute tree joint) or a slide along it (a
+  prismatic one); element names are the tree's, prefixed (see :func:`build_spec`); every MuJoCo body frame *is*
   the canonical body frame (checked against :func:`harness.model.kinematics.body_states` in the tests);
 * explicit inertials (``mass``, ``ipos = body.com``, ``fullinertia`` = the inertia about the CoM in the
   body frame; ``inertiafromgeom`` off), no geoms at all (nothing can collide), contacts disabled, zero
@@ -16,17 +17,17 @@ Model
   step; MuJoCo's auto-reset on a bad state is disabled so a divergence surfaces as an
   :class:`EngineError` instead of a silent reset.
 
-Coordinates (measured on mujoco 4.0.1, see tests/test_mujoco.py)
+Coordinates (measured on mujoco 4.0.1 and 4.1.0, see tests/test_mujoco.py)
 -------------------------------------------------------------
 Free joint: ``qpos = [x y z, qw qx qy qz]`` (world position of the body frame origin, quaternion
 body -> world, the harness's order), ``qvel = [v (world, of the body frame origin), w (body frame)]``.
-So the harness's ``[v, w_world, qd]`` maps to MuJoCo's velocity by ``w_body = R^T w_world``.  Hinge
-coordinates are addressed through ``jnt_qposadr`` / ``jnt_dofadr`` by joint name (MuJoCo orders dofs
+So the harness's ``[v, w_world, qd]`` maps to MuJoCo's velocity by ``w_body = R^T w_world``.  Hinge and slide
+coordinates are addressed through ``jnt_qposadr`` / ``jnt_dofadr`` of the joints' ids (MuJoCo orders dofs
 depth-first over the body tree, which need not be the tree's joint order).
 
 Prescribed motion
 -----------------
-MuJoCo has no "kinematic joint" for a free-floating tree, and position servos track badly (the issue's
+MuJoCo has no "kinematic joint" for a free-floating tree, and position servos track badly (a
 probe: 0.07 deg at gain 1e5, wrong torques).  Instead ``mujoco.set_mjcb_control`` installs a callback
 that MuJoCo calls inside ``mj_forward`` at *every* integrator stage (4 per RK4 step, at the stage's
 time and state, after the position and velocity stages: the mass matrix ``M`` and the bias forces
@@ -58,8 +59,17 @@ except ImportError:  # pragma: no cover - depends on the environment
 _INTEGRATORS = {"rk4": ("mjINT_RK4", 4), "euler": ("mjINT_EULER", 1)}
 
 
+#: tree joint kind -> MuJoCo joint type (a hinge turns about ``axis``, a slide translates along it)
+JOINT_TYPES = {"revolute": "mjJNT_HINGE", "prismatic": "mjJNT_SLIDE"}
+
+
 def build_spec(tree: MultibodyTree, state: TreeState | None = None, dt: float = 1e-3, integrator: str = "rk4"):
-    """The MjSpec of a canonical tree (base placed at ``state``'s pose, or at the origin)."""
+    """The MjSpec of a canonical tree (base placed at ``state``'s pose, or at the origin):
+    ``(spec, bodies, free joint, tree joints)``, the spec's elements in tree order (their ``id`` is the
+    compiled model's index).  Element names are ``body:<name>``, ``joint:<name>`` and ``free:<base name>``
+    (the tree's names, prefixed: a URDF base link named ``world`` or a joint named like the free
+    joint cannot clash with MuJoCo's world body or with each other); the adapter addresses
+    everything by id."""
     if _mj is None:
         raise EngineError("mujoco is not installed")
     spec = _mj.MjSpec()
@@ -71,7 +81,7 @@ def build_spec(tree: MultibodyTree, state: TreeState | None = None, dt: float = 
     spec.option.integrator = getattr(_mj.mjtIntegrator, _INTEGRATORS[integrator][0])
     spec.option.disableflags = int(_mj.mjtDisableBit.mjDSBL_CONTACT) | int(_mj.mjtDisableBit.mjDSBL_AUTORESET)
     spec.option.enableflags = 0  # in particular no sleeping
-    bodies = []
+    bodies, joints, free = [], [], None
     for i, body in enumerate(tree.bodies):
         if i == 0:
             parent = spec.worldbody
@@ -79,21 +89,26 @@ def build_spec(tree: MultibodyTree, state: TreeState | None = None, dt: float = 
             quat = np.array([1.0, 0, 0, 0]) if state is None else np.asarray(state.base_quat, float)
         else:
             joint = tree.joints[i - 1]
+            if joint.kind not in JOINT_TYPES:
+                raise EngineError(f"mujoco: joint {joint.name}: kind {joint.kind!r} is not supported ({', '.join(JOINT_TYPES)})")
             parent = bodies[joint.parent]
             pos, quat = np.asarray(joint.origin, float), np.array([1.0, 0, 0, 0])
-        b = parent.add_body(name=body.name, pos=pos, quat=quat)
+        b = parent.add_body(name=f"body:{body.name}", pos=pos, quat=quat)
         b.explicitinertial = True
         b.mass = float(body.mass)
         b.ipos = np.asarray(body.com, float)
         I = np.asarray(body.inertia, float)
         b.fullinertia = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
         if i == 0:
-            b.add_freejoint(name="base")
+            free = b.add_freejoint(name=f"free:{body.name}")
         else:
-            b.add_joint(name=joint.name, type=_mj.mjtJoint.mjJNT_HINGE, axis=np.asarray(joint.axis, float),
-                        pos=[0.0, 0.0, 0.0], damping=0.0, armature=0.0, frictionloss=0.0, stiffness=0.0)
+            # the child frame has its parent's orientation, so the axis in the child frame (MuJoCo's)
+            # is the tree's axis in the parent frame
+            joints.append(b.add_joint(name=f"joint:{joint.name}", type=getattr(_mj.mjtJoint, JOINT_TYPES[joint.kind]),
+                                      axis=np.asarray(joint.axis, float), pos=[0.0, 0.0, 0.0], damping=0.0,
+                                      armature=0.0, frictionloss=0.0, stiffness=0.0))
         bodies.append(b)
-    return spec
+    return spec, bodies, free, joints
 
 
 def _piecewise_constant(motion: JointMotion) -> bool:
@@ -138,31 +153,33 @@ class MujocoEngine(Engine):
         if _mj is None:
             raise EngineError("mujoco: mujoco is not installed")
         try:
-            spec = build_spec(tree, state, self.dt, self.integrator)
+            spec, bodies, free, joints = build_spec(tree, state, self.dt, self.integrator)
             model = spec.compile()
             data = _mj.MjData(model)
         except EngineError:
             raise
         except Exception as exc:
             raise EngineError(f"mujoco: building the model failed: {exc}".splitlines()[0]) from None
-        self._check_model(model, tree)
+        self._check_model(model, tree, joints)
         self.tree, self.model, self.data = tree, model, data
-        free = model.joint("base").id
-        self._base_q = int(model.jnt_qposadr[free])
-        self._base_v = int(model.jnt_dofadr[free])
-        self._qadr = np.array([model.jnt_qposadr[model.joint(n).id] for n in tree.joint_names], dtype=int)
-        self._dof = np.array([model.jnt_dofadr[model.joint(n).id] for n in tree.joint_names], dtype=int)
+        self._base_q = int(model.jnt_qposadr[free.id])
+        self._base_v = int(model.jnt_dofadr[free.id])
+        self._qadr = np.array([model.jnt_qposadr[j.id] for j in joints], dtype=int)
+        self._dof = np.array([model.jnt_dofadr[j.id] for j in joints], dtype=int)
         perm = np.concatenate([np.arange(self._base_v, self._base_v + 6), self._dof])
         self._perm = None if np.array_equal(perm, np.arange(model.nv)) else perm
-        self._body_ids = np.array([model.body(b.name).id for b in tree.bodies], dtype=int)
+        self._body_ids = np.array([b.id for b in bodies], dtype=int)
         self._M = np.zeros((model.nv, model.nv))
         self.last_step_torques = None
         self.set_state(state, t)
 
     @staticmethod
-    def _check_model(model, tree: MultibodyTree) -> None:
+    def _check_model(model, tree: MultibodyTree, joints) -> None:
         if model.nv != tree.nv or model.nq != tree.nv + 1:
             raise EngineError(f"mujoco: compiled model has nq={model.nq}, nv={model.nv} for a tree with nv={tree.nv}")
+        for joint, element in zip(tree.joints, joints):
+            if int(model.jnt_type[element.id]) != int(getattr(_mj.mjtJoint, JOINT_TYPES[joint.kind])):
+                raise EngineError(f"mujoco: joint {joint.name} compiled as type {int(model.jnt_type[element.id])}, not {joint.kind}")
         if model.ngeom != 0 or model.nu != 0 or model.neq != 0:
             raise EngineError("mujoco: the model must have no geoms, actuators or equality constraints")
         for name, arr in (("damping", model.dof_damping), ("armature", model.dof_armature),

@@ -34,22 +34,45 @@ off at load time (each one is tested in tests/test_pybullet.py):
 Prescribed motion (never ``resetJointState`` during a run: a kinematic reset changes the joint
 velocities without the reaction on the base and breaks momentum):
 
-* ``control="velocity"`` (default): the joint velocity motors, with a force limit (1e9 N m) far above
-  any needed torque, drive each joint to the velocity ``(q_ref(t1) - q) / h`` that lands on the
-  prescribed position at the step end.  The motor is an internal constraint impulse between parent
-  and child, so momentum is conserved.  The motor rows of a chain are strongly coupled (an 800 kg
-  base, 1.5 kg links): Bullet's default sequential-impulse solver leaves them unconverged (joint
-  velocity 12 % off after 100 iterations, q 3.4e-5 rad off at 1 ms on the stage-1 tree, measured),
-  so the MLCP Dantzig solver (``constraintSolverType=CONSTRAINT_SOLVER_LCP_DANTZIG``) solves them
-  directly: q lands on q_ref(t1) to 1e-18 rad.  ``step`` checks it (``tracking_tolerance``).
-* ``control="torque"``: joint torques from PyBullet's own floating-base inverse dynamics
-  (``calculateMassMatrix`` + ``calculateInverseDynamics``) for the joint acceleration that lands on
-  ``q_ref(t1)``; the base acceleration comes from the six unactuated rows.  Same discrete dynamics
-  (its torques equal the velocity motors' to 1e-13), but about 3 times the cost per step on the
-  stage-1 tree (a mass matrix and an inverse dynamics call from Python every step).
+Which velocity the motors aim at (``tracking``).  Bullet's step is semi-implicit Euler: the velocity
+update ``v1 = v0 + h a`` (motors, constraints) comes first, then ``q1 = q0 + h v1`` with that same
+``v1``.  So the velocity Bullet holds at the end of a step is also the one that moved the joint over
+the step, and no command puts both q(t1) and q'(t1) on the profile (unless the profile's velocity is
+constant over the step):
 
-Either way the joints land exactly on q_ref at the step ends and ``state().qd`` is the engine's joint
-velocity, the secant (q_ref(t1) - q_ref(t0)) / h: first-order accurate like the base motion.
+* ``tracking="velocity"`` (default): the target is the profile's velocity at the step end,
+  ``q'_ref(t1)``: the joints end every step at the profile's velocity (exactly, with the Dantzig
+  solver below), and their positions run ahead of the profile by ``(h/2)(q'_ref(t) - q'_ref(t_load))``
+  for piecewise-constant accelerations on equal steps (the right Riemann sum of a piecewise-linear
+  velocity), which is zero again once a profile has stopped.  At a stage end where the joints stop,
+  the joints are at rest and on the profile's end position, and the base rate is only what the
+  first-order momentum drift of the step leaves (DART's adapter does the same);
+* ``tracking="position"``: the target ``(q_ref(t1) - q) / h`` lands q on ``q_ref(t1)`` at every step
+  end; the velocity Bullet then holds is the secant ``(q_ref(t1) - q_ref(t0)) / h``, the mean of the
+  profile's velocity over the step.  On the step where a profile stops with deceleration ``a`` that
+  is ``a h / 2``, not 0, so the reported joint velocity, and the base rate that balances it, lag one
+  half step: at a stage end the base rate is ``h / (2 t_accel)`` of its peak (on a one-module case
+  exactly 1/1000 at 1 ms with 0.5 s ramps, measured; 2.9e-4 deg/s at the paper mission's stage-1
+  end against 1.2e-4 deg/s with ``tracking="velocity"``).
+
+How the motors are driven (``control``):
+
+* ``control="velocity"`` (default): the joint velocity motors, with a force limit (1e9 N m) far above
+  any needed torque, drive each joint to the target velocity.  The motor is an internal constraint
+  impulse between parent and child, so momentum is conserved by the velocity update.  The motor rows
+  of a chain are strongly coupled (an 800 kg base, 1.5 kg links): Bullet's default sequential-impulse
+  solver leaves them unconverged (joint velocity 12 % off after 100 iterations, q 3.4e-5 rad off at
+  1 ms on the stage-1 tree, measured), so the MLCP Dantzig solver
+  (``constraintSolverType=CONSTRAINT_SOLVER_LCP_DANTZIG``) solves them directly: the joints end on the
+  target to 1e-15.  ``step`` checks the tracked quantity at every step end (``tracking_tolerance``);
+* ``control="torque"``: joint torques from PyBullet's own floating-base inverse dynamics
+  (``calculateMassMatrix`` + ``calculateInverseDynamics``) for the joint acceleration
+  ``(target - q') / h``; the base acceleration comes from the six unactuated rows.  Same discrete
+  dynamics (its torques equal the velocity motors' to 1e-13), but about 3 times the cost per step on
+  the stage-1 tree (a mass matrix and an inverse dynamics call from Python every step).
+
+Either way ``state().qd`` is Bullet's own joint velocity at the end of the step, and the base motion
+is first-order accurate.
 
 Floating-base ``calculateMassMatrix`` / ``calculateInverseDynamics`` conventions (undocumented; both
 silently return wrong numbers for wrongly sized inputs, so the sizes are checked here and the
@@ -119,6 +142,9 @@ except ImportError as exc:  # pragma: no cover - reported through the registry
     raise ImportError(f"pybullet is not installed ({exc})") from None
 
 CONTROLS = ("velocity", "torque")
+TRACKING = ("velocity", "position")
+#: tree joint kind -> the PyBullet joint type its URDF joint must load as
+JOINT_TYPES = {"revolute": p.JOINT_REVOLUTE, "prismatic": p.JOINT_PRISMATIC}
 MAX_LINKS = 121  # PyBullet keeps 128 positions per multibody, 7 of them for a free base (see load)
 
 
@@ -175,6 +201,7 @@ class PyBulletEngine(Engine):
         self,
         dt: float = 1e-3,
         control: str = "velocity",
+        tracking: str = "velocity",
         motor_force: float = 1.0e9,
         solver_iterations: int = 100,
         max_joint_velocity: float = 1.0e6,
@@ -184,13 +211,18 @@ class PyBulletEngine(Engine):
         super().__init__(dt, **options)
         if control not in CONTROLS:
             raise EngineError(f"pybullet: control must be one of {', '.join(CONTROLS)}, not {control!r}")
+        if tracking not in TRACKING:
+            raise EngineError(f"pybullet: tracking must be one of {', '.join(TRACKING)}, not {tracking!r}")
         self.control = control
+        self.tracking = tracking
         self.motor_force = float(motor_force)
         self.solver_iterations = int(solver_iterations)
         self.max_joint_velocity = float(max_joint_velocity)
-        #: largest |q - q_ref| (rad) at a step end that is accepted; larger raises EngineError
+        #: largest miss of the tracked quantity at a step end that is accepted (|q' - q'_ref(t1)| in
+        #: rad/s or m/s with tracking="velocity", |q - q_ref(t1)| in rad or m with "position");
+        #: larger raises EngineError
         self.tracking_tolerance = float(tracking_tolerance)
-        #: largest |q - q_ref| (rad) seen at a step end since load
+        #: largest miss of the tracked quantity seen at a step end since load
         self.tracking_error = 0.0
         self._cid: int | None = None
         self._body = None
@@ -242,14 +274,14 @@ class PyBulletEngine(Engine):
         for i in range(n):
             info = p.getJointInfo(body, i, physicsClientId=cid)
             link_of[info[1].decode()] = i
-            if info[2] != p.JOINT_REVOLUTE:
-                raise EngineError(f"pybullet: joint {info[1].decode()} is not revolute")
         idx = []
         for joint in tree.joints:
             if joint.name not in link_of:
                 raise EngineError(f"pybullet: joint {joint.name} missing from the loaded model")
             i = link_of[joint.name]
             info = p.getJointInfo(body, i, physicsClientId=cid)
+            if info[2] != JOINT_TYPES[joint.kind]:
+                raise EngineError(f"pybullet: joint {joint.name} loaded with PyBullet joint type {info[2]}, not {joint.kind}")
             if info[16] != (-1 if joint.parent == 0 else link_of[tree.joints[joint.parent - 1].name]):
                 raise EngineError(f"pybullet: joint {joint.name} has the wrong parent link")
             idx.append(i)
@@ -294,6 +326,7 @@ class PyBulletEngine(Engine):
         g = np.asarray(tree.gravity, dtype=float)
         p.setGravity(float(g[0]), float(g[1]), float(g[2]), physicsClientId=cid)
         self._set_step(self.dt)
+        self._forces = [self.motor_force] * n
         p.setPhysicsEngineParameter(
             numSolverIterations=self.solver_iterations, solverResidualThreshold=0.0, physicsClientId=cid
         )
@@ -448,50 +481,82 @@ class PyBulletEngine(Engine):
         return a_b, tau_pb[self._idx]
 
     # -- stepping -------------------------------------------------------------------------------
-    def step(self, t0: float, t1: float, motion: JointMotion) -> None:
-        self._require()
-        h = float(t1) - float(t0)
-        if not h > 0:
-            raise EngineError(f"pybullet: step [{t0}, {t1}] is empty")
+    def _drive(self, t0: float, t1: float, motion: JointMotion) -> np.ndarray:
+        """Set the joint drive of the step [t0, t1] (tree order); returns the tracked reference
+        (q'_ref(t1) or q_ref(t1)) the step must end on."""
         cid, body = self._cid, self._body
-        try:
-            if abs(h - self._h) > 1e-12 * h:  # grid steps differ from dt by rounding only
-                self._set_step(h)
-            q_ref = motion.evaluate(float(t1), piece_time=motion.piece_time(t0, t1))[0]
-            js = p.getJointStates(body, list(range(self._n)), physicsClientId=cid) if self._n else []
-            q = np.array([s[0] for s in js])[self._idx]
-            target = (q_ref - q) / h  # joint velocity that lands on q_ref(t1)
-            if not self._n:
-                pass
-            elif self.control == "velocity":
-                p.setJointMotorControlArray(
-                    body, self._idx, p.VELOCITY_CONTROL, targetVelocities=target.tolist(),
-                    forces=[self.motor_force] * self._n, physicsClientId=cid,
-                )
-            else:
-                qd = np.array([s[1] for s in js])[self._idx]
-                _, tau = self._mixed((target - qd) / h)
-                p.setJointMotorControlArray(body, self._idx, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=cid)
-                self._last_tau = tau
-            p.stepSimulation(physicsClientId=cid)
-            js = p.getJointStates(body, self._idx, physicsClientId=cid) if self._n else []
-            if self.control == "velocity" and self._n:
-                self._last_tau = np.array([s[3] for s in js])
-            pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)
-        except EngineError:
-            raise
-        except Exception as exc:
-            raise EngineError(f"pybullet: step at t = {t0:.6g} s failed: {one_line(exc)}") from None
+        h = t1 - t0
+        if abs(h - self._h) > 1e-12 * h:  # grid steps differ from dt by rounding only
+            self._set_step(h)
+        q_ref, qd_ref, _ = motion.evaluate(t1, piece_time=motion.piece_time(t0, t1))
+        if not self._n:
+            return qd_ref
+        js = None
+        if self.tracking == "velocity":
+            target = reference = qd_ref
+        else:
+            js = p.getJointStates(body, self._idx, physicsClientId=cid)
+            target = (q_ref - np.array([s[0] for s in js])) / h  # joint velocity that lands on q_ref(t1)
+            reference = q_ref
+        if self.control == "velocity":
+            p.setJointMotorControlArray(body, self._idx, p.VELOCITY_CONTROL, targetVelocities=target.tolist(),
+                                        forces=self._forces, physicsClientId=cid)
+        else:
+            if js is None:
+                js = p.getJointStates(body, self._idx, physicsClientId=cid)
+            _, tau = self._mixed((target - np.array([s[1] for s in js])) / h)
+            p.setJointMotorControlArray(body, self._idx, p.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=cid)
+            self._last_tau = tau
+        return reference
+
+    def _check(self, t1: float, reference: np.ndarray, read_torques: bool) -> None:
+        """After a step to t1: the joints ended on ``reference``, the state is finite."""
+        cid, body = self._cid, self._body
+        pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)
         if not np.all(np.isfinite(pos)):
             raise EngineError(f"pybullet: non-finite state after the step to t = {t1:.6g} s")
-        err = float(np.abs(np.array([s[0] for s in js]) - q_ref).max()) if self._n else 0.0
+        if not self._n:
+            return
+        js = p.getJointStates(body, self._idx, physicsClientId=cid)
+        k = 1 if self.tracking == "velocity" else 0
+        err = float(np.abs(np.array([s[k] for s in js]) - reference).max())
         self.tracking_error = max(self.tracking_error, err)
         if not err <= self.tracking_tolerance:
-            raise EngineError(
-                f"pybullet: joints missed the prescribed motion by {err:.3g} rad at t = {t1:.6g} s "
-                f"(constraint solver not converged?)"
-            )
-        self._t = float(t1)
+            unit = "rad/s or m/s" if k else "rad or m"
+            raise EngineError(f"pybullet: joints missed the prescribed motion by {err:.3g} {unit} ({self.tracking} "
+                              f"tracking) at t = {t1:.6g} s (constraint solver not converged?)")
+        if read_torques and self.control == "velocity":
+            self._last_tau = np.array([s[3] for s in js])
+
+    def step(self, t0: float, t1: float, motion: JointMotion) -> None:
+        self.advance(t0, (t1,), motion)
+
+    def advance(self, t0: float, ends, motion: JointMotion) -> None:
+        """Steps through ``ends``: per step the joint drive, ``stepSimulation`` and the tracking check
+        (the motor torques are read after the last step only, for :meth:`applied_torques`)."""
+        self._require()
+        cid = self._cid
+        t0 = float(t0)
+        last = len(ends) - 1
+        for i, t1 in enumerate(ends):
+            t1 = float(t1)
+            if not t1 > t0:
+                raise EngineError(f"pybullet: step [{t0}, {t1}] is empty")
+            try:
+                reference = self._drive(t0, t1, motion)
+                p.stepSimulation(physicsClientId=cid)
+                self._check(t1, reference, i == last)
+            except EngineError:
+                raise
+            except Exception as exc:
+                raise EngineError(f"pybullet: step at t = {t0:.6g} s failed: {one_line(exc)}") from None
+            t0 = t1
+        self._t = t0
+
+    def native_step(self, t0: float, t1: float, motion: JointMotion) -> None:
+        """One step by PyBullet's own calls alone: ``stepSimulation`` with the joint motors as the last
+        step set them (no motion evaluation, no check): the engine's cost of one step."""
+        p.stepSimulation(physicsClientId=self._cid)
 
     def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         self._require()

@@ -6,6 +6,8 @@ Tolerances follow each integrator's order: RK4-class engines are exact to round-
 first-order engines (dart, pybullet) drift by O(h) in momentum (a property of their integrators,
 measured and explained in their own test files).
 """
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -95,3 +97,146 @@ def test_conformance(name, setup):
         assert np.degrees(np.arccos(min(1.0, abs(end.base_quat[0])))) * 2 > 0.01
     finally:
         eng.close()
+
+
+# ------------------------------------------------------------------------------------------------
+# prismatic joints and URDF robots (joints named by the URDF, no module numbers)
+#: the adapters that build prismatic tree joints as the engine's own prismatic/slide joints
+PRISMATIC_ENGINES = ["dart", "pybullet", "exudyn", "mujoco", "drake"]
+#: first-order engines: error at 1 ms over error at 0.5 ms (the step halves, so does the error)
+HALVING = (1.8, 2.2)
+
+
+def _unit(v):
+    return np.asarray(v, float) / np.linalg.norm(v)
+
+
+def _general_state(tree, seed):
+    from harness.model.tree import TreeState
+
+    rng = np.random.default_rng(seed)
+    qt = rng.normal(size=4)
+    return TreeState(rng.normal(size=3), qt / np.linalg.norm(qt), rng.normal(size=3), rng.normal(size=3),
+                     rng.uniform(-0.5, 0.5, tree.n_joints), rng.normal(size=tree.n_joints))
+
+
+def _run_to(name, tree, state, motion, t_end, dt):
+    from adapters.reference import ReferenceEngine
+
+    _engine(name).close()  # skips an engine that is not installed
+    eng = engine_class(name)(dt=dt)
+    eng.load(tree, state.copy(), 0.0)
+    n = int(round(t_end / dt))
+    eng.advance(0.0, [(i + 1) * dt for i in range(n)], motion)
+    out = eng.state()
+    eng.close()
+    ref = ReferenceEngine(rtol=1e-12, atol=1e-14)
+    ref.load(tree, state.copy(), 0.0)
+    t0 = 0.0
+    for t1 in [b for b in motion.breakpoints if 0.0 < b < t_end] + [t_end]:  # one smooth piece per call
+        ref.step(t0, t1, motion)
+        t0 = t1
+    return out, ref.state()
+
+
+def _errors(out, ref):
+    from harness.model.conventions import rotation_angle
+
+    return (float(np.degrees(rotation_angle(out.base_rotation.T @ ref.base_rotation))),
+            float(np.linalg.norm(out.base_position - ref.base_position)), float(np.abs(out.q - ref.q).max()))
+
+
+def _check_against_reference(name, tree, state, motion, t_end):
+    """RK4/RK3 engines within the project's 1e-6 deg at 1 ms; first-order engines halve their error
+    with the step.  The base must have turned (so the check means something).  ``motion.end`` must
+    be finite: the reference integrates the whole smooth piece that holds a step."""
+    from harness.model.conventions import rotation_angle
+
+    from harness.model.conventions import rotation_vector
+
+    out, ref = _run_to(name, tree, state, motion, t_end, 1e-3)
+    assert np.degrees(rotation_angle(ref.base_rotation.T @ state.base_rotation)) > 1.0
+    att, pos, q = _errors(out, ref)
+    assert q < 1e-9  # the profiles have stopped: the joints are back on them
+    if engine_class(name).nominal_order >= 3:
+        assert att < 1e-6 and pos < 1e-9, (att, pos)
+        return
+    half, _ = _run_to(name, tree, state, motion, t_end, 5e-4)
+    att2, pos2, _ = _errors(half, ref)
+    assert 1e-6 < att < 0.1, att
+    assert HALVING[0] < att / att2 < HALVING[1] and HALVING[0] < pos / pos2 < HALVING[1], (att, att2, pos, pos2)
+    # the error is all first order: Richardson's 2 x(h/2) - x(h) is ten times closer to the reference
+    # than x(h/2) (a model error, which does not shrink with h, stays whole in it)
+    e1, e2 = (rotation_vector(ref.base_rotation.T @ s.base_rotation) for s in (out, half))
+    assert np.linalg.norm(2 * e2 - e1) < 0.1 * np.linalg.norm(e2)
+    p1, p2 = out.base_position - ref.base_position, half.base_position - ref.base_position
+    assert np.linalg.norm(2 * p2 - p1) < 0.1 * np.linalg.norm(p2)
+
+
+@pytest.mark.parametrize("name", PRISMATIC_ENGINES)
+def test_prismatic_joints(name):
+    """A tree mixing prismatic and revolute joints (a slide after a hinge, so the slide direction
+    turns): the engine's bodies, its torques and its motion are those of the harness's model
+    (harness.model.kinematics, inverse_dynamics, the reference engine).  An engine that built every
+    joint as a hinge is off by metres and degrees here."""
+    from prismatic_tree import mixed_tree
+
+    tree = mixed_tree()
+    assert tree.has_prismatic and all(j.module is None for j in tree.joints)
+    eng = _engine(name)
+    try:
+        for seed in (1, 2):
+            st = _general_state(tree, seed)
+            eng.load(tree, st, 0.0)
+            back = eng.state()
+            assert np.allclose(back.q, st.q, atol=1e-12) and np.allclose(back.qd, st.qd, atol=1e-12)
+            bs, ref = eng.body_states(), body_states(tree, st)
+            for a, b in ((bs.R, ref.R), (bs.origin, ref.origin), (bs.com, ref.com), (bs.v, ref.v), (bs.w, ref.w)):
+                assert np.allclose(a, b, rtol=0, atol=1e-12)
+            # torques for a constant joint acceleration (inside the profiles' ramps) at this state
+            deltas = np.array([0.2, -0.7, 0.1, 0.5])
+            motion = JointMotion(tuple(tree.joint_names), np.zeros(4),
+                                 {n: Trapezoid(0.0, 1.0, 0.25, d) for n, d in zip(tree.joint_names, deltas)})
+            tau = eng.joint_torques(0.1, motion, 0.1)
+            ne = ne_torques(tree, st, motion.evaluate(0.1, 0.1)[2])
+            assert np.abs(ne).max() > 0.1
+            assert np.allclose(tau, ne, rtol=0, atol=1e-10 * np.abs(ne).max()), (tau, ne)
+    finally:
+        eng.close()
+    deltas = {"slide": 0.3, "elbow": 1.2, "extend": -0.2, "shoulder": -0.8}
+    motion = JointMotion(tuple(tree.joint_names), np.zeros(4), {k: Trapezoid(0.0, 0.4, 0.1, d) for k, d in deltas.items()},
+                         0.0, 0.5)
+    from harness.model.tree import TreeState
+
+    _check_against_reference(name, tree, TreeState.at_rest(4, position=[1.0, -2.0, 0.5]), motion, 0.5)
+
+
+def _robot(which):
+    from importlib.metadata import PackageNotFoundError, distribution
+
+    from harness.mission.urdf_robot import load_urdf_robot
+
+    try:
+        root = Path(distribution("example-robot-data").locate_file("cmeel.prefix/share/example-robot-data/robots"))
+    except PackageNotFoundError:
+        pytest.skip("example-robot-data is not installed")
+    path = root / {"ur5": "ur_description/urdf/ur5_robot.urdf", "panda": "panda_description/urdf/panda.urdf"}[which]
+    if not path.is_file():
+        pytest.skip(f"{path} is missing")
+    return load_urdf_robot(path)[0]
+
+
+@pytest.mark.parametrize("which", ["ur5", "panda"])
+@pytest.mark.parametrize("name", PRISMATIC_ENGINES)
+def test_urdf_robot_against_reference(name, which):
+    """Real robots of example-robot-data floating freely (the UR5 on its 4 kg base link named
+    ``world``; the Panda with its two prismatic finger joints): every revolute joint turns, every
+    prismatic one slides, and the base's reaction matches the reference engine."""
+    from harness.model.tree import TreeState
+
+    tree = _robot(which)
+    assert tree.has_prismatic == (which == "panda")
+    deltas = [0.03 if j.is_prismatic else (0.8 if i % 2 == 0 else -0.6) for i, j in enumerate(tree.joints)]
+    motion = JointMotion(tuple(tree.joint_names), np.zeros(tree.n_joints),
+                         {j.name: Trapezoid(0.0, 0.4, 0.1, d) for j, d in zip(tree.joints, deltas)}, 0.0, 0.5)
+    _check_against_reference(name, tree, TreeState.at_rest(tree.n_joints), motion, 0.5)

@@ -370,10 +370,11 @@ def test_gravity_is_applied(stage1):
 
 # ------------------------------------------------------------------------------------------------
 # prescribed motion
-def test_prescribed_motion_first_order(stage1):
-    """1 s motion of the stage-1 tree: joints land on q_ref at every step end, momentum stays, and
-    the base pose converges to the fine solution at first order (0.7 < order < 1.5), the error
-    matching the first-order estimate |x(h) - x(2h)|."""
+@pytest.mark.parametrize("tracking", ["velocity", "position"])
+def test_prescribed_motion_first_order(stage1, tracking):
+    """1 s motion of the stage-1 tree: the joints end on the profile's end position (both trackings:
+    the profile has stopped), momentum stays, and the base pose converges to the fine solution at first order
+    (0.7 < order < 1.5), the error matching the first-order estimate |x(h) - x(2h)|."""
     tree, state, motion = stage1
     pos_f, quat_f = fine_solution(tree, state, motion, 1.0, 1 / 32)
     pos_f2, quat_f2 = fine_solution(tree, state, motion, 1.0, 1 / 64)
@@ -384,11 +385,13 @@ def test_prescribed_motion_first_order(stage1):
     Rf = quat_to_matrix(quat_f2)
     att, pos, quats, drift = {}, {}, {}, {}
     for h in (2e-3, 1e-3, 5e-4):
-        e = run(tree, state, motion, 1.0, h)
+        e = run(tree, state, motion, 1.0, h, tracking=tracking)
         try:
             st = e.state()
             assert e.tracking_error < 1e-12
             assert np.abs(st.q - motion.evaluate(1.0)[0]).max() < 1e-12
+            if tracking == "velocity":  # "position" ends on the last step's secant (see below)
+                assert np.abs(st.qd).max() < 1e-12
         finally:
             e.close()
         # the initial momentum (zero) drifts at first order: Bullet's semi-implicit Euler in
@@ -412,6 +415,69 @@ def test_prescribed_motion_first_order(stage1):
         assert 0.7 < order_att < 1.5 and 0.7 < order_pos < 1.5 and 0.7 < order_mom < 1.5, (order_att, order_pos, order_mom)
         estimate = rotation_angle(quat_to_matrix(quats[h]).T @ quat_to_matrix(quats[2 * h]))
         assert 0.5 < att[h] / estimate < 2.0
+
+
+def test_tracking_velocity_ends_steps_on_the_profile_velocity(stage1):
+    """tracking="velocity": at every step end the joint velocity is q'_ref(t1) and the positions are
+    ahead by (h/2) q'_ref(t1) (the right Riemann sum of the piecewise-linear velocity, from rest);
+    tracking="position": the positions are on q_ref(t1) and the velocity is the step's secant."""
+    tree, state, motion = stage1
+    h = 1e-3
+    ev = PyBulletEngine(dt=h)
+    ep = PyBulletEngine(dt=h, tracking="position")
+    ev.load(tree, state)
+    ep.load(tree, state)
+    try:
+        checked = 0
+        for k in range(600):  # ramp up (to 0.25 s), then cruise
+            t0, t1 = k * h, (k + 1) * h
+            ev.step(t0, t1, motion)
+            ep.step(t0, t1, motion)
+            if (k + 1) % 50 == 0:
+                q, qd, _ = motion.evaluate(t1, motion.piece_time(t0, t1))
+                sv, sp = ev.state(), ep.state()
+                assert np.abs(qd).max() > 0.1
+                assert np.abs(sv.qd - qd).max() < 1e-12
+                assert np.abs(sv.q - (q + 0.5 * h * qd)).max() < 1e-12
+                assert np.abs(sp.q - q).max() < 1e-12
+                secant = (q - motion.evaluate(t0, motion.piece_time(t0, t1))[0]) / h
+                assert np.abs(sp.qd - secant).max() < 1e-9
+                checked += 1
+        assert checked == 12
+    finally:
+        ev.close()
+        ep.close()
+
+
+@pytest.mark.parametrize("tracking", ["velocity", "position"])
+def test_base_rate_at_the_end_of_a_stage(tracking):
+    """One module turning 120 deg in 10 s with 0.5 s ramps: when the joint stops at the stage end the
+    base rate is zero with tracking="velocity" (the joint ends at rest; one joint leaves no momentum
+    drift here); with tracking="position" the joint ends at the secant a h / 2 of the last step and
+    the base rate is h / (2 t_accel) = 1/1000 of its peak (the half-step lag of that scheme)."""
+    from harness.mission.generate import generate
+
+    g = generate("chain", 1, motion_deg=120.0, duration=10.0, accel_time=0.5)
+    h = 1e-3
+    e = PyBulletEngine(dt=h, tracking=tracking)
+    e.load(g.tree, g.state, g.motion.start)
+    try:
+        peak = 0.0
+        n = int(round((g.motion.end - g.motion.start) / h))
+        assert g.motion.breakpoints[-1] == pytest.approx(g.motion.start + n * h, abs=1e-12)  # the joint stops at the end
+        for k in range(n):
+            e.step(g.motion.start + k * h, g.motion.start + (k + 1) * h, g.motion)
+            peak = max(peak, np.linalg.norm(e.state().base_angular_velocity))
+        end = e.state()
+        rate = np.linalg.norm(end.base_angular_velocity)
+        assert np.degrees(peak) > 1e-4
+        if tracking == "velocity":
+            assert np.abs(end.qd).max() < 1e-12
+            assert rate < 1e-12 * peak
+        else:
+            assert rate == pytest.approx(h / (2 * 0.5) * peak, rel=1e-6)
+    finally:
+        e.close()
 
 
 def test_torque_control_is_the_same_dynamics(stage1):
@@ -503,6 +569,8 @@ def test_errors_are_engine_errors(stage1):
     tree, state, motion = stage1
     with pytest.raises(EngineError):
         PyBulletEngine(control="position")
+    with pytest.raises(EngineError, match="tracking must be one of velocity, position"):
+        PyBulletEngine(tracking="secant")
     e = PyBulletEngine()
     with pytest.raises(EngineError):
         e.step(0.0, 1e-3, motion)
