@@ -44,17 +44,25 @@ command before every step.
 """
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
 
 from adapters.base import Engine, EngineError
 from harness.model.conventions import matrix_to_quat
-from harness.model.motion import JointMotion
+from harness.model.motion import JointMotion, Trapezoid
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 try:  # the adapter module imports without dartpy; the engine then reports it
     import dartpy as _dart
 except ImportError:  # pragma: no cover - depends on the environment
     _dart = None
+
+
+def _piecewise_constant(motion: JointMotion) -> bool:
+    """True if the motion's acceleration is constant on each piece between breakpoints: JointMotion's
+    own trapezoids (a subclass with its own ``evaluate`` is evaluated at every step instead)."""
+    return type(motion).evaluate is JointMotion.evaluate and all(isinstance(p, Trapezoid) for p in motion.profiles.values())
 
 
 def _iso(R: np.ndarray, p: np.ndarray):
@@ -237,6 +245,50 @@ class DartEngine(Engine):
         if not np.isfinite(self.skel.getPositions().sum() + self.skel.getVelocities().sum() + forces.sum()):
             raise EngineError(f"dart: non-finite state after the step at t={t0:g}")
         self.last_step_torques = forces[6:].copy()
+
+    def advance(self, t0: float, ends, motion: JointMotion) -> None:
+        """Steps through ``ends`` in one tight loop: with ``tracking="velocity"`` and constant
+        accelerations on each profile piece (trapezoids) the command is set once per piece and kept
+        by ``world.step(False)``, so a step is ``world.step`` alone (plus a time-step check); the
+        finiteness check and the torques of the last step follow the loop.  Same calls and values as
+        :meth:`step` per step, so the same numbers bit for bit."""
+        if self.tracking != "velocity" or not _piecewise_constant(motion):
+            return super().advance(t0, ends, motion)
+        world, skel = self.world, self.skel
+        breakpoints = list(motion.breakpoints)
+        zeros = np.zeros(6)
+        piece = None
+        t0 = float(t0)
+        try:
+            for t1 in ends:
+                t1 = float(t1)
+                h = t1 - t0
+                if not h > 0:
+                    raise EngineError(f"dart: non-positive step [{t0}, {t1}]")
+                pt = motion.piece_time(t0, t1)
+                k = bisect.bisect_right(breakpoints, pt)
+                if k != piece:
+                    skel.setCommands(np.concatenate([zeros, motion.evaluate(pt, piece_time=pt)[2]]))
+                    piece = k
+                if world.getTimeStep() != h:
+                    world.setTimeStep(h)
+                world.step(False)
+                t0 = t1
+            world.setTime(t0)
+        except EngineError:
+            raise
+        except Exception as exc:
+            raise EngineError(f"dart: step at t={t0:g} failed: {exc}".splitlines()[0]) from None
+        forces = np.asarray(skel.getForces())
+        # a blow-up stays non-finite once it appears (see step)
+        if not np.isfinite(skel.getPositions().sum() + skel.getVelocities().sum() + forces.sum()):
+            raise EngineError(f"dart: non-finite state after the steps to t={t0:g}")
+        self.last_step_torques = forces[6:].copy()
+
+    def native_step(self, t0: float, t1: float, motion: JointMotion) -> None:
+        """One step by DART's own call alone: ``world.step(False)`` with the joint commands and the
+        time step as they are (no motion evaluation, no checks): the engine's cost of one step."""
+        self.world.step(False)
 
     def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         qdd = motion.evaluate(t, piece_time=piece_time)[2]

@@ -44,9 +44,9 @@ number are numeric parameters of that system, so Drake's caches see every change
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg.lapack import dposv as _dposv
 
 from adapters.base import Engine, EngineError
+from adapters.mixed_dynamics import mixed_torques
 from harness.model.motion import JointMotion, Trapezoid
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
@@ -153,43 +153,51 @@ class _MixedDynamics(LeafSystem):
         self.motion: JointMotion | None = None
         self._qdd_motion, self._qdd_piece, self._qdd = None, None, None
         self.calls = 0
+        self._zeros = np.zeros(layout.nv)
+        self._order = (np.arange(layout.nv) if layout.perm is None else layout.perm).astype(np.int64)
+        self._joint_rows = layout.jv.astype(np.int64)
+        self._tree_index = np.arange(len(layout.jv), dtype=np.int64)
+        #: the last output (generalized forces, Drake's order); held fixed while ``held`` is not None
+        self.last = self._zeros
+        self.held: np.ndarray | None = None
         # [piece time, motion serial]: changing them invalidates the output's cache entry
         self.params_index = self.DeclareNumericParameter(BasicVector([0.0, 0.0]))
         self.DeclareVectorInputPort("plant_state", layout.nq + layout.nv)
         self.DeclareVectorOutputPort("generalized_force", layout.nv, self._calc)
 
-    def torques(self, x: np.ndarray, t: float, piece_time: float) -> np.ndarray:
+    def torques(self, x: np.ndarray, t: float, piece_time: float, out: np.ndarray | None = None,
+                out_index: np.ndarray | None = None) -> np.ndarray:
+        """Joint torques (tree order) at the plant state x; written into ``out[out_index]`` when given."""
         L, plant, ctx = self.layout, self.plant, self.ctx
         plant.SetPositionsAndVelocities(ctx, x)
         M = plant.CalcMassMatrix(ctx)
-        h = plant.CalcBiasTerm(ctx)
-        if self.gravity:  # tau_g is identically zero in zero gravity
-            h = h - plant.CalcGravityGeneralizedForces(ctx)
-        if L.perm is not None:
-            M, h = M[np.ix_(L.perm, L.perm)], h[L.perm]
+        bias = plant.CalcBiasTerm(ctx)
+        # tau_g is identically zero in zero gravity
+        tau_g = plant.CalcGravityGeneralizedForces(ctx) if self.gravity else self._zeros
         if self._qdd_motion is self.motion and self._qdd_piece == piece_time:
             qdd = self._qdd  # constant on this piece (trapezoid profiles)
         else:
             qdd = self.motion.evaluate(t, piece_time=piece_time)[2]
             if _piecewise_constant(self.motion):
                 self._qdd_motion, self._qdd_piece, self._qdd = self.motion, piece_time, qdd
-        # M_bb is symmetric positive definite: LAPACK's Cholesky solve
-        _, x, info = _dposv(M[:6, :6], M[:6, 6:] @ qdd + h[:6])
+        if out is None:
+            out, out_index = np.empty(len(L.jv)), self._tree_index
+        info = mixed_torques(M, bias, tau_g, qdd, self._order, out, out_index)
         if info != 0:
-            raise RuntimeError(f"base block of the mass matrix is not positive definite (dposv info {info})")
-        a_base = -x
-        return M[6:, :6] @ a_base + M[6:, 6:] @ qdd + h[6:]
+            raise RuntimeError(f"base block of the mass matrix is not positive definite (leading minor {info})")
+        return out
 
     def _calc(self, context, output) -> None:
         self.calls += 1
-        if self.motion is None:
-            output.SetFromVector(np.zeros(self.layout.nv))
+        if self.held is not None:  # DrakeEngine.native_step: the last output, no computation
+            output.SetFromVector(self.held)
             return
-        x = self.get_input_port(0).Eval(context)
-        piece_time = context.get_numeric_parameter(self.params_index).GetAtIndex(0)
-        tau = self.torques(x, context.get_time(), piece_time)
         out = np.zeros(self.layout.nv)
-        out[self.layout.jv] = tau
+        if self.motion is not None:
+            x = self.get_input_port(0).Eval(context)
+            piece_time = context.get_numeric_parameter(self.params_index).GetAtIndex(0)
+            self.torques(x, context.get_time(), piece_time, out, self._joint_rows)
+        self.last = out
         output.SetFromVector(out)
 
 
@@ -349,6 +357,23 @@ class DrakeEngine(Engine):
         update = self.plant.EvalUniquePeriodicDiscreteUpdate(self.plant_context)
         self.plant_context.SetDiscreteState(update.value())
         self.context.SetTime(t1)
+
+    def native_step(self, t0: float, t1: float, motion: JointMotion) -> None:
+        """One step by Drake's own call alone, the controller's output held at its last value (Drake
+        still calls it, into Python, at every evaluation; no mass matrix, no motion evaluation):
+        ``Simulator.AdvanceTo(t1)`` for the continuous plant (error-controlled RK3, as many internal
+        steps as it takes), one ``EvalUniquePeriodicDiscreteUpdate`` for the discrete plant.  The
+        state then leaves the prescribed motion: for timing the engine's cost of one step."""
+        self.ctrl.held = self.ctrl.last
+        try:
+            if self.mode == "discrete":
+                self.context.SetTime(float(t0))
+                self.plant_context.SetDiscreteState(self.plant.EvalUniquePeriodicDiscreteUpdate(self.plant_context).value())
+                self.context.SetTime(float(t1))
+            else:
+                self.simulator.AdvanceTo(float(t1))
+        finally:
+            self.ctrl.held = None
 
     def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         q, v = self.layout.to_drake(self.state())

@@ -22,7 +22,9 @@ Model (chosen after probes; their numbers are in "Probes" at the end of this doc
   ``forceUserFunction`` from Exudyn's *own* mass matrix and force vector at the stage state
   (``mbs.ComputeItem(tree, MassMatrix)`` and ``ComputeItem(tree, ODE2LHS)``, with ``M u'' + LHS = f_user``):
 
-      a_base = M_bb^-1 (F_b - M_bj q''(t)),   tau = M_jb a_base + M_jj q''(t) - F_j,   F = -LHS.
+      a_base = M_bb^-1 (F_b - M_bj q''(t)),   tau = M_jb a_base + M_jj q''(t) - F_j,   F = -LHS
+
+  (:func:`adapters.mixed_dynamics.mixed_torques`, compiled, with the bias ``LHS``).
 
   So at every stage Exudyn's forward dynamics returns exactly q''(t) for the joints (RK4 then integrates
   the piecewise-quadratic q(t) exactly; the tracking error is round-off, ~1e-13 rad) and the base
@@ -30,8 +32,16 @@ Model (chosen after probes; their numbers are in "Probes" at the end of this doc
   a guard makes it return zero there, so LHS excludes the torque.
 * ``joint_torques`` evaluates the same inverse dynamics at the current state, with q'' of the requested
   side of a breakpoint: no constraint multipliers, hence no integrator-induced oscillation.
-* Stepping: one ``exu.MainSolverExplicit`` initialised at ``load``; ``step`` sets the solver's current
-  time, end time and step size from the arguments and calls ``SolveSteps`` (one RK44 step).
+* Stepping: one ``exu.MainSolverExplicit`` initialised at ``load``; ``advance`` sets the solver's
+  current time, end time and step size from the arguments and calls ``SolveSteps`` once for every run
+  of equal steps on one profile piece (Exudyn's own RK44 loop over a sample interval: the same stage
+  times, and the same numbers to 1e-22, as one call per step; measured), ``step`` once per step.
+* Linear solver (``linear_solver``): Exudyn's default dense solver (``EXUdense``) is the faster one for
+  small trees, its sparse solver (``EigenSparse``) for large ones, although the kinematic tree's mass
+  matrix is one dense block (measured, RK44 on generated chains, us per step dense / sparse:
+  10 joints 167 / 217, 35: 628 / 666, 50: 1166 / 1073, 100: 5206 / 3253, 200: 32354 / 11859).
+  ``"auto"`` (default) takes the sparse solver from :data:`SPARSE_FROM_JOINTS` joints up; ``"dense"``
+  and ``"sparse"`` force one.
 
 Output: no solution file, no sensors, no rendering; nothing is written to the working directory.
 
@@ -67,29 +77,39 @@ momentum-map solution at rtol 1e-12; CPU time per step on the shared 2-core mach
   generalized-alpha: 60 ODE2 + 54 algebraic coordinates, attitude error 2.3e-7 rad, 0.85 ms/step dense,
   0.75 ms/step EigenSparse; Newton failed to converge at dt = 0.5 ms and on a 10-module chain at 1 ms;
   a 50-module chain took 18 ms/step dense vs 4.2 ms/step EigenSparse.
-* RK44 cost for chains of 10 / 50 modules: 0.61 / 2.18 ms/step dense, 0.69 / 2.13 ms/step EigenSparse
-  (the kinematic tree's mass matrix is one dense block, so the sparse solver does not help; default
-  dense, ``linear_solver="sparse"`` available).  Stepping by ``SolveSteps``: 0.57 ms/step vs 0.67 with
-  ``exu.SolveDynamic`` per step and 0.51 for one ``SolveDynamic`` call over the whole motion (same
-  result to 2e-16 rad).
+* Stepping by ``SolveSteps``: 0.57 ms/step vs 0.67 with ``exu.SolveDynamic`` per step and 0.51 for one
+  ``SolveDynamic`` call over the whole motion (same result to 2e-16 rad), before the compiled mixed
+  dynamics kernel and the multi-step ``SolveSteps`` calls.
 """
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
-from scipy.linalg.lapack import dposv
 
 import exudyn as exu
 import exudyn.itemInterface as eii
 
 from adapters.base import Engine, EngineError, one_line
+from adapters.mixed_dynamics import mixed_torques
 from harness.model.conventions import axis_angle_matrix, matrix_to_quat
-from harness.model.motion import JointMotion
+from harness.model.motion import JointMotion, Trapezoid
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 _NB = 6  # base coordinates: 3 translations + 3 Cardan angles
+LINEAR_SOLVERS = ("auto", "dense", "sparse")
+#: joints from which ``linear_solver="auto"`` takes Exudyn's sparse solver (measured crossover between
+#: 35 and 50 joints, see the module docstring)
+SPARSE_FROM_JOINTS = 40
 _EX, _EY, _EZ = np.eye(3)
 #: tree joint kind -> the kinematic tree's joint type (about / along the link frame's z = the joint axis)
 _TREE_JOINT_TYPES = {"revolute": "RevoluteZ", "prismatic": "PrismaticZ"}
+
+
+def _piecewise_constant(motion: JointMotion) -> bool:
+    """True if the motion's acceleration is constant on each piece between breakpoints: JointMotion's
+    own trapezoids (a subclass with its own ``evaluate`` is evaluated at every stage instead)."""
+    return type(motion).evaluate is JointMotion.evaluate and all(isinstance(p, Trapezoid) for p in motion.profiles.values())
 
 
 def _joint_frame(axis: np.ndarray) -> np.ndarray:
@@ -112,13 +132,20 @@ class ExudynEngine(Engine):
         if unknown:
             raise EngineError(f"exudyn: unknown option(s) {', '.join(unknown)} (known: reanchor_angle, linear_solver)")
         self.reanchor_angle = float(options.get("reanchor_angle", 1.0))
-        solver = options.get("linear_solver", "dense")
-        if solver not in ("dense", "sparse"):
-            raise EngineError(f"exudyn: linear_solver must be 'dense' or 'sparse', not {solver!r}")
+        solver = options.get("linear_solver", "auto")
+        if solver not in LINEAR_SOLVERS:
+            raise EngineError(f"exudyn: linear_solver must be one of {', '.join(LINEAR_SOLVERS)}, not {solver!r}")
+        #: the option as given; :meth:`solver_type` is what a loaded tree uses
         self.linear_solver = solver
         self._SC = None
         self._mbs = None
         self._solver = None
+
+    def solver_type(self, tree: MultibodyTree) -> str:
+        """Exudyn's linear solver for ``tree`` under the ``linear_solver`` option: ``EXUdense`` or
+        ``EigenSparse``."""
+        sparse = self.linear_solver == "sparse" or (self.linear_solver == "auto" and tree.n_joints >= SPARSE_FROM_JOINTS)
+        return "EigenSparse" if sparse else "EXUdense"
 
     # ------------------------------------------------------------------------------------------ build
     def load(self, tree: MultibodyTree, state: TreeState, t: float = 0.0) -> None:
@@ -134,7 +161,9 @@ class ExudynEngine(Engine):
         self._p0 = np.array(state.base_position, dtype=float)
         self._motion = None
         self._piece_time = None
-        self._qdd_cache = {}
+        self._qdd = None
+        self._calls = 0
+        self._held = None
         self._guard = False
         self._uf_error = None
         try:
@@ -174,6 +203,10 @@ class ExudynEngine(Engine):
         nu = len(types)
         self._nu = nu
         self._zeros = np.zeros(nu)
+        self._last = self._zeros
+        self._order = np.arange(nu, dtype=np.int64)  # Exudyn's coordinates are [base (6), tree joints]
+        self._joint_rows = np.arange(_NB, nu, dtype=np.int64)
+        self._tree_index = np.arange(nu - _NB, dtype=np.int64)
         u0 = np.zeros(nu)
         u0[_NB:] = state.q
         ud0 = np.zeros(nu)
@@ -216,8 +249,7 @@ class ExudynEngine(Engine):
         ss.timeIntegration.reuseConstantMassMatrix = False  # the tree's mass matrix depends on q
         ss.timeIntegration.explicit.computeEndOfStepAccelerations = False  # one RHS evaluation less per step
         ss.timeIntegration.explicit.eliminateConstraints = False  # there are none
-        ss.linearSolver.solverType = (exu.LinearSolverType.EigenSparse if self.linear_solver == "sparse"
-                                      else exu.LinearSolverType.EXUdense)
+        ss.linearSolver.solverType = getattr(exu.LinearSolverType, self.solver_type(tree))
         ss.timeIntegration.startTime = float(t)
         ss.timeIntegration.endTime = float(t) + self.dt
         ss.timeIntegration.numberOfSteps = 1
@@ -228,34 +260,37 @@ class ExudynEngine(Engine):
         self._raise_user_function_error()
 
     # ------------------------------------------------------------------------------- inverse dynamics
-    def _inverse_dynamics(self, qdd: np.ndarray) -> np.ndarray:
-        """Joint torques giving joint accelerations ``qdd`` with a free base, at Exudyn's current state."""
+    def _inverse_dynamics(self, qdd: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Joint torques giving joint accelerations ``qdd`` with a free base, at Exudyn's current state
+        (``M u'' + LHS = f``, so the bias of the mixed dynamics is LHS); written into ``out[6:]`` when
+        given (the force user function's output), else returned."""
         mbs = self._mbs
         CI = exu.ComputeItemType
         self._guard = True  # ODE2LHS calls the force user function again: it must add nothing there
         try:
-            M = np.asarray(mbs.ComputeItem(self._oKT, CI.MassMatrix))
-            F = -np.asarray(mbs.ComputeItem(self._oKT, CI.ODE2LHS))
+            M = mbs.ComputeItem(self._oKT, CI.MassMatrix)
+            lhs = mbs.ComputeItem(self._oKT, CI.ODE2LHS)
         finally:
             self._guard = False
-        # M_bb is the locked system's 6x6 inertia (SPD): Cholesky by LAPACK, 5x cheaper than np.linalg.solve
-        _, a_base, info = dposv(M[:_NB, :_NB], F[:_NB] - M[:_NB, _NB:] @ qdd)
+        target, index = (out, self._joint_rows) if out is not None else (np.empty(self.tree.n_joints), self._tree_index)
+        info = mixed_torques(M, lhs, self._zeros, qdd, self._order, target, index)
         if info != 0:
-            raise EngineError(f"exudyn: the base block of the mass matrix is not positive definite (dposv info {info})")
-        x = np.empty(self._nu)
-        x[:_NB] = a_base
-        x[_NB:] = qdd
-        return M[_NB:] @ x - F[_NB:]
+            raise EngineError(f"exudyn: the base block of the mass matrix is not positive definite (leading minor {info})")
+        return target
 
     def _force_user_function(self, mbs, t, itemNumber, q, q_t):
         if self._guard or self._motion is None:
             return self._zeros
+        self._calls += 1
+        if self._held is not None:  # native_step: the last torques, no computation
+            return self._held
         try:
-            qdd = self._qdd_cache.get(t)
-            if qdd is None:
-                qdd = self._qdd_cache[t] = self._motion.evaluate(t, self._piece_time)[2]
+            qdd = self._qdd
+            if qdd is None:  # a profile whose acceleration varies on a piece: evaluate at the stage time
+                qdd = self._motion.evaluate(t, self._piece_time)[2]
             out = np.zeros(self._nu)
-            out[_NB:] = self._inverse_dynamics(qdd)
+            self._inverse_dynamics(qdd, out)
+            self._last = out
             return out
         except Exception as exc:  # noqa: BLE001 - re-raised as EngineError after the step
             self._uf_error = exc
@@ -268,33 +303,80 @@ class ExudynEngine(Engine):
 
     # ----------------------------------------------------------------------------------------- steps
     def step(self, t0: float, t1: float, motion: JointMotion) -> None:
+        self.advance(t0, (t1,), motion)
+
+    def advance(self, t0: float, ends, motion: JointMotion) -> None:
+        """Steps through ``ends``: consecutive steps of one length (to 1e-12 relative: the grid's
+        steps differ by rounding) on one profile piece go to one ``SolveSteps`` call (Exudyn's own
+        RK44 loop, current time and step size set from the arguments; 4 force user function calls
+        per step, checked).  The base is re-anchored before a run whose Cardan angle b is past
+        ``reanchor_angle``."""
         if self._mbs is None:
             raise EngineError("exudyn: step() before load()")
         if len(motion.joint_names) != self.tree.n_joints:
             raise EngineError(f"exudyn: motion has {len(motion.joint_names)} joints, the tree {self.tree.n_joints}")
-        if not t1 > t0:
-            raise EngineError(f"exudyn: step needs t1 > t0 (got {t0}, {t1})")
+        constant = _piecewise_constant(motion)
+        breakpoints = list(motion.breakpoints)
+        ends = [float(t) for t in ends]
+        t0 = float(t0)
+        i, n = 0, len(ends)
+        while i < n:
+            h = ends[i] - t0
+            if not h > 0:
+                raise EngineError(f"exudyn: step needs t1 > t0 (got {t0}, {ends[i]})")
+            piece_time = motion.piece_time(t0, ends[i])
+            piece = bisect.bisect_right(breakpoints, piece_time)
+            j, a = i + 1, ends[i]
+            while j < n:
+                if abs(ends[j] - a - h) > 1e-12 * h or bisect.bisect_right(breakpoints, motion.piece_time(a, ends[j])) != piece:
+                    break
+                a = ends[j]
+                j += 1
+            self._solve(t0, a, h, j - i, motion, piece_time, constant)
+            t0, i = a, j
+
+    def _solve(self, t0: float, t1: float, h: float, steps: int, motion: JointMotion, piece_time: float,
+               constant: bool) -> None:
+        """``steps`` RK44 steps of length h from t0 to t1 by one ``SolveSteps`` call."""
         u = self._mbs.systemData.GetODE2Coordinates()
         if abs(u[4]) > self.reanchor_angle:  # Cardan angle b approaching +-90 deg: re-anchor the base
             self.load(self.tree, self.state(), t0)
         self._motion = motion
-        self._piece_time = motion.piece_time(t0, t1)
-        self._qdd_cache = {}
+        self._piece_time = piece_time
+        self._qdd = motion.evaluate(piece_time, piece_time)[2] if constant else None
         it = self._solver.it
-        h = float(t1) - float(t0)
-        it.currentTime = float(t0)
-        it.endTime = float(t1)
+        it.currentTime = t0
+        it.endTime = t1
         it.currentStepSize = h
         it.maxStepSize = h
+        self._calls = 0
         try:
             ok = self._solver.SolveSteps(self._mbs, self._ss)
         except Exception as exc:  # noqa: BLE001
-            raise EngineError(f"exudyn: RK44 step [{t0}, {t1}] failed: {one_line(exc, 300)}") from None
+            raise EngineError(f"exudyn: RK44 steps [{t0}, {t1}] failed: {one_line(exc, 300)}") from None
         self._raise_user_function_error()
         if not ok:
-            raise EngineError(f"exudyn: RK44 step [{t0}, {t1}] failed: {one_line(self._solver.GetErrorString(), 300)}")
+            raise EngineError(f"exudyn: RK44 steps [{t0}, {t1}] failed: {one_line(self._solver.GetErrorString(), 300)}")
+        if self._calls != 4 * steps:
+            raise EngineError(f"exudyn: the force user function ran {self._calls} times in {steps} RK44 step(s) "
+                              f"from {t0} to {t1} (expected {4 * steps})")
         if not np.all(np.isfinite(self._mbs.systemData.GetODE2Coordinates_t())):
             raise EngineError(f"exudyn: non-finite state after the step to t = {t1}")
+
+    def native_step(self, t0: float, t1: float, motion: JointMotion) -> None:
+        """One RK44 step by Exudyn's own call alone: ``SolveSteps`` for [t0, t1] with the force user
+        function returning the torques of the last stage it computed (Exudyn still calls it, from
+        C++ into Python, 4 times; no mass matrix, no motion evaluation, no checks).  The state then
+        leaves the prescribed motion: for timing the engine's cost of one step."""
+        it = self._solver.it
+        it.currentTime, it.endTime = float(t0), float(t1)
+        it.currentStepSize = it.maxStepSize = float(t1) - float(t0)
+        self._motion = motion
+        self._held = self._last
+        try:
+            self._solver.SolveSteps(self._mbs, self._ss)
+        finally:
+            self._held = None
 
     # ---------------------------------------------------------------------------------------- output
     def _base_kinematics(self, u, ud):

@@ -37,16 +37,24 @@ the mixed dynamics of ``M qacc + qfrc_bias - qfrc_passive = [0; tau]`` give
     a_base = -M_bb^-1 (M_bj qdd + h_b),     tau = M_jb a_base + M_jj qdd + h_j,
 
 and ``qfrc_applied = [0; tau]`` makes MuJoCo's own forward dynamics return exactly ``qdd`` on the joints
-and the free-floating response on the base.  The callback is global to the process: it is installed
-at the start of each ``step`` and removed (``set_mjcb_control(None)``) when the step ends, also on an
-error, and again in ``close``.
+and the free-floating response on the base (computed by the compiled kernel
+:func:`adapters.mixed_dynamics.mixed_torques` from ``mj_fullM`` and MjData's force arrays).  The
+callback is global to the process: it is installed at the start of each ``step``/``advance`` call and
+removed (``set_mjcb_control(None)``) when the call ends, also on an error, and again in ``close``.
+
+Stepping: ``advance`` hands runs of equal steps on one profile piece to one ``mj_step(model, data,
+nstep)`` call, so between two samples of a run MuJoCo steps in C with only the callback in Python
+(measured on the paper mission's stage-1 tree, 15 dofs, RK4: about 30 us per step against 16 us for
+MuJoCo's bare ``mj_step``; see :meth:`MujocoEngine.native_step`).
 """
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
-from scipy.linalg.lapack import dposv as _dposv
 
 from adapters.base import Engine, EngineError
+from adapters.mixed_dynamics import mixed_torques
 from harness.model.conventions import quat_to_matrix
 from harness.model.motion import JointMotion, Trapezoid
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
@@ -124,7 +132,7 @@ class MujocoEngine(Engine):
     torque_semantics = (
         "inverse dynamics at the current state (mixed dynamics from MuJoCo's mass matrix and bias forces: "
         "free base, joint accelerations prescribed); last_step_torques holds the torques applied at the "
-        "first stage of the last step"
+        "last integrator stage of the last step"
     )
 
     #: time offset that selects the left/right profile piece at a breakpoint in joint_torques
@@ -145,7 +153,7 @@ class MujocoEngine(Engine):
         self.last_step_torques: np.ndarray | None = None
         self._motion: JointMotion | None = None
         self._piece_time = 0.0
-        self._stage_torques: list | None = None
+        self._stages = 0
         self._qdd: np.ndarray | None = None
 
     # ------------------------------------------------------------------ model and state
@@ -165,11 +173,14 @@ class MujocoEngine(Engine):
         self._base_q = int(model.jnt_qposadr[free.id])
         self._base_v = int(model.jnt_dofadr[free.id])
         self._qadr = np.array([model.jnt_qposadr[j.id] for j in joints], dtype=int)
-        self._dof = np.array([model.jnt_dofadr[j.id] for j in joints], dtype=int)
+        self._dof = np.array([model.jnt_dofadr[j.id] for j in joints], dtype=np.int64)
         perm = np.concatenate([np.arange(self._base_v, self._base_v + 6), self._dof])
-        self._perm = None if np.array_equal(perm, np.arange(model.nv)) else perm
         self._body_ids = np.array([b.id for b in bodies], dtype=int)
         self._M = np.zeros((model.nv, model.nv))
+        # MjData's arrays are views of its buffers: fetched once for the control callback
+        self._bias, self._passive, self._applied = data.qfrc_bias, data.qfrc_passive, data.qfrc_applied
+        self._order = perm.astype(np.int64)  # MuJoCo's dof of each coordinate [base, tree joints]
+        self._tree_index = np.arange(tree.n_joints, dtype=np.int64)
         self.last_step_torques = None
         self.set_state(state, t)
 
@@ -243,61 +254,92 @@ class MujocoEngine(Engine):
     # ------------------------------------------------------------------ dynamics
     def _mixed(self, qdd: np.ndarray) -> np.ndarray:
         """Joint torques of the mixed dynamics at the data's current M, bias and passive forces."""
-        m, d = self.model, self.data
-        M = self._M
-        _mj.mj_fullM(m, d, M)
-        h = d.qfrc_bias - d.qfrc_passive
-        if self._perm is not None:  # dofs not in [base, tree joints] order: permute once
-            M = M[np.ix_(self._perm, self._perm)]
-            h = h[self._perm]
-        # M_bb is symmetric positive definite: LAPACK's Cholesky solve (numpy's solve costs 6x more here)
-        _, x, info = _dposv(M[:6, :6], M[:6, 6:] @ qdd + h[:6])
+        tau = np.empty(len(self._dof))
+        self._mixed_into(qdd, tau, self._tree_index)
+        return tau
+
+    def _mixed_into(self, qdd: np.ndarray, out: np.ndarray, out_index: np.ndarray) -> None:
+        _mj.mj_fullM(self.model, self.data, self._M)
+        info = mixed_torques(self._M, self._bias, self._passive, qdd, self._order, out, out_index)
         if info != 0:
-            raise EngineError(f"mujoco: base block of the mass matrix is not positive definite (dposv info {info})")
-        a_base = -x
-        return M[6:, :6] @ a_base + M[6:, 6:] @ qdd + h[6:]
+            raise EngineError(f"mujoco: base block of the mass matrix is not positive definite (leading minor {info})")
 
     def _control(self, m, d) -> None:
         qdd = self._qdd
         if qdd is None:  # a profile whose acceleration varies on a piece: evaluate at the stage time
             qdd = self._motion.evaluate(d.time, piece_time=self._piece_time)[2]
-        tau = self._mixed(qdd)
-        d.qfrc_applied[self._dof] = tau
-        if self._stage_torques is not None:
-            self._stage_torques.append(tau)
+        self._mixed_into(qdd, self._applied, self._dof)
+        self._stages += 1
 
     def step(self, t0: float, t1: float, motion: JointMotion) -> None:
-        h = float(t1) - float(t0)
-        if not h > 0:
-            raise EngineError(f"mujoco: non-positive step [{t0}, {t1}]")
+        self.advance(t0, (t1,), motion)
+
+    def advance(self, t0: float, ends, motion: JointMotion) -> None:
+        """Steps through ``ends`` with the control callback installed once: consecutive steps of one
+        length (to 1e-12 relative: the grid's steps differ by rounding) on one profile piece go to
+        one ``mj_step(model, data, nstep)`` call; the time is set from the arguments at the start of
+        each such run (MuJoCo adds ``timestep`` to ``data.time`` inside it) and at the end.  The
+        callback count, MuJoCo's warnings and finiteness are checked after each run."""
         m, d = self.model, self.data
-        m.opt.timestep = h
-        d.time = float(t0)  # time from the arguments, never MuJoCo's accumulated d.time
-        self._motion, self._piece_time = motion, motion.piece_time(t0, t1)
-        self._stage_torques = []
-        d.qfrc_applied[:] = 0.0
+        per_step = 4 if self.integrator == "rk4" else 1
+        constant = _piecewise_constant(motion)
+        breakpoints = list(motion.breakpoints)
+        ends = [float(t) for t in ends]
+        t0 = float(t0)
+        i, n = 0, len(ends)
+        self._motion = motion
+        self._applied[:] = 0.0
         try:
-            # trapezoid pieces have constant accelerations: evaluate them once per step, not per stage
-            self._qdd = motion.evaluate(self._piece_time, piece_time=self._piece_time)[2] \
-                if _piecewise_constant(motion) else None
             _mj.set_mjcb_control(self._control)
-            _mj.mj_step(m, d)
+            while i < n:
+                h = ends[i] - t0
+                if not h > 0:
+                    raise EngineError(f"mujoco: non-positive step [{t0}, {ends[i]}]")
+                piece_time = motion.piece_time(t0, ends[i])
+                piece = bisect.bisect_right(breakpoints, piece_time)
+                j, a = i + 1, ends[i]
+                while j < n:
+                    hj = ends[j] - a
+                    if abs(hj - h) > 1e-12 * h or bisect.bisect_right(breakpoints, motion.piece_time(a, ends[j])) != piece:
+                        break
+                    a = ends[j]
+                    j += 1
+                m.opt.timestep = h
+                d.time = t0  # time from the arguments, never MuJoCo's accumulated d.time
+                self._piece_time = piece_time
+                # trapezoid pieces have constant accelerations: evaluate them once, not per stage
+                self._qdd = motion.evaluate(piece_time, piece_time=piece_time)[2] if constant else None
+                self._stages = 0
+                _mj.mj_step(m, d, j - i)
+                if self._stages != per_step * (j - i):
+                    raise EngineError(f"mujoco: control callback ran {self._stages} times in {j - i} step(s) "
+                                      f"(expected {per_step * (j - i)})")
+                self._check_state(t0)
+                t0, i = ends[j - 1], j
+        except EngineError:
+            raise
         except Exception as exc:
             raise EngineError(f"mujoco: step at t={t0:g} failed: {exc}".splitlines()[0]) from None
         finally:
             _mj.set_mjcb_control(None)
             self._motion = None
-        d.time = float(t1)
-        stages = self._stage_torques
-        self._stage_torques = None
-        expected = 4 if self.integrator == "rk4" else 1
-        if len(stages) != expected:
-            raise EngineError(f"mujoco: control callback ran {len(stages)} times in a step (expected {expected})")
-        self.last_step_torques = stages[0]
+        d.time = t0
+        # the callback's last write is the last step's last stage; the first stage's torques of the
+        # last step are those of its start state
+        self.last_step_torques = np.array(self._applied[self._dof])
+
+    def _check_state(self, t0: float) -> None:
+        d = self.data
         bad = [w for w in ("mjWARN_BADQACC", "mjWARN_BADQVEL", "mjWARN_BADQPOS")
                if d.warning[int(getattr(_mj.mjtWarning, w))].number > 0]
         if bad or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             raise EngineError(f"mujoco: unstable state after the step at t={t0:g} ({', '.join(bad) or 'non-finite'})")
+
+    def native_step(self, t0: float, t1: float, motion: JointMotion) -> None:
+        """One step by MuJoCo's own call alone: ``mj_step`` without the control callback, with
+        ``qfrc_applied`` as the last step left it (no Python runs inside the step, so the state leaves
+        the prescribed motion): the engine's cost of one step on this model."""
+        _mj.mj_step(self.model, self.data)
 
     def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         qdd = motion.evaluate(t, piece_time=piece_time)[2]

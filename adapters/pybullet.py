@@ -64,7 +64,9 @@ How the motors are driven (``control``):
   solver leaves them unconverged (joint velocity 12 % off after 100 iterations, q 3.4e-5 rad off at
   1 ms on the stage-1 tree, measured), so the MLCP Dantzig solver
   (``constraintSolverType=CONSTRAINT_SOLVER_LCP_DANTZIG``) solves them directly: the joints end on the
-  target to 1e-15.  ``step`` checks the tracked quantity at every step end (``tracking_tolerance``);
+  target to 1e-15.  The tracked quantity is checked (``tracking_tolerance``) after every ``step``
+  call, after the last step of every ``advance`` call (each sample of a run) and, with
+  ``tracking="position"``, after every step;
 * ``control="torque"``: joint torques from PyBullet's own floating-base inverse dynamics
   (``calculateMassMatrix`` + ``calculateInverseDynamics``) for the joint acceleration
   ``(target - q') / h``; the base acceleration comes from the six unactuated rows.  Same discrete
@@ -95,6 +97,7 @@ commanded torques are returned.
 """
 from __future__ import annotations
 
+import bisect
 import contextlib
 import ctypes
 import os
@@ -106,7 +109,7 @@ import numpy as np
 
 from adapters.base import Engine, EngineError, one_line
 from harness.model.conventions import quat_multiply, quat_to_matrix, quat_wxyz, quat_xyzw, skew
-from harness.model.motion import JointMotion
+from harness.model.motion import JointMotion, Trapezoid
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
 from harness.model.urdf import tree_to_urdf
 
@@ -146,6 +149,12 @@ TRACKING = ("velocity", "position")
 #: tree joint kind -> the PyBullet joint type its URDF joint must load as
 JOINT_TYPES = {"revolute": p.JOINT_REVOLUTE, "prismatic": p.JOINT_PRISMATIC}
 MAX_LINKS = 121  # PyBullet keeps 128 positions per multibody, 7 of them for a free base (see load)
+
+
+def _piecewise_constant(motion: JointMotion) -> bool:
+    """True if the motion's acceleration is constant on each piece between breakpoints: JointMotion's
+    own trapezoids (a subclass with its own ``evaluate`` is evaluated at every step instead)."""
+    return type(motion).evaluate is JointMotion.evaluate and all(isinstance(p, Trapezoid) for p in motion.profiles.values())
 
 
 def _conj(q_wxyz) -> np.ndarray:
@@ -222,7 +231,7 @@ class PyBulletEngine(Engine):
         #: rad/s or m/s with tracking="velocity", |q - q_ref(t1)| in rad or m with "position");
         #: larger raises EngineError
         self.tracking_tolerance = float(tracking_tolerance)
-        #: largest miss of the tracked quantity seen at a step end since load
+        #: largest miss of the tracked quantity seen at a checked step end since load (see advance)
         self.tracking_error = 0.0
         self._cid: int | None = None
         self._body = None
@@ -481,16 +490,10 @@ class PyBulletEngine(Engine):
         return a_b, tau_pb[self._idx]
 
     # -- stepping -------------------------------------------------------------------------------
-    def _drive(self, t0: float, t1: float, motion: JointMotion) -> np.ndarray:
-        """Set the joint drive of the step [t0, t1] (tree order); returns the tracked reference
-        (q'_ref(t1) or q_ref(t1)) the step must end on."""
+    def _drive(self, h: float, q_ref: np.ndarray, qd_ref: np.ndarray) -> np.ndarray:
+        """Set the joint drive of a step of length h that should end on the profile's (q_ref, qd_ref)
+        (tree order); returns the tracked reference the step must end on (qd_ref or q_ref)."""
         cid, body = self._cid, self._body
-        h = t1 - t0
-        if abs(h - self._h) > 1e-12 * h:  # grid steps differ from dt by rounding only
-            self._set_step(h)
-        q_ref, qd_ref, _ = motion.evaluate(t1, piece_time=motion.piece_time(t0, t1))
-        if not self._n:
-            return qd_ref
         js = None
         if self.tracking == "velocity":
             target = reference = qd_ref
@@ -509,8 +512,9 @@ class PyBulletEngine(Engine):
             self._last_tau = tau
         return reference
 
-    def _check(self, t1: float, reference: np.ndarray, read_torques: bool) -> None:
-        """After a step to t1: the joints ended on ``reference``, the state is finite."""
+    def _check(self, t1: float, reference: np.ndarray) -> None:
+        """After a step to t1: the state is finite and the joints ended on ``reference``; keeps the
+        motor torques of that step for :meth:`applied_torques`."""
         cid, body = self._cid, self._body
         pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)
         if not np.all(np.isfinite(pos)):
@@ -525,27 +529,49 @@ class PyBulletEngine(Engine):
             unit = "rad/s or m/s" if k else "rad or m"
             raise EngineError(f"pybullet: joints missed the prescribed motion by {err:.3g} {unit} ({self.tracking} "
                               f"tracking) at t = {t1:.6g} s (constraint solver not converged?)")
-        if read_torques and self.control == "velocity":
+        if self.control == "velocity":
             self._last_tau = np.array([s[3] for s in js])
 
     def step(self, t0: float, t1: float, motion: JointMotion) -> None:
         self.advance(t0, (t1,), motion)
 
     def advance(self, t0: float, ends, motion: JointMotion) -> None:
-        """Steps through ``ends``: per step the joint drive, ``stepSimulation`` and the tracking check
-        (the motor torques are read after the last step only, for :meth:`applied_torques`)."""
+        """Steps through ``ends``: per step the joint drive and ``stepSimulation``.  The check (finite
+        state, joints on the tracked reference) and the motor torques follow the last step of the
+        call (the run loop's sample), and every step with ``tracking="position"``, which reads the
+        joints anyway.  With constant accelerations on each profile piece (trapezoids) the profile is
+        evaluated once per piece and continued as the polynomial it is (q' linear, q quadratic in t),
+        the same values to round-off."""
         self._require()
         cid = self._cid
+        fast = _piecewise_constant(motion)
+        breakpoints = list(motion.breakpoints)
+        piece, base, t_base = None, None, 0.0
+        every_step = self.tracking == "position"
         t0 = float(t0)
         last = len(ends) - 1
         for i, t1 in enumerate(ends):
             t1 = float(t1)
-            if not t1 > t0:
+            h = t1 - t0
+            if not h > 0:
                 raise EngineError(f"pybullet: step [{t0}, {t1}] is empty")
             try:
-                reference = self._drive(t0, t1, motion)
+                if abs(h - self._h) > 1e-12 * h:  # grid steps differ from dt by rounding only
+                    self._set_step(h)
+                pt = motion.piece_time(t0, t1)
+                if fast:
+                    k = bisect.bisect_right(breakpoints, pt)
+                    if k != piece:
+                        piece, base, t_base = k, motion.evaluate(pt, piece_time=pt), pt
+                    u = t1 - t_base
+                    q_ref = base[0] + u * (base[1] + 0.5 * u * base[2])
+                    qd_ref = base[1] + u * base[2]
+                else:
+                    q_ref, qd_ref, _ = motion.evaluate(t1, piece_time=pt)
+                reference = self._drive(h, q_ref, qd_ref)
                 p.stepSimulation(physicsClientId=cid)
-                self._check(t1, reference, i == last)
+                if every_step or i == last:
+                    self._check(t1, reference)
             except EngineError:
                 raise
             except Exception as exc:

@@ -240,3 +240,88 @@ def test_urdf_robot_against_reference(name, which):
     motion = JointMotion(tuple(tree.joint_names), np.zeros(tree.n_joints),
                          {j.name: Trapezoid(0.0, 0.4, 0.1, d) for j, d in zip(tree.joints, deltas)}, 0.0, 0.5)
     _check_against_reference(name, tree, TreeState.at_rest(tree.n_joints), motion, 0.5)
+
+
+# ------------------------------------------------------------------------------------------------
+# multi-step advance, native_step, gravity
+class _NoEvaluation(JointMotion):
+    """A motion that must not be evaluated (native_step runs the engine's own calls only)."""
+
+    def evaluate(self, t, piece_time=None):
+        raise AssertionError("native_step evaluated the motion")
+
+
+@pytest.mark.parametrize("name", PRISMATIC_ENGINES)
+def test_advance_equals_single_steps_and_native_step_is_the_engine_alone(name, setup):
+    """``advance`` over sample intervals (the run loop's call) gives the same motion as one ``step``
+    per step, to round-off, across the profiles' breakpoints; ``native_step`` advances the engine by
+    its own calls without evaluating the motion."""
+    from harness.model.conventions import rotation_angle
+
+    tree, state0, motion = setup
+    if engine_class(name).stepping == "adaptive":  # error-controlled: samples are its steps
+        ends = [0.01 * (k + 1) for k in range(30)]
+        groups = [ends[k:k + 1] for k in range(30)]
+    else:
+        ends = [1e-3 * (k + 1) for k in range(300)]
+        groups = [ends[k:k + 10] for k in range(0, 300, 10)]  # breakpoints 0.05, 0.15, 0.2 on sample ends
+    one, many = _engine(name), _engine(name)
+    try:
+        one.load(tree, state0.copy(), 0.0)
+        many.load(tree, state0.copy(), 0.0)
+        t0 = 0.0
+        for t1 in ends:
+            one.step(t0, t1, motion)
+            t0 = t1
+        t0 = 0.0
+        for g in groups:
+            many.advance(t0, g, motion)
+            t0 = g[-1]
+        a, b = one.state(), many.state()
+        assert np.degrees(rotation_angle(a.base_rotation)) > 0.01  # the base turned
+        assert rotation_angle(a.base_rotation.T @ b.base_rotation) < 1e-14
+        assert np.abs(a.q - b.q).max() < 1e-13 and np.abs(a.qd - b.qd).max() < 1e-12
+        assert np.abs(a.base_angular_velocity - b.base_angular_velocity).max() < 1e-13
+        before = many.state()
+        frozen = _NoEvaluation(motion.joint_names, motion.q0, {}, 0.0, 1.0)
+        for k in range(3):
+            many.native_step(0.3 + 0.01 * k, 0.3 + 0.01 * (k + 1), frozen)
+        after = many.state()
+        assert np.abs(after.base_position - before.base_position).max() > 0.0  # the engine stepped
+    finally:
+        one.close()
+        many.close()
+
+
+@pytest.mark.parametrize("name", ENGINES)
+def test_gravity_is_the_trees(name, setup):
+    """DART, MuJoCo and Drake default to Earth gravity, PyBullet and Exudyn's kinematic tree to none:
+    every adapter takes the tree's.  With the joints held, the whole system falls with g (exactly,
+    for the integrators here: the CoM's acceleration is g whatever the configuration)."""
+    import dataclasses
+
+    tree, state0, motion = setup
+    g = np.array([0.3, -0.5, -1.62])
+    moon = dataclasses.replace(tree, gravity=g)
+    hold = JointMotion(motion.joint_names, np.zeros(tree.n_joints), {}, 0.0, 1.0)
+    eng = _engine(name)
+    try:
+        eng.load(moon, state0.copy(), 0.0)
+        m = np.array([b.mass for b in tree.bodies])
+        c0 = m @ eng.body_states().com / m.sum()
+        t0 = 0.0
+        for k in range(10):
+            t1 = 0.01 * (k + 1)
+            eng.advance(t0, [t0 + 1e-3 * (i + 1) for i in range(10)], hold)
+            t0 = t1
+        bs = eng.body_states()
+        v = m @ bs.v / m.sum()
+        assert np.allclose(v, 0.1 * g, rtol=0, atol=1e-9), v
+        assert np.abs(eng.state().q).max() < 1e-12
+        tau = eng.joint_torques(0.1, hold, 0.1)
+        assert np.abs(tau).max() < 1e-8  # a uniform field needs no joint torque in free fall
+        # the CoM's fall (semi-implicit Euler lands 1/2 g h t ahead of the exact 1/2 g t^2)
+        fall = m @ bs.com / m.sum() - c0
+        assert np.allclose(fall, 0.5 * g * 0.1 ** 2, rtol=0, atol=0.6 * np.abs(g).max() * 1e-3 * 0.1)
+    finally:
+        eng.close()

@@ -225,6 +225,9 @@ def test_world_has_no_gravity_damping_limits_contacts_or_sleep(stage1):
     eng = DartEngine(dt=1e-3)
     eng.load(tree, state)
     assert np.all(eng.world.getGravity() == 0.0) and np.all(eng.skel.getGravity() == 0.0)
+    # dartpy's defaults, which load replaces: Earth gravity on worlds and skeletons
+    np.testing.assert_array_equal(dart.simulation.World("default").getGravity(), [0.0, 0.0, -9.81])
+    np.testing.assert_array_equal(dart.dynamics.Skeleton("default").getGravity(), [0.0, 0.0, -9.81])
     assert not eng.world.getDeactivationOptions().mEnabled
     assert all(n.getNumShapeNodes() == 0 for n in eng.nodes)
     hold = JointMotion(tuple(tree.joint_names), np.zeros(tree.n_joints), {})

@@ -91,7 +91,11 @@ def test_gravity_is_the_trees(stage1):
     tree, state, _ = stage1
     eng = DrakeEngine()
     eng.load(tree, state, 0.0)
-    assert np.all(eng.plant.gravity_field().gravity_vector() == 0.0)  # Drake's default: (0, 0, -9.81)
+    assert np.all(eng.plant.gravity_field().gravity_vector() == 0.0)
+    from pydrake.multibody.plant import MultibodyPlant
+
+    default = MultibodyPlant(0.0).gravity_field().gravity_vector()
+    np.testing.assert_array_equal(default, [0.0, 0.0, -9.81])  # Drake's default
     g = np.array([0.3, -0.2, -1.62])
     eng.load(replace(tree, gravity=g), state, 0.0)
     np.testing.assert_array_equal(eng.plant.gravity_field().gravity_vector(), g)

@@ -348,8 +348,65 @@ def test_torque_sides_differ_at_breakpoint(tree1, paper):
     assert np.abs(left - right).max() > 0.5 * np.abs(left).max()
 
 
+def test_linear_solver_sparse_for_large_trees():
+    """Exudyn's dense default is slow for large trees (measured: 200 joints 32 ms vs 12 ms per step
+    sparse): "auto" takes the sparse solver from SPARSE_FROM_JOINTS joints up, and both solvers give
+    the same motion to round-off."""
+    from adapters.exudyn import SPARSE_FROM_JOINTS
+
+    small, large = chain_tree(4), chain_tree(SPARSE_FROM_JOINTS)
+    assert ExudynEngine().solver_type(small) == "EXUdense"
+    assert ExudynEngine().solver_type(large) == "EigenSparse"
+    assert ExudynEngine(linear_solver="dense").solver_type(large) == "EXUdense"
+    assert ExudynEngine(linear_solver="sparse").solver_type(small) == "EigenSparse"
+    names = tuple(large.joint_names)
+    motion = JointMotion(names, np.zeros(large.n_joints), {n: Trapezoid(0.0, 0.2, 0.05, 0.05) for n in names})
+    states = {}
+    for option in ("auto", "dense"):
+        eng = run(large, TreeState.at_rest(large.n_joints), motion, 10, 0.01, linear_solver=option)
+        expected = exu.LinearSolverType.EigenSparse if option == "auto" else exu.LinearSolverType.EXUdense
+        assert eng._ss.linearSolver.solverType == expected
+        states[option] = eng.state()
+        eng.close()
+    a, b = states["auto"], states["dense"]
+    assert np.abs(a.q - motion.evaluate(0.01)[0]).max() < 1e-12
+    assert rotation_angle(a.base_rotation.T @ b.base_rotation) < 1e-13
+    assert rotation_angle(a.base_rotation) > 1e-6  # the base turned
+
+
+def test_advance_runs_exudyn_s_own_loop_with_the_same_numbers(tree1, paper):
+    """advance: one SolveSteps call per run of equal steps on one piece (4 user function calls per
+    step, counted), the same state as one step per call to round-off, across a breakpoint."""
+    motion = short_motion(paper, tree1)
+    h = 1e-3
+    ends = [h * (k + 1) for k in range(300)]  # crosses the breakpoint at 0.25 s
+    one = ExudynEngine(dt=h)
+    many = ExudynEngine(dt=h)
+    st = TreeState.at_rest(tree1.n_joints)
+    one.load(tree1, st)
+    many.load(tree1, st)
+    t0 = 0.0
+    for t1 in ends:
+        one.step(t0, t1, motion)
+        t0 = t1
+    calls = []
+    solve = many._solver.SolveSteps
+    many._solver = type("Counting", (), {"it": many._solver.it, "GetErrorString": many._solver.GetErrorString,
+                                         "SolveSteps": lambda self, *a: calls.append(1) or solve(*a)})()
+    for k in range(0, 300, 10):
+        many.advance(ends[k] - h, ends[k:k + 10], motion)
+    assert len(calls) == 30  # one call per 10 steps (0.25 s falls on a sample end)
+    a, b = one.state(), many.state()
+    assert rotation_angle(a.base_rotation.T @ b.base_rotation) < 1e-14
+    assert np.abs(a.q - b.q).max() < 1e-14 and np.abs(a.qd - b.qd).max() < 1e-14
+    assert np.abs(b.q - motion.evaluate(0.3)[0]).max() < 1e-12
+
+
 # ------------------------------------------------------------------------------- gravity, anchor
 def test_gravity_is_applied_and_zero_by_default():
+    import exudyn.itemInterface as eii
+
+    assert list(eii.ObjectKinematicTree().gravity) == [0.0, 0.0, 0.0]  # Exudyn's default (the adapter sets it)
     tree = chain_tree(3)
     st = TreeState.at_rest(3)
     motion = JointMotion(tuple(tree.joint_names), np.zeros(3), {})

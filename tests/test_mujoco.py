@@ -99,7 +99,8 @@ def test_gravity_is_the_trees(stage1):
     tree, state, _ = stage1
     eng = MujocoEngine()
     eng.load(tree, state, 0.0)
-    assert np.all(eng.model.opt.gravity == 0.0)  # MuJoCo's default would be (0, 0, -9.81)
+    assert np.all(eng.model.opt.gravity == 0.0)
+    np.testing.assert_array_equal(mujoco.MjSpec().option.gravity, [0.0, 0.0, -9.81])  # MuJoCo's default
     g = np.array([0.3, -0.2, -1.62])
     eng.load(replace(tree, gravity=g), state, 0.0)
     np.testing.assert_array_equal(eng.model.opt.gravity, g)

@@ -327,6 +327,12 @@ def test_joint_damping_and_motors_are_off(stage1):
 
 def test_speed_clamp_and_time_step_are_off(stage1):
     tree, state, motion = stage1
+    cid = p.connect(p.DIRECT)
+    try:  # PyBullet's default gravity is zero (the adapter sets tree.gravity anyway)
+        params = p.getPhysicsEngineParameters(physicsClientId=cid)
+        assert (params["gravityAccelerationX"], params["gravityAccelerationY"], params["gravityAccelerationZ"]) == (0, 0, 0)
+    finally:
+        p.disconnect(cid)
     e = PyBulletEngine(dt=1e-3)
     e.load(tree, state)
     try:
