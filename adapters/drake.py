@@ -43,6 +43,8 @@ number are numeric parameters of that system, so Drake's caches see every change
 """
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
 
 from adapters.base import Engine, EngineError
@@ -160,16 +162,23 @@ class _MixedDynamics(LeafSystem):
         #: the last output (generalized forces, Drake's order); held fixed while ``held`` is not None
         self.last = self._zeros
         self.held: np.ndarray | None = None
+        #: the simulated plant's context (set by DrakeEngine once the diagram is built), else the state
+        #: input port is read
+        self.plant_context = None
         # [piece time, motion serial]: changing them invalidates the output's cache entry
         self.params_index = self.DeclareNumericParameter(BasicVector([0.0, 0.0]))
         self.DeclareVectorInputPort("plant_state", layout.nq + layout.nv)
         self.DeclareVectorOutputPort("generalized_force", layout.nv, self._calc)
 
-    def torques(self, x: np.ndarray, t: float, piece_time: float, out: np.ndarray | None = None,
-                out_index: np.ndarray | None = None) -> np.ndarray:
-        """Joint torques (tree order) at the plant state x; written into ``out[out_index]`` when given."""
+    def torques(self, x: np.ndarray | None, t: float, piece_time: float, out: np.ndarray | None = None,
+                out_index: np.ndarray | None = None, plant_context=None) -> np.ndarray:
+        """Joint torques (tree order) at the plant state x (set on the scratch context), or at the state
+        of ``plant_context`` (x None); written into ``out[out_index]`` when given."""
         L, plant, ctx = self.layout, self.plant, self.ctx
-        plant.SetPositionsAndVelocities(ctx, x)
+        if plant_context is None:
+            plant.SetPositionsAndVelocities(ctx, x)
+        else:
+            ctx = plant_context
         M = plant.CalcMassMatrix(ctx)
         bias = plant.CalcBiasTerm(ctx)
         # tau_g is identically zero in zero gravity
@@ -194,9 +203,14 @@ class _MixedDynamics(LeafSystem):
             return
         out = np.zeros(self.layout.nv)
         if self.motion is not None:
-            x = self.get_input_port(0).Eval(context)
             piece_time = context.get_numeric_parameter(self.params_index).GetAtIndex(0)
-            self.torques(x, context.get_time(), piece_time, out, self._joint_rows)
+            if self.plant_context is not None:
+                # the simulated plant's own context holds the state being evaluated (the integrator's
+                # stage state; its kinematics cache is shared with the plant's dynamics)
+                self.torques(None, context.get_time(), piece_time, out, self._joint_rows, self.plant_context)
+            else:
+                self.torques(self.get_input_port(0).Eval(context), context.get_time(), piece_time, out,
+                             self._joint_rows)
         self.last = out
         output.SetFromVector(out)
 
@@ -229,6 +243,8 @@ class DrakeEngine(Engine):
         self.max_step = float(max_step)
         self.simulator = None
         self._serial = 0
+        self._piece_key = None
+        self._breakpoints_of, self._breakpoint_list = None, []
 
     # ------------------------------------------------------------------ model and state
     def load(self, tree: MultibodyTree, state: TreeState, t: float = 0.0) -> None:
@@ -262,6 +278,7 @@ class DrakeEngine(Engine):
         self.layout, self.ctrl, self.diagram, self.simulator = layout, ctrl, diagram, simulator
         self.context = simulator.get_mutable_context()
         self.plant_context = plant.GetMyMutableContextFromRoot(self.context)
+        ctrl.plant_context = self.plant_context
         self.ctrl_context = ctrl.GetMyMutableContextFromRoot(self.context)
         self._time_step = time_step
 
@@ -307,11 +324,23 @@ class DrakeEngine(Engine):
 
     # ------------------------------------------------------------------ dynamics
     def _set_motion(self, motion: JointMotion, piece_time: float) -> None:
+        """Hand the motion and the piece to the controller.  A piece time selects a piece only (any
+        time inside it selects the same), so the parameter is left as it is while the piece stays:
+        changing it would invalidate Drake's caches and cost the integrator a derivative evaluation."""
         if motion is not self.ctrl.motion:
             self._serial += 1
             self.ctrl.motion = motion
-        p = self.ctrl_context.get_mutable_numeric_parameter(self.ctrl.params_index)
-        p.SetFromVector([piece_time, float(self._serial)])
+            self._piece_key = None
+        key = (self._serial, bisect.bisect_right(self._breakpoints(motion), piece_time))
+        if key != self._piece_key:
+            p = self.ctrl_context.get_mutable_numeric_parameter(self.ctrl.params_index)
+            p.SetFromVector([piece_time, float(self._serial)])
+            self._piece_key = key
+
+    def _breakpoints(self, motion: JointMotion) -> list:
+        if self._breakpoints_of is not motion:
+            self._breakpoints_of, self._breakpoint_list = motion, list(motion.breakpoints)
+        return self._breakpoint_list
 
     def step(self, t0: float, t1: float, motion: JointMotion) -> None:
         t0, t1 = float(t0), float(t1)
@@ -342,7 +371,8 @@ class DrakeEngine(Engine):
             self._set_motion(motion, motion.piece_time(a, b))
             self.simulator.AdvanceTo(b)
             a = b
-        self.context.SetTime(t1)
+        if self.context.get_time() != t1:  # AdvanceTo stops at t1 exactly; setting it would clear caches
+            self.context.SetTime(t1)
 
     def _step_discrete(self, t0: float, t1: float, motion: JointMotion) -> None:
         h = t1 - t0

@@ -181,6 +181,7 @@ class MujocoEngine(Engine):
         self._bias, self._passive, self._applied = data.qfrc_bias, data.qfrc_passive, data.qfrc_applied
         self._order = perm.astype(np.int64)  # MuJoCo's dof of each coordinate [base, tree joints]
         self._tree_index = np.arange(tree.n_joints, dtype=np.int64)
+        self._control = self._make_control()
         self.last_step_torques = None
         self.set_state(state, t)
 
@@ -264,12 +265,25 @@ class MujocoEngine(Engine):
         if info != 0:
             raise EngineError(f"mujoco: base block of the mass matrix is not positive definite (leading minor {info})")
 
-    def _control(self, m, d) -> None:
-        qdd = self._qdd
-        if qdd is None:  # a profile whose acceleration varies on a piece: evaluate at the stage time
-            qdd = self._motion.evaluate(d.time, piece_time=self._piece_time)[2]
-        self._mixed_into(qdd, self._applied, self._dof)
-        self._stages += 1
+    def _make_control(self):
+        """The control callback (MuJoCo calls it at every integrator stage): the mixed-dynamics torques
+        into ``qfrc_applied``, with everything it needs bound locally (a stage costs a few us, so the
+        attribute lookups of a method would count)."""
+        full_m, kernel = _mj.mj_fullM, mixed_torques
+        M, bias, passive, order, applied, dof = self._M, self._bias, self._passive, self._order, self._applied, self._dof
+        engine = self
+
+        def control(m, d) -> None:
+            qdd = engine._qdd
+            if qdd is None:  # a profile whose acceleration varies on a piece: evaluate at the stage time
+                qdd = engine._motion.evaluate(d.time, piece_time=engine._piece_time)[2]
+            full_m(m, d, M)
+            info = kernel(M, bias, passive, qdd, order, applied, dof)
+            engine._stages += 1
+            if info != 0:
+                raise EngineError(f"mujoco: base block of the mass matrix is not positive definite (leading minor {info})")
+
+        return control
 
     def step(self, t0: float, t1: float, motion: JointMotion) -> None:
         self.advance(t0, (t1,), motion)

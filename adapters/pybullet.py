@@ -541,8 +541,12 @@ class PyBulletEngine(Engine):
         call (the run loop's sample), and every step with ``tracking="position"``, which reads the
         joints anyway.  With constant accelerations on each profile piece (trapezoids) the profile is
         evaluated once per piece and continued as the polynomial it is (q' linear, q quadratic in t),
-        the same values to round-off."""
+        the same values to round-off; with the velocity motors tracking the velocity, a piece without
+        acceleration (cruise, rest) sets the motors' target once: a step is then ``stepSimulation``
+        alone."""
         self._require()
+        if self.tracking == "velocity" and self.control == "velocity" and _piecewise_constant(motion) and self._n:
+            return self._advance_velocity_pieces(float(t0), ends, motion)
         cid = self._cid
         fast = _piecewise_constant(motion)
         breakpoints = list(motion.breakpoints)
@@ -578,6 +582,42 @@ class PyBulletEngine(Engine):
                 raise EngineError(f"pybullet: step at t = {t0:.6g} s failed: {one_line(exc)}") from None
             t0 = t1
         self._t = t0
+
+    def _advance_velocity_pieces(self, t0: float, ends, motion: JointMotion) -> None:
+        """:meth:`advance` for velocity motors tracking the velocity of trapezoid profiles: the target
+        q'_ref(t1) = q'(piece) + q''(piece) (t1 - t_piece), set only when it changes."""
+        cid, body, idx, forces = self._cid, self._body, self._idx, self._forces
+        breakpoints = list(motion.breakpoints)
+        piece, qd_p, qdd_p, t_p, accelerating = None, None, None, 0.0, False
+        target = None
+        t1 = t0
+        try:
+            for t1 in ends:
+                t1 = float(t1)
+                h = t1 - t0
+                if not h > 0:
+                    raise EngineError(f"pybullet: step [{t0}, {t1}] is empty")
+                if abs(h - self._h) > 1e-12 * h:  # grid steps differ from dt by rounding only
+                    self._set_step(h)
+                pt = motion.piece_time(t0, t1)
+                k = bisect.bisect_right(breakpoints, pt)
+                if k != piece:
+                    _, qd_p, qdd_p = motion.evaluate(pt, piece_time=pt)
+                    piece, t_p, accelerating = k, pt, bool(np.any(qdd_p))
+                    target = None
+                if accelerating or target is None:
+                    target = qd_p + (t1 - t_p) * qdd_p
+                    p.setJointMotorControlArray(body, idx, p.VELOCITY_CONTROL, targetVelocities=target.tolist(),
+                                                forces=forces, physicsClientId=cid)
+                p.stepSimulation(physicsClientId=cid)
+                t0 = t1
+            if target is not None:
+                self._check(t1, target)
+        except EngineError:
+            raise
+        except Exception as exc:
+            raise EngineError(f"pybullet: step at t = {t0:.6g} s failed: {one_line(exc)}") from None
+        self._t = t1
 
     def native_step(self, t0: float, t1: float, motion: JointMotion) -> None:
         """One step by PyBullet's own calls alone: ``stepSimulation`` with the joint motors as the last
