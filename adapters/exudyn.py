@@ -97,6 +97,9 @@ from harness.model.motion import JointMotion, Trapezoid
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 _NB = 6  # base coordinates: 3 translations + 3 Cardan angles
+#: steps of a time grid whose lengths differ by less than this (relative) are one step length: the
+#: grid's times t0 + i dt carry the rounding of t (ulp(30 s) = 3.6e-15 s, 3.6e-12 of a 1 ms step)
+SAME_STEP_RTOL = 1e-9
 LINEAR_SOLVERS = ("auto", "dense", "sparse")
 #: joints from which ``linear_solver="auto"`` takes Exudyn's sparse solver (measured crossover between
 #: 35 and 50 joints, see the module docstring)
@@ -306,7 +309,7 @@ class ExudynEngine(Engine):
         self.advance(t0, (t1,), motion)
 
     def advance(self, t0: float, ends, motion: JointMotion) -> None:
-        """Steps through ``ends``: consecutive steps of one length (to 1e-12 relative: the grid's
+        """Steps through ``ends``: consecutive steps of one length (to :data:`SAME_STEP_RTOL`: the grid's
         steps differ by rounding) on one profile piece go to one ``SolveSteps`` call (Exudyn's own
         RK44 loop, current time and step size set from the arguments; 4 force user function calls
         per step, checked).  The base is re-anchored before a run whose Cardan angle b is past
@@ -328,7 +331,7 @@ class ExudynEngine(Engine):
             piece = bisect.bisect_right(breakpoints, piece_time)
             j, a = i + 1, ends[i]
             while j < n:
-                if abs(ends[j] - a - h) > 1e-12 * h or bisect.bisect_right(breakpoints, motion.piece_time(a, ends[j])) != piece:
+                if abs(ends[j] - a - h) > SAME_STEP_RTOL * h or bisect.bisect_right(breakpoints, motion.piece_time(a, ends[j])) != piece:
                     break
                 a = ends[j]
                 j += 1

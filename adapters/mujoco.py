@@ -64,6 +64,12 @@ try:  # the adapter module imports without mujoco; the engine then reports it
 except ImportError:  # pragma: no cover - depends on the environment
     _mj = None
 
+#: steps of a time grid whose lengths differ by less than this (relative) are one step length: the
+#: grid's times t0 + i dt carry the rounding of t (ulp(30 s) = 3.6e-15 s, 3.6e-12 of a 1 ms step)
+SAME_STEP_RTOL = 1e-9
+#: MuJoCo's warnings of a bad state (name, index)
+_BAD_STATE_WARNINGS = tuple((w, int(getattr(_mj.mjtWarning, w))) for w in ("mjWARN_BADQACC", "mjWARN_BADQVEL", "mjWARN_BADQPOS")) \
+    if _mj is not None else ()
 _INTEGRATORS = {"rk4": ("mjINT_RK4", 4), "euler": ("mjINT_EULER", 1)}
 
 
@@ -290,7 +296,7 @@ class MujocoEngine(Engine):
 
     def advance(self, t0: float, ends, motion: JointMotion) -> None:
         """Steps through ``ends`` with the control callback installed once: consecutive steps of one
-        length (to 1e-12 relative: the grid's steps differ by rounding) on one profile piece go to
+        length (to :data:`SAME_STEP_RTOL`: the grid's steps differ by rounding) on one profile piece go to
         one ``mj_step(model, data, nstep)`` call; the time is set from the arguments at the start of
         each such run (MuJoCo adds ``timestep`` to ``data.time`` inside it) and at the end.  The
         callback count, MuJoCo's warnings and finiteness are checked after each run."""
@@ -314,7 +320,7 @@ class MujocoEngine(Engine):
                 j, a = i + 1, ends[i]
                 while j < n:
                     hj = ends[j] - a
-                    if abs(hj - h) > 1e-12 * h or bisect.bisect_right(breakpoints, motion.piece_time(a, ends[j])) != piece:
+                    if abs(hj - h) > SAME_STEP_RTOL * h or bisect.bisect_right(breakpoints, motion.piece_time(a, ends[j])) != piece:
                         break
                     a = ends[j]
                     j += 1
@@ -344,9 +350,10 @@ class MujocoEngine(Engine):
 
     def _check_state(self, t0: float) -> None:
         d = self.data
-        bad = [w for w in ("mjWARN_BADQACC", "mjWARN_BADQVEL", "mjWARN_BADQPOS")
-               if d.warning[int(getattr(_mj.mjtWarning, w))].number > 0]
-        if bad or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+        warning = d.warning
+        bad = [name for name, i in _BAD_STATE_WARNINGS if warning[i].number > 0]
+        # the sum of finite numbers of a state's size is finite
+        if bad or not np.isfinite(d.qpos.sum() + d.qvel.sum()):
             raise EngineError(f"mujoco: unstable state after the step at t={t0:g} ({', '.join(bad) or 'non-finite'})")
 
     def native_step(self, t0: float, t1: float, motion: JointMotion) -> None:

@@ -144,6 +144,9 @@ try:
 except ImportError as exc:  # pragma: no cover - reported through the registry
     raise ImportError(f"pybullet is not installed ({exc})") from None
 
+#: steps of a time grid whose lengths differ by less than this (relative) are one step length: the
+#: grid's times t0 + i dt carry the rounding of t (ulp(30 s) = 3.6e-15 s, 3.6e-12 of a 1 ms step)
+SAME_STEP_RTOL = 1e-9
 CONTROLS = ("velocity", "torque")
 TRACKING = ("velocity", "position")
 #: tree joint kind -> the PyBullet joint type its URDF joint must load as
@@ -560,7 +563,7 @@ class PyBulletEngine(Engine):
             if not h > 0:
                 raise EngineError(f"pybullet: step [{t0}, {t1}] is empty")
             try:
-                if abs(h - self._h) > 1e-12 * h:  # grid steps differ from dt by rounding only
+                if abs(h - self._h) > SAME_STEP_RTOL * h:  # grid steps differ from dt by rounding only
                     self._set_step(h)
                 pt = motion.piece_time(t0, t1)
                 if fast:
@@ -597,7 +600,7 @@ class PyBulletEngine(Engine):
                 h = t1 - t0
                 if not h > 0:
                     raise EngineError(f"pybullet: step [{t0}, {t1}] is empty")
-                if abs(h - self._h) > 1e-12 * h:  # grid steps differ from dt by rounding only
+                if abs(h - self._h) > SAME_STEP_RTOL * h:  # grid steps differ from dt by rounding only
                     self._set_step(h)
                 pt = motion.piece_time(t0, t1)
                 k = bisect.bisect_right(breakpoints, pt)
