@@ -39,8 +39,11 @@ q exactly on ``q_ref(t1)`` (velocities then lag by ``(h/2) q''``, and the comman
 breakpoint is the mean of both sides).
 
 ``world.step(resetCommand=True)`` (dartpy's default) zeroes the joint forces and commands after the
-step, so the torques could not be read back: this adapter calls ``world.step(False)`` and sets every
-command before every step.
+step, so the torques could not be read back: this adapter calls ``world.step(False)``, which also
+keeps the commands, and sets the command before every step (``step``) or once per profile piece
+(``advance``: a tight loop of ``world.step(False)``, the same numbers bit for bit).  Paper mission at
+dt = 1 ms on a shared 2-core machine: 15-25 us per step in the run loop against 8-16 us for
+``world.step`` alone (:meth:`DartEngine.native_step`); 52-64 us with one ``step`` call per step.
 """
 from __future__ import annotations
 

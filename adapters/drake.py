@@ -34,12 +34,22 @@ Modes
 
 Prescribed motion
 -----------------
-The ``_MixedDynamics`` system reads the plant's state, sets it on its own plant context and, with
-``qdd`` the profile's acceleration at the context's time (on the step's piece), solves
-``M vdot + C(q, v) v - tau_g = [0; tau]`` for the base acceleration from the six unactuated rows and
+The ``_MixedDynamics`` system, with ``qdd`` the profile's acceleration at the context's time (on the
+step's piece), solves ``M vdot + C(q, v) v - tau_g = [0; tau]`` for the base acceleration from the six
+unactuated rows and
 ``tau`` from the joint rows (``CalcMassMatrix``, ``CalcBiasTerm``, ``CalcGravityGeneralizedForces``);
 its output ``[0; tau]`` is the plant's applied generalized force.  The piece time and a motion serial
-number are numeric parameters of that system, so Drake's caches see every change of the motion.
+number are numeric parameters of that system, so Drake's caches see every change of the motion; the
+piece time changes only when the piece does (any time inside a piece selects it), since every change
+costs a derivative evaluation.  The system evaluates Drake's mass matrix and bias on the simulated
+plant's own context (the integrator's stage state; the kinematics cache is shared with the plant's
+dynamics) and solves the mixed dynamics with :func:`adapters.mixed_dynamics.mixed_torques`.
+
+Cost (continuous plant, paper mission at dt = 1 ms on a shared 2-core machine): 190-330 us per 10 ms
+sample (1-1.6 RK3 steps, 3 derivative evaluations each) against 474-693 us with the controller on a
+scratch context and the piece parameter set at every call; per derivative evaluation 57-64 us
+against 23-25 us for Drake alone with the controller returning fixed forces
+(:meth:`DrakeEngine.native_step`).
 """
 from __future__ import annotations
 

@@ -36,6 +36,11 @@ Model (chosen after probes; their numbers are in "Probes" at the end of this doc
   current time, end time and step size from the arguments and calls ``SolveSteps`` once for every run
   of equal steps on one profile piece (Exudyn's own RK44 loop over a sample interval: the same stage
   times, and the same numbers to 1e-22, as one call per step; measured), ``step`` once per step.
+  Paper mission at dt = 1 ms on a shared 2-core machine: 184 us per step in the run loop against
+  100-110 us for one ``SolveSteps`` step with the user function returning fixed torques
+  (:meth:`ExudynEngine.native_step`); 300 us with one ``SolveSteps`` call per step and the mixed
+  dynamics in numpy.  Most of the difference is the two ``ComputeItem`` calls per stage (about 10 us
+  each, measured), which repeat what Exudyn's own stage computes but does not expose.
 * Linear solver (``linear_solver``): Exudyn's default dense solver (``EXUdense``) is the faster one for
   small trees, its sparse solver (``EigenSparse``) for large ones, although the kinematic tree's mass
   matrix is one dense block (measured, RK44 on generated chains, us per step dense / sparse:
@@ -129,13 +134,12 @@ class ExudynEngine(Engine):
     nominal_order = 4  # exu.DynamicSolverType.RK44
     stepping = "step"
 
-    def __init__(self, dt: float = 1e-3, **options):
+    def __init__(self, dt: float = 1e-3, reanchor_angle: float = 1.0, linear_solver: str = "auto", **options):
         super().__init__(dt, **options)
-        unknown = sorted(set(options) - {"reanchor_angle", "linear_solver"})
-        if unknown:
-            raise EngineError(f"exudyn: unknown option(s) {', '.join(unknown)} (known: reanchor_angle, linear_solver)")
-        self.reanchor_angle = float(options.get("reanchor_angle", 1.0))
-        solver = options.get("linear_solver", "auto")
+        if options:
+            raise EngineError(f"exudyn: unknown option(s) {', '.join(sorted(options))} (known: reanchor_angle, linear_solver)")
+        self.reanchor_angle = float(reanchor_angle)
+        solver = linear_solver
         if solver not in LINEAR_SOLVERS:
             raise EngineError(f"exudyn: linear_solver must be one of {', '.join(LINEAR_SOLVERS)}, not {solver!r}")
         #: the option as given; :meth:`solver_type` is what a loaded tree uses

@@ -44,8 +44,10 @@ removed (``set_mjcb_control(None)``) when the call ends, also on an error, and a
 
 Stepping: ``advance`` hands runs of equal steps on one profile piece to one ``mj_step(model, data,
 nstep)`` call, so between two samples of a run MuJoCo steps in C with only the callback in Python
-(measured on the paper mission's stage-1 tree, 15 dofs, RK4: about 30 us per step against 16 us for
-MuJoCo's bare ``mj_step``; see :meth:`MujocoEngine.native_step`).
+(paper mission at dt = 1 ms, RK4, on a shared 2-core machine: 37-55 us per step in the run loop
+against 18-21 us for MuJoCo's bare ``mj_step``, :meth:`MujocoEngine.native_step`; 180 us per step
+with one ``mj_step`` call per step and the mixed dynamics in numpy).  The rest is the callback: four
+Python calls per step, each ``mj_fullM`` and the kernel.
 """
 from __future__ import annotations
 

@@ -76,6 +76,11 @@ How the motors are driven (``control``):
 Either way ``state().qd`` is Bullet's own joint velocity at the end of the step, and the base motion
 is first-order accurate.
 
+Cost (``advance``, paper mission at dt = 1 ms on a shared 2-core machine): 40-74 us per step in the
+run loop against 28-52 us for ``stepSimulation`` alone (:meth:`PyBulletEngine.native_step`; the MLCP
+solve is most of it), 172 us with a joint state read, a motor command and a profile evaluation
+every step.
+
 Floating-base ``calculateMassMatrix`` / ``calculateInverseDynamics`` conventions (undocumented; both
 silently return wrong numbers for wrongly sized inputs, so the sizes are checked here and the
 orderings are pinned by tests against harness.model.kinematics.mass_matrix and Pinocchio):

@@ -359,6 +359,11 @@ def test_linear_solver_sparse_for_large_trees():
     assert ExudynEngine().solver_type(large) == "EigenSparse"
     assert ExudynEngine(linear_solver="dense").solver_type(large) == "EXUdense"
     assert ExudynEngine(linear_solver="sparse").solver_type(small) == "EigenSparse"
+    from adapters.registry import parse_engine_list  # the options reach the engine from a spec
+
+    (spec,), _ = parse_engine_list(["exudyn:linear_solver=sparse,reanchor_angle=0.5"])
+    made = spec.make(1e-3)
+    assert (made.linear_solver, made.reanchor_angle) == ("sparse", 0.5)
     names = tuple(large.joint_names)
     motion = JointMotion(names, np.zeros(large.n_joints), {n: Trapezoid(0.0, 0.2, 0.05, 0.05) for n in names})
     states = {}
