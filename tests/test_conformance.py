@@ -325,3 +325,27 @@ def test_gravity_is_the_trees(name, setup):
         assert np.allclose(fall, 0.5 * g * 0.1 ** 2, rtol=0, atol=0.6 * np.abs(g).max() * 1e-3 * 0.1)
     finally:
         eng.close()
+
+
+@pytest.mark.parametrize("name", PRISMATIC_ENGINES)
+def test_names_that_engines_use_themselves(name):
+    """Bodies and joints named like the engines' own elements (MuJoCo's and Drake's ``world`` body,
+    the adapters' free joints, Drake's anchor frames) load and keep their meaning: the joint named
+    ``base`` is still the tree's first joint."""
+    import dataclasses
+
+    from prismatic_tree import mixed_tree
+
+    tree = mixed_tree()
+    bodies = tuple(dataclasses.replace(b, name=n) for b, n in zip(tree.bodies, ("world", "base", "slide_anchor", "B1", "free")))
+    joints = tuple(dataclasses.replace(j, name=n) for j, n in zip(tree.joints, ("base", "world", "slide", "anchor:base")))
+    tree = dataclasses.replace(tree, bodies=bodies, joints=joints)
+    st = _general_state(tree, 3)
+    eng = _engine(name)
+    try:
+        eng.load(tree, st, 0.0)
+        assert np.allclose(eng.state().q, st.q, atol=1e-12)
+        bs, ref = eng.body_states(), body_states(tree, st)
+        assert np.allclose(bs.origin, ref.origin, rtol=0, atol=1e-12) and np.allclose(bs.R, ref.R, rtol=0, atol=1e-12)
+    finally:
+        eng.close()
