@@ -4,7 +4,8 @@ through DART's ACCELERATION actuators, base free.
 Model
 -----
 * one ``Skeleton`` with a ``FreeJoint`` (named ``base``) whose child body node ``B1`` *is* the canonical
-  base frame (origin at the base CoM); one ``RevoluteJoint`` ``m<k>`` per tree joint, placed at
+  base frame (origin at the base CoM); one ``RevoluteJoint`` (a revolute tree joint) or
+  ``PrismaticJoint`` (a prismatic one) per tree joint, named as the tree's joint, placed at
   ``joint.origin`` in the parent body node (identity rotation, identity child transform) with axis
   ``joint.axis``; each body node carries ``Inertia(mass, com, inertia about the CoM)``;
 * no shape nodes, so the collision detector has nothing to collide; every joint keeps DART's defaults
@@ -38,22 +39,33 @@ q exactly on ``q_ref(t1)`` (velocities then lag by ``(h/2) q''``, and the comman
 breakpoint is the mean of both sides).
 
 ``world.step(resetCommand=True)`` (dartpy's default) zeroes the joint forces and commands after the
-step, so the torques could not be read back: this adapter calls ``world.step(False)`` and sets every
-command before every step.
+step, so the torques could not be read back: this adapter calls ``world.step(False)``, which also
+keeps the commands, and sets the command before every step (``step``) or once per profile piece
+(``advance``: a tight loop of ``world.step(False)``, the same numbers bit for bit).  Paper mission at
+dt = 1 ms on a shared 2-core machine: 15-25 us per step in the run loop against 8-16 us for
+``world.step`` alone (:meth:`DartEngine.native_step`); 52-64 us with one ``step`` call per step.
 """
 from __future__ import annotations
+
+import bisect
 
 import numpy as np
 
 from adapters.base import Engine, EngineError
 from harness.model.conventions import matrix_to_quat
-from harness.model.motion import JointMotion
+from harness.model.motion import JointMotion, Trapezoid
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 try:  # the adapter module imports without dartpy; the engine then reports it
     import dartpy as _dart
 except ImportError:  # pragma: no cover - depends on the environment
     _dart = None
+
+
+def _piecewise_constant(motion: JointMotion) -> bool:
+    """True if the motion's acceleration is constant on each piece between breakpoints: JointMotion's
+    own trapezoids (a subclass with its own ``evaluate`` is evaluated at every step instead)."""
+    return type(motion).evaluate is JointMotion.evaluate and all(isinstance(p, Trapezoid) for p in motion.profiles.values())
 
 
 def _iso(R: np.ndarray, p: np.ndarray):
@@ -63,8 +75,18 @@ def _iso(R: np.ndarray, p: np.ndarray):
     return T
 
 
+#: tree joint kind -> the Skeleton method that creates that DART joint with its child body node
+JOINT_PAIRS = {"revolute": "createRevoluteJointAndBodyNodePair", "prismatic": "createPrismaticJointAndBodyNodePair"}
+
+
 def build_skeleton(tree: MultibodyTree):
-    """DART skeleton of a canonical tree: (skeleton, free joint, body nodes, revolute joints)."""
+    """DART skeleton of a canonical tree: (skeleton, free joint, body nodes, tree joints).
+
+    A revolute tree joint becomes a ``RevoluteJoint`` (the child turns about ``axis``), a prismatic
+    one a ``PrismaticJoint`` (the child's origin at ``origin + axis * q``, its orientation the
+    parent's): both placed at ``joint.origin`` in the parent body node with identity rotations, so
+    DART's joint positions are the tree's ``q``.  DART renames clashing names (a tree joint named
+    ``base``) without failing; the adapter holds the joint objects, never looks them up by name."""
     if _dart is None:
         raise EngineError("dartpy is not installed")
     skel = _dart.dynamics.Skeleton("msr")
@@ -74,7 +96,9 @@ def build_skeleton(tree: MultibodyTree):
     nodes = [base]
     joints = []
     for joint in tree.joints:
-        rev, node = skel.createRevoluteJointAndBodyNodePair(nodes[joint.parent])
+        if joint.kind not in JOINT_PAIRS:
+            raise EngineError(f"dart: joint {joint.name}: kind {joint.kind!r} is not supported ({', '.join(JOINT_PAIRS)})")
+        rev, node = getattr(skel, JOINT_PAIRS[joint.kind])(nodes[joint.parent])
         rev.setName(joint.name)
         node.setName(tree.bodies[joint.child].name)
         rev.setTransformFromParentBodyNode(_iso(np.eye(3), joint.origin))
@@ -88,7 +112,7 @@ def build_skeleton(tree: MultibodyTree):
 
 
 def _check_passive_defaults(free, joints) -> None:
-    """The free joint and the hinges must carry no damping, springs, friction or enforced limits."""
+    """The free joint and the tree joints must carry no damping, springs, friction or enforced limits."""
     for j in [free, *joints]:
         for i in range(j.getNumDofs()):
             if j.getDampingCoefficient(i) != 0.0 or j.getSpringStiffness(i) != 0.0 or j.getCoulombFriction(i) != 0.0:
@@ -224,6 +248,50 @@ class DartEngine(Engine):
         if not np.isfinite(self.skel.getPositions().sum() + self.skel.getVelocities().sum() + forces.sum()):
             raise EngineError(f"dart: non-finite state after the step at t={t0:g}")
         self.last_step_torques = forces[6:].copy()
+
+    def advance(self, t0: float, ends, motion: JointMotion) -> None:
+        """Steps through ``ends`` in one tight loop: with ``tracking="velocity"`` and constant
+        accelerations on each profile piece (trapezoids) the command is set once per piece and kept
+        by ``world.step(False)``, so a step is ``world.step`` alone (plus a time-step check); the
+        finiteness check and the torques of the last step follow the loop.  Same calls and values as
+        :meth:`step` per step, so the same numbers bit for bit."""
+        if self.tracking != "velocity" or not _piecewise_constant(motion):
+            return super().advance(t0, ends, motion)
+        world, skel = self.world, self.skel
+        breakpoints = list(motion.breakpoints)
+        zeros = np.zeros(6)
+        piece = None
+        t0 = float(t0)
+        try:
+            for t1 in ends:
+                t1 = float(t1)
+                h = t1 - t0
+                if not h > 0:
+                    raise EngineError(f"dart: non-positive step [{t0}, {t1}]")
+                pt = motion.piece_time(t0, t1)
+                k = bisect.bisect_right(breakpoints, pt)
+                if k != piece:
+                    skel.setCommands(np.concatenate([zeros, motion.evaluate(pt, piece_time=pt)[2]]))
+                    piece = k
+                if world.getTimeStep() != h:
+                    world.setTimeStep(h)
+                world.step(False)
+                t0 = t1
+            world.setTime(t0)
+        except EngineError:
+            raise
+        except Exception as exc:
+            raise EngineError(f"dart: step at t={t0:g} failed: {exc}".splitlines()[0]) from None
+        forces = np.asarray(skel.getForces())
+        # a blow-up stays non-finite once it appears (see step)
+        if not np.isfinite(skel.getPositions().sum() + skel.getVelocities().sum() + forces.sum()):
+            raise EngineError(f"dart: non-finite state after the steps to t={t0:g}")
+        self.last_step_torques = forces[6:].copy()
+
+    def native_step(self, t0: float, t1: float, motion: JointMotion) -> None:
+        """One step by DART's own call alone: ``world.step(False)`` with the joint commands and the
+        time step as they are (no motion evaluation, no checks): the engine's cost of one step."""
+        self.world.step(False)
 
     def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         qdd = motion.evaluate(t, piece_time=piece_time)[2]

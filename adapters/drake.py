@@ -5,9 +5,10 @@ dynamics at every evaluation, base free.
 Model
 -----
 * one ``RigidBody`` per tree body with ``SpatialInertia.MakeFromCentralInertia(mass, com, I_com)``
-  (about the body origin, body frame); one ``RevoluteJoint`` ``m<k>`` per tree joint from a
-  ``FixedOffsetFrame`` at ``joint.origin`` in the parent body frame to the child's body frame, about
-  ``joint.axis``, zero damping; the base ``B1`` is left unjoined, so ``Finalize`` gives it Drake's
+  (about the body origin, body frame); one ``RevoluteJoint`` (a revolute tree joint) or
+  ``PrismaticJoint`` (a prismatic one) per tree joint from a ``FixedOffsetFrame`` at ``joint.origin``
+  in the parent body frame to the child's body frame, about / along ``joint.axis``, zero damping,
+  infinite limits (names: see :func:`build_plant`); the base ``B1`` is left unjoined, so ``Finalize`` gives it Drake's
   quaternion floating joint; no geometry (no SceneGraph), so nothing can collide;
 * ``plant.mutable_gravity_field().set_gravity_vector(tree.gravity)`` (Drake's default is Earth gravity).
 
@@ -28,31 +29,43 @@ Modes
 * ``plant="discrete"`` (first order, ``stepping = "step"``): a discrete plant with ``time_step = t1 - t0``
   (rebuilt if a step of another length comes), advanced by exactly one discrete update per ``step``
   (``EvalUniquePeriodicDiscreteUpdate``; semi-implicit Euler ``v1 = v0 + h a(q0, v0)``,
-  ``q1 = q0 + h N(q0) v1``).  It does not renormalise the base quaternion (the issue's probe: norm
+  ``q1 = q0 + h N(q0) v1``).  It does not renormalise the base quaternion (a probe: norm
   1.00000014 after 12 s), so ``state()`` and ``body_states()`` normalise it.
 
 Prescribed motion
 -----------------
-The ``_MixedDynamics`` system reads the plant's state, sets it on its own plant context and, with
-``qdd`` the profile's acceleration at the context's time (on the step's piece), solves
-``M vdot + C(q, v) v - tau_g = [0; tau]`` for the base acceleration from the six unactuated rows and
+The ``_MixedDynamics`` system, with ``qdd`` the profile's acceleration at the context's time (on the
+step's piece), solves ``M vdot + C(q, v) v - tau_g = [0; tau]`` for the base acceleration from the six
+unactuated rows and
 ``tau`` from the joint rows (``CalcMassMatrix``, ``CalcBiasTerm``, ``CalcGravityGeneralizedForces``);
 its output ``[0; tau]`` is the plant's applied generalized force.  The piece time and a motion serial
-number are numeric parameters of that system, so Drake's caches see every change of the motion.
+number are numeric parameters of that system, so Drake's caches see every change of the motion; the
+piece time changes only when the piece does (any time inside a piece selects it), since every change
+costs a derivative evaluation.  The system evaluates Drake's mass matrix and bias on the simulated
+plant's own context (the integrator's stage state; the kinematics cache is shared with the plant's
+dynamics) and solves the mixed dynamics with :func:`adapters.mixed_dynamics.mixed_torques`.
+
+Cost (continuous plant, paper mission at dt = 1 ms on a shared 2-core machine): 190-330 us per 10 ms
+sample (1-1.6 RK3 steps, 3 derivative evaluations each) against 474-693 us with the controller on a
+scratch context and the piece parameter set at every call; per derivative evaluation 57-64 us
+against 23-25 us for Drake alone with the controller returning fixed forces
+(:meth:`DrakeEngine.native_step`).
 """
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
-from scipy.linalg.lapack import dposv as _dposv
 
 from adapters.base import Engine, EngineError
+from adapters.mixed_dynamics import mixed_torques
 from harness.model.motion import JointMotion, Trapezoid
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 try:  # the adapter module imports without drake; the engine then reports it
     import pydrake
     from pydrake.multibody.plant import MultibodyPlant
-    from pydrake.multibody.tree import FixedOffsetFrame, RevoluteJoint, RotationalInertia, SpatialInertia
+    from pydrake.multibody.tree import FixedOffsetFrame, PrismaticJoint, RevoluteJoint, RotationalInertia, SpatialInertia
     from pydrake.math import RigidTransform
     from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
     from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
@@ -63,8 +76,17 @@ except ImportError:  # pragma: no cover - depends on the environment
 _MODES = {"continuous": 3, "discrete": 1}
 
 
+#: tree joint kind -> the Drake joint class (a RevoluteJoint turns about ``axis``, a PrismaticJoint
+#: translates along it; both with infinite limits and zero damping)
+JOINT_CLASSES = {"revolute": "RevoluteJoint", "prismatic": "PrismaticJoint"}
+
+
 def build_plant(tree: MultibodyTree, time_step: float = 0.0):
-    """A finalized MultibodyPlant of a canonical tree: (plant, bodies, joints) in tree order."""
+    """A finalized MultibodyPlant of a canonical tree: (plant, bodies, joints) in tree order.
+
+    Names are the tree's, prefixed by kind (``body:<name>``, ``joint:<name>``, ``anchor:<joint name>``
+    for the joint's frame on the parent), so no tree name can clash with another kind's, with the
+    world body or with the floating joint Drake names after the base body."""
     if pydrake is None:
         raise EngineError("drake is not installed")
     plant = MultibodyPlant(time_step)
@@ -72,14 +94,17 @@ def build_plant(tree: MultibodyTree, time_step: float = 0.0):
     for body in tree.bodies:
         I = np.asarray(body.inertia, float)
         rot = RotationalInertia(I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2])
-        bodies.append(plant.AddRigidBody(body.name, SpatialInertia.MakeFromCentralInertia(
+        bodies.append(plant.AddRigidBody(f"body:{body.name}", SpatialInertia.MakeFromCentralInertia(
             float(body.mass), np.asarray(body.com, float), rot)))
     joints = []
     for joint in tree.joints:
-        F = plant.AddFrame(FixedOffsetFrame(f"{joint.name}_anchor", bodies[joint.parent].body_frame(),
+        if joint.kind not in JOINT_CLASSES:
+            raise EngineError(f"drake: joint {joint.name}: kind {joint.kind!r} is not supported ({', '.join(JOINT_CLASSES)})")
+        F = plant.AddFrame(FixedOffsetFrame(f"anchor:{joint.name}", bodies[joint.parent].body_frame(),
                                             RigidTransform(np.asarray(joint.origin, float))))
-        joints.append(plant.AddJoint(RevoluteJoint(joint.name, F, bodies[joint.child].body_frame(),
-                                                   np.asarray(joint.axis, float), 0.0)))
+        cls = RevoluteJoint if joint.kind == "revolute" else PrismaticJoint
+        joints.append(plant.AddJoint(cls(f"joint:{joint.name}", F, bodies[joint.child].body_frame(),
+                                         np.asarray(joint.axis, float), damping=0.0)))
     plant.mutable_gravity_field().set_gravity_vector(np.asarray(tree.gravity, float))
     if time_step > 0:
         # without sampled output ports the discrete plant's step is one plain periodic discrete update
@@ -140,43 +165,63 @@ class _MixedDynamics(LeafSystem):
         self.motion: JointMotion | None = None
         self._qdd_motion, self._qdd_piece, self._qdd = None, None, None
         self.calls = 0
+        self._zeros = np.zeros(layout.nv)
+        self._order = (np.arange(layout.nv) if layout.perm is None else layout.perm).astype(np.int64)
+        self._joint_rows = layout.jv.astype(np.int64)
+        self._tree_index = np.arange(len(layout.jv), dtype=np.int64)
+        #: the last output (generalized forces, Drake's order); held fixed while ``held`` is not None
+        self.last = self._zeros
+        self.held: np.ndarray | None = None
+        #: the simulated plant's context (set by DrakeEngine once the diagram is built), else the state
+        #: input port is read
+        self.plant_context = None
         # [piece time, motion serial]: changing them invalidates the output's cache entry
         self.params_index = self.DeclareNumericParameter(BasicVector([0.0, 0.0]))
         self.DeclareVectorInputPort("plant_state", layout.nq + layout.nv)
         self.DeclareVectorOutputPort("generalized_force", layout.nv, self._calc)
 
-    def torques(self, x: np.ndarray, t: float, piece_time: float) -> np.ndarray:
+    def torques(self, x: np.ndarray | None, t: float, piece_time: float, out: np.ndarray | None = None,
+                out_index: np.ndarray | None = None, plant_context=None) -> np.ndarray:
+        """Joint torques (tree order) at the plant state x (set on the scratch context), or at the state
+        of ``plant_context`` (x None); written into ``out[out_index]`` when given."""
         L, plant, ctx = self.layout, self.plant, self.ctx
-        plant.SetPositionsAndVelocities(ctx, x)
+        if plant_context is None:
+            plant.SetPositionsAndVelocities(ctx, x)
+        else:
+            ctx = plant_context
         M = plant.CalcMassMatrix(ctx)
-        h = plant.CalcBiasTerm(ctx)
-        if self.gravity:  # tau_g is identically zero in zero gravity
-            h = h - plant.CalcGravityGeneralizedForces(ctx)
-        if L.perm is not None:
-            M, h = M[np.ix_(L.perm, L.perm)], h[L.perm]
+        bias = plant.CalcBiasTerm(ctx)
+        # tau_g is identically zero in zero gravity
+        tau_g = plant.CalcGravityGeneralizedForces(ctx) if self.gravity else self._zeros
         if self._qdd_motion is self.motion and self._qdd_piece == piece_time:
             qdd = self._qdd  # constant on this piece (trapezoid profiles)
         else:
             qdd = self.motion.evaluate(t, piece_time=piece_time)[2]
             if _piecewise_constant(self.motion):
                 self._qdd_motion, self._qdd_piece, self._qdd = self.motion, piece_time, qdd
-        # M_bb is symmetric positive definite: LAPACK's Cholesky solve
-        _, x, info = _dposv(M[:6, :6], M[:6, 6:] @ qdd + h[:6])
+        if out is None:
+            out, out_index = np.empty(len(L.jv)), self._tree_index
+        info = mixed_torques(M, bias, tau_g, qdd, self._order, out, out_index)
         if info != 0:
-            raise RuntimeError(f"base block of the mass matrix is not positive definite (dposv info {info})")
-        a_base = -x
-        return M[6:, :6] @ a_base + M[6:, 6:] @ qdd + h[6:]
+            raise RuntimeError(f"base block of the mass matrix is not positive definite (leading minor {info})")
+        return out
 
     def _calc(self, context, output) -> None:
         self.calls += 1
-        if self.motion is None:
-            output.SetFromVector(np.zeros(self.layout.nv))
+        if self.held is not None:  # DrakeEngine.native_step: the last output, no computation
+            output.SetFromVector(self.held)
             return
-        x = self.get_input_port(0).Eval(context)
-        piece_time = context.get_numeric_parameter(self.params_index).GetAtIndex(0)
-        tau = self.torques(x, context.get_time(), piece_time)
         out = np.zeros(self.layout.nv)
-        out[self.layout.jv] = tau
+        if self.motion is not None:
+            piece_time = context.get_numeric_parameter(self.params_index).GetAtIndex(0)
+            if self.plant_context is not None:
+                # the simulated plant's own context holds the state being evaluated (the integrator's
+                # stage state; its kinematics cache is shared with the plant's dynamics)
+                self.torques(None, context.get_time(), piece_time, out, self._joint_rows, self.plant_context)
+            else:
+                self.torques(self.get_input_port(0).Eval(context), context.get_time(), piece_time, out,
+                             self._joint_rows)
+        self.last = out
         output.SetFromVector(out)
 
 
@@ -208,6 +253,8 @@ class DrakeEngine(Engine):
         self.max_step = float(max_step)
         self.simulator = None
         self._serial = 0
+        self._piece_key = None
+        self._breakpoints_of, self._breakpoint_list = None, []
 
     # ------------------------------------------------------------------ model and state
     def load(self, tree: MultibodyTree, state: TreeState, t: float = 0.0) -> None:
@@ -241,6 +288,7 @@ class DrakeEngine(Engine):
         self.layout, self.ctrl, self.diagram, self.simulator = layout, ctrl, diagram, simulator
         self.context = simulator.get_mutable_context()
         self.plant_context = plant.GetMyMutableContextFromRoot(self.context)
+        ctrl.plant_context = self.plant_context
         self.ctrl_context = ctrl.GetMyMutableContextFromRoot(self.context)
         self._time_step = time_step
 
@@ -286,11 +334,23 @@ class DrakeEngine(Engine):
 
     # ------------------------------------------------------------------ dynamics
     def _set_motion(self, motion: JointMotion, piece_time: float) -> None:
+        """Hand the motion and the piece to the controller.  A piece time selects a piece only (any
+        time inside it selects the same), so the parameter is left as it is while the piece stays:
+        changing it would invalidate Drake's caches and cost the integrator a derivative evaluation."""
         if motion is not self.ctrl.motion:
             self._serial += 1
             self.ctrl.motion = motion
-        p = self.ctrl_context.get_mutable_numeric_parameter(self.ctrl.params_index)
-        p.SetFromVector([piece_time, float(self._serial)])
+            self._piece_key = None
+        key = (self._serial, bisect.bisect_right(self._breakpoints(motion), piece_time))
+        if key != self._piece_key:
+            p = self.ctrl_context.get_mutable_numeric_parameter(self.ctrl.params_index)
+            p.SetFromVector([piece_time, float(self._serial)])
+            self._piece_key = key
+
+    def _breakpoints(self, motion: JointMotion) -> list:
+        if self._breakpoints_of is not motion:
+            self._breakpoints_of, self._breakpoint_list = motion, list(motion.breakpoints)
+        return self._breakpoint_list
 
     def step(self, t0: float, t1: float, motion: JointMotion) -> None:
         t0, t1 = float(t0), float(t1)
@@ -321,7 +381,8 @@ class DrakeEngine(Engine):
             self._set_motion(motion, motion.piece_time(a, b))
             self.simulator.AdvanceTo(b)
             a = b
-        self.context.SetTime(t1)
+        if self.context.get_time() != t1:  # AdvanceTo stops at t1 exactly; setting it would clear caches
+            self.context.SetTime(t1)
 
     def _step_discrete(self, t0: float, t1: float, motion: JointMotion) -> None:
         h = t1 - t0
@@ -336,6 +397,23 @@ class DrakeEngine(Engine):
         update = self.plant.EvalUniquePeriodicDiscreteUpdate(self.plant_context)
         self.plant_context.SetDiscreteState(update.value())
         self.context.SetTime(t1)
+
+    def native_step(self, t0: float, t1: float, motion: JointMotion) -> None:
+        """One step by Drake's own call alone, the controller's output held at its last value (Drake
+        still calls it, into Python, at every evaluation; no mass matrix, no motion evaluation):
+        ``Simulator.AdvanceTo(t1)`` for the continuous plant (error-controlled RK3, as many internal
+        steps as it takes), one ``EvalUniquePeriodicDiscreteUpdate`` for the discrete plant.  The
+        state then leaves the prescribed motion: for timing the engine's cost of one step."""
+        self.ctrl.held = self.ctrl.last
+        try:
+            if self.mode == "discrete":
+                self.context.SetTime(float(t0))
+                self.plant_context.SetDiscreteState(self.plant.EvalUniquePeriodicDiscreteUpdate(self.plant_context).value())
+                self.context.SetTime(float(t1))
+            else:
+                self.simulator.AdvanceTo(float(t1))
+        finally:
+            self.ctrl.held = None
 
     def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         q, v = self.layout.to_drake(self.state())

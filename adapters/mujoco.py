@@ -1,11 +1,12 @@
-"""MuJoCo (4.0.1) adapter: the canonical tree built with ``mujoco.MjSpec``, prescribed joint motion by
+"""MuJoCo (4.x) adapter: the canonical tree built with ``mujoco.MjSpec``, prescribed joint motion by
 mixed dynamics inside MuJoCo's control callback, base free.
 
 Model
 -----
-* one body per tree body, nested as in the tree: the base ``B1`` under the world body at the state's
-  base pose with a free joint (``base``), every child at ``joint.origin`` in its parent with identity
-  orientation and a hinge ``m<k>`` at its origin about ``joint.axis``; so every MuJoCo body frame *is*
+* one body per tree body, nested as in the tree: the base under the world body at the state's base
+  pose with a free joint, every child at ``joint.origin`` in its parent with identity orientation and
+  at its origin a hinge about ``joint.axis`` (a revolute tree joint) or a slide along it (a
+  prismatic one); element names are the tree's, prefixed (see :func:`build_spec`); every MuJoCo body frame *is*
   the canonical body frame (checked against :func:`harness.model.kinematics.body_states` in the tests);
 * explicit inertials (``mass``, ``ipos = body.com``, ``fullinertia`` = the inertia about the CoM in the
   body frame; ``inertiafromgeom`` off), no geoms at all (nothing can collide), contacts disabled, zero
@@ -16,17 +17,17 @@ Model
   step; MuJoCo's auto-reset on a bad state is disabled so a divergence surfaces as an
   :class:`EngineError` instead of a silent reset.
 
-Coordinates (measured on mujoco 4.0.1, see tests/test_mujoco.py)
+Coordinates (measured on mujoco 4.0.1 and 4.1.0, see tests/test_mujoco.py)
 -------------------------------------------------------------
 Free joint: ``qpos = [x y z, qw qx qy qz]`` (world position of the body frame origin, quaternion
 body -> world, the harness's order), ``qvel = [v (world, of the body frame origin), w (body frame)]``.
-So the harness's ``[v, w_world, qd]`` maps to MuJoCo's velocity by ``w_body = R^T w_world``.  Hinge
-coordinates are addressed through ``jnt_qposadr`` / ``jnt_dofadr`` by joint name (MuJoCo orders dofs
+So the harness's ``[v, w_world, qd]`` maps to MuJoCo's velocity by ``w_body = R^T w_world``.  Hinge and slide
+coordinates are addressed through ``jnt_qposadr`` / ``jnt_dofadr`` of the joints' ids (MuJoCo orders dofs
 depth-first over the body tree, which need not be the tree's joint order).
 
 Prescribed motion
 -----------------
-MuJoCo has no "kinematic joint" for a free-floating tree, and position servos track badly (the issue's
+MuJoCo has no "kinematic joint" for a free-floating tree, and position servos track badly (a
 probe: 0.07 deg at gain 1e5, wrong torques).  Instead ``mujoco.set_mjcb_control`` installs a callback
 that MuJoCo calls inside ``mj_forward`` at *every* integrator stage (4 per RK4 step, at the stage's
 time and state, after the position and velocity stages: the mass matrix ``M`` and the bias forces
@@ -36,16 +37,26 @@ the mixed dynamics of ``M qacc + qfrc_bias - qfrc_passive = [0; tau]`` give
     a_base = -M_bb^-1 (M_bj qdd + h_b),     tau = M_jb a_base + M_jj qdd + h_j,
 
 and ``qfrc_applied = [0; tau]`` makes MuJoCo's own forward dynamics return exactly ``qdd`` on the joints
-and the free-floating response on the base.  The callback is global to the process: it is installed
-at the start of each ``step`` and removed (``set_mjcb_control(None)``) when the step ends, also on an
-error, and again in ``close``.
+and the free-floating response on the base (computed by the compiled kernel
+:func:`adapters.mixed_dynamics.mixed_torques` from ``mj_fullM`` and MjData's force arrays).  The
+callback is global to the process: it is installed at the start of each ``step``/``advance`` call and
+removed (``set_mjcb_control(None)``) when the call ends, also on an error, and again in ``close``.
+
+Stepping: ``advance`` hands runs of equal steps on one profile piece to one ``mj_step(model, data,
+nstep)`` call, so between two samples of a run MuJoCo steps in C with only the callback in Python
+(paper mission at dt = 1 ms, RK4, on a shared 2-core machine: 37-55 us per step in the run loop
+against 18-21 us for MuJoCo's bare ``mj_step``, :meth:`MujocoEngine.native_step`; 180 us per step
+with one ``mj_step`` call per step and the mixed dynamics in numpy).  The rest is the callback: four
+Python calls per step, each ``mj_fullM`` and the kernel.
 """
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
-from scipy.linalg.lapack import dposv as _dposv
 
 from adapters.base import Engine, EngineError
+from adapters.mixed_dynamics import mixed_torques
 from harness.model.conventions import quat_to_matrix
 from harness.model.motion import JointMotion, Trapezoid
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
@@ -55,11 +66,26 @@ try:  # the adapter module imports without mujoco; the engine then reports it
 except ImportError:  # pragma: no cover - depends on the environment
     _mj = None
 
+#: steps of a time grid whose lengths differ by less than this (relative) are one step length: the
+#: grid's times t0 + i dt carry the rounding of t (ulp(30 s) = 3.6e-15 s, 3.6e-12 of a 1 ms step)
+SAME_STEP_RTOL = 1e-9
+#: MuJoCo's warnings of a bad state (name, index)
+_BAD_STATE_WARNINGS = tuple((w, int(getattr(_mj.mjtWarning, w))) for w in ("mjWARN_BADQACC", "mjWARN_BADQVEL", "mjWARN_BADQPOS")) \
+    if _mj is not None else ()
 _INTEGRATORS = {"rk4": ("mjINT_RK4", 4), "euler": ("mjINT_EULER", 1)}
 
 
+#: tree joint kind -> MuJoCo joint type (a hinge turns about ``axis``, a slide translates along it)
+JOINT_TYPES = {"revolute": "mjJNT_HINGE", "prismatic": "mjJNT_SLIDE"}
+
+
 def build_spec(tree: MultibodyTree, state: TreeState | None = None, dt: float = 1e-3, integrator: str = "rk4"):
-    """The MjSpec of a canonical tree (base placed at ``state``'s pose, or at the origin)."""
+    """The MjSpec of a canonical tree (base placed at ``state``'s pose, or at the origin):
+    ``(spec, bodies, free joint, tree joints)``, the spec's elements in tree order (their ``id`` is the
+    compiled model's index).  Element names are ``body:<name>``, ``joint:<name>`` and ``free:<base name>``
+    (the tree's names, prefixed: a URDF base link named ``world`` or a joint named like the free
+    joint cannot clash with MuJoCo's world body or with each other); the adapter addresses
+    everything by id."""
     if _mj is None:
         raise EngineError("mujoco is not installed")
     spec = _mj.MjSpec()
@@ -71,7 +97,7 @@ def build_spec(tree: MultibodyTree, state: TreeState | None = None, dt: float = 
     spec.option.integrator = getattr(_mj.mjtIntegrator, _INTEGRATORS[integrator][0])
     spec.option.disableflags = int(_mj.mjtDisableBit.mjDSBL_CONTACT) | int(_mj.mjtDisableBit.mjDSBL_AUTORESET)
     spec.option.enableflags = 0  # in particular no sleeping
-    bodies = []
+    bodies, joints, free = [], [], None
     for i, body in enumerate(tree.bodies):
         if i == 0:
             parent = spec.worldbody
@@ -79,21 +105,26 @@ def build_spec(tree: MultibodyTree, state: TreeState | None = None, dt: float = 
             quat = np.array([1.0, 0, 0, 0]) if state is None else np.asarray(state.base_quat, float)
         else:
             joint = tree.joints[i - 1]
+            if joint.kind not in JOINT_TYPES:
+                raise EngineError(f"mujoco: joint {joint.name}: kind {joint.kind!r} is not supported ({', '.join(JOINT_TYPES)})")
             parent = bodies[joint.parent]
             pos, quat = np.asarray(joint.origin, float), np.array([1.0, 0, 0, 0])
-        b = parent.add_body(name=body.name, pos=pos, quat=quat)
+        b = parent.add_body(name=f"body:{body.name}", pos=pos, quat=quat)
         b.explicitinertial = True
         b.mass = float(body.mass)
         b.ipos = np.asarray(body.com, float)
         I = np.asarray(body.inertia, float)
         b.fullinertia = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
         if i == 0:
-            b.add_freejoint(name="base")
+            free = b.add_freejoint(name=f"free:{body.name}")
         else:
-            b.add_joint(name=joint.name, type=_mj.mjtJoint.mjJNT_HINGE, axis=np.asarray(joint.axis, float),
-                        pos=[0.0, 0.0, 0.0], damping=0.0, armature=0.0, frictionloss=0.0, stiffness=0.0)
+            # the child frame has its parent's orientation, so the axis in the child frame (MuJoCo's)
+            # is the tree's axis in the parent frame
+            joints.append(b.add_joint(name=f"joint:{joint.name}", type=getattr(_mj.mjtJoint, JOINT_TYPES[joint.kind]),
+                                      axis=np.asarray(joint.axis, float), pos=[0.0, 0.0, 0.0], damping=0.0,
+                                      armature=0.0, frictionloss=0.0, stiffness=0.0))
         bodies.append(b)
-    return spec
+    return spec, bodies, free, joints
 
 
 def _piecewise_constant(motion: JointMotion) -> bool:
@@ -109,7 +140,7 @@ class MujocoEngine(Engine):
     torque_semantics = (
         "inverse dynamics at the current state (mixed dynamics from MuJoCo's mass matrix and bias forces: "
         "free base, joint accelerations prescribed); last_step_torques holds the torques applied at the "
-        "first stage of the last step"
+        "last integrator stage of the last step"
     )
 
     #: time offset that selects the left/right profile piece at a breakpoint in joint_torques
@@ -130,7 +161,7 @@ class MujocoEngine(Engine):
         self.last_step_torques: np.ndarray | None = None
         self._motion: JointMotion | None = None
         self._piece_time = 0.0
-        self._stage_torques: list | None = None
+        self._stages = 0
         self._qdd: np.ndarray | None = None
 
     # ------------------------------------------------------------------ model and state
@@ -138,31 +169,37 @@ class MujocoEngine(Engine):
         if _mj is None:
             raise EngineError("mujoco: mujoco is not installed")
         try:
-            spec = build_spec(tree, state, self.dt, self.integrator)
+            spec, bodies, free, joints = build_spec(tree, state, self.dt, self.integrator)
             model = spec.compile()
             data = _mj.MjData(model)
         except EngineError:
             raise
         except Exception as exc:
             raise EngineError(f"mujoco: building the model failed: {exc}".splitlines()[0]) from None
-        self._check_model(model, tree)
+        self._check_model(model, tree, joints)
         self.tree, self.model, self.data = tree, model, data
-        free = model.joint("base").id
-        self._base_q = int(model.jnt_qposadr[free])
-        self._base_v = int(model.jnt_dofadr[free])
-        self._qadr = np.array([model.jnt_qposadr[model.joint(n).id] for n in tree.joint_names], dtype=int)
-        self._dof = np.array([model.jnt_dofadr[model.joint(n).id] for n in tree.joint_names], dtype=int)
+        self._base_q = int(model.jnt_qposadr[free.id])
+        self._base_v = int(model.jnt_dofadr[free.id])
+        self._qadr = np.array([model.jnt_qposadr[j.id] for j in joints], dtype=int)
+        self._dof = np.array([model.jnt_dofadr[j.id] for j in joints], dtype=np.int64)
         perm = np.concatenate([np.arange(self._base_v, self._base_v + 6), self._dof])
-        self._perm = None if np.array_equal(perm, np.arange(model.nv)) else perm
-        self._body_ids = np.array([model.body(b.name).id for b in tree.bodies], dtype=int)
+        self._body_ids = np.array([b.id for b in bodies], dtype=int)
         self._M = np.zeros((model.nv, model.nv))
+        # MjData's arrays are views of its buffers: fetched once for the control callback
+        self._bias, self._passive, self._applied = data.qfrc_bias, data.qfrc_passive, data.qfrc_applied
+        self._order = perm.astype(np.int64)  # MuJoCo's dof of each coordinate [base, tree joints]
+        self._tree_index = np.arange(tree.n_joints, dtype=np.int64)
+        self._control = self._make_control()
         self.last_step_torques = None
         self.set_state(state, t)
 
     @staticmethod
-    def _check_model(model, tree: MultibodyTree) -> None:
+    def _check_model(model, tree: MultibodyTree, joints) -> None:
         if model.nv != tree.nv or model.nq != tree.nv + 1:
             raise EngineError(f"mujoco: compiled model has nq={model.nq}, nv={model.nv} for a tree with nv={tree.nv}")
+        for joint, element in zip(tree.joints, joints):
+            if int(model.jnt_type[element.id]) != int(getattr(_mj.mjtJoint, JOINT_TYPES[joint.kind])):
+                raise EngineError(f"mujoco: joint {joint.name} compiled as type {int(model.jnt_type[element.id])}, not {joint.kind}")
         if model.ngeom != 0 or model.nu != 0 or model.neq != 0:
             raise EngineError("mujoco: the model must have no geoms, actuators or equality constraints")
         for name, arr in (("damping", model.dof_damping), ("armature", model.dof_armature),
@@ -226,61 +263,106 @@ class MujocoEngine(Engine):
     # ------------------------------------------------------------------ dynamics
     def _mixed(self, qdd: np.ndarray) -> np.ndarray:
         """Joint torques of the mixed dynamics at the data's current M, bias and passive forces."""
-        m, d = self.model, self.data
-        M = self._M
-        _mj.mj_fullM(m, d, M)
-        h = d.qfrc_bias - d.qfrc_passive
-        if self._perm is not None:  # dofs not in [base, tree joints] order: permute once
-            M = M[np.ix_(self._perm, self._perm)]
-            h = h[self._perm]
-        # M_bb is symmetric positive definite: LAPACK's Cholesky solve (numpy's solve costs 6x more here)
-        _, x, info = _dposv(M[:6, :6], M[:6, 6:] @ qdd + h[:6])
-        if info != 0:
-            raise EngineError(f"mujoco: base block of the mass matrix is not positive definite (dposv info {info})")
-        a_base = -x
-        return M[6:, :6] @ a_base + M[6:, 6:] @ qdd + h[6:]
+        tau = np.empty(len(self._dof))
+        self._mixed_into(qdd, tau, self._tree_index)
+        return tau
 
-    def _control(self, m, d) -> None:
-        qdd = self._qdd
-        if qdd is None:  # a profile whose acceleration varies on a piece: evaluate at the stage time
-            qdd = self._motion.evaluate(d.time, piece_time=self._piece_time)[2]
-        tau = self._mixed(qdd)
-        d.qfrc_applied[self._dof] = tau
-        if self._stage_torques is not None:
-            self._stage_torques.append(tau)
+    def _mixed_into(self, qdd: np.ndarray, out: np.ndarray, out_index: np.ndarray) -> None:
+        _mj.mj_fullM(self.model, self.data, self._M)
+        info = mixed_torques(self._M, self._bias, self._passive, qdd, self._order, out, out_index)
+        if info != 0:
+            raise EngineError(f"mujoco: base block of the mass matrix is not positive definite (leading minor {info})")
+
+    def _make_control(self):
+        """The control callback (MuJoCo calls it at every integrator stage): the mixed-dynamics torques
+        into ``qfrc_applied``, with everything it needs bound locally (a stage costs a few us, so the
+        attribute lookups of a method would count)."""
+        full_m, kernel = _mj.mj_fullM, mixed_torques
+        M, bias, passive, order, applied, dof = self._M, self._bias, self._passive, self._order, self._applied, self._dof
+        engine = self
+
+        def control(m, d) -> None:
+            qdd = engine._qdd
+            if qdd is None:  # a profile whose acceleration varies on a piece: evaluate at the stage time
+                qdd = engine._motion.evaluate(d.time, piece_time=engine._piece_time)[2]
+            full_m(m, d, M)
+            info = kernel(M, bias, passive, qdd, order, applied, dof)
+            engine._stages += 1
+            if info != 0:
+                raise EngineError(f"mujoco: base block of the mass matrix is not positive definite (leading minor {info})")
+
+        return control
 
     def step(self, t0: float, t1: float, motion: JointMotion) -> None:
-        h = float(t1) - float(t0)
-        if not h > 0:
-            raise EngineError(f"mujoco: non-positive step [{t0}, {t1}]")
+        self.advance(t0, (t1,), motion)
+
+    def advance(self, t0: float, ends, motion: JointMotion) -> None:
+        """Steps through ``ends`` with the control callback installed once: consecutive steps of one
+        length (to :data:`SAME_STEP_RTOL`: the grid's steps differ by rounding) on one profile piece go to
+        one ``mj_step(model, data, nstep)`` call; the time is set from the arguments at the start of
+        each such run (MuJoCo adds ``timestep`` to ``data.time`` inside it) and at the end.  The
+        callback count, MuJoCo's warnings and finiteness are checked after each run."""
         m, d = self.model, self.data
-        m.opt.timestep = h
-        d.time = float(t0)  # time from the arguments, never MuJoCo's accumulated d.time
-        self._motion, self._piece_time = motion, motion.piece_time(t0, t1)
-        self._stage_torques = []
-        d.qfrc_applied[:] = 0.0
+        per_step = 4 if self.integrator == "rk4" else 1
+        constant = _piecewise_constant(motion)
+        breakpoints = list(motion.breakpoints)
+        ends = [float(t) for t in ends]
+        t0 = float(t0)
+        i, n = 0, len(ends)
+        self._motion = motion
+        self._applied[:] = 0.0
         try:
-            # trapezoid pieces have constant accelerations: evaluate them once per step, not per stage
-            self._qdd = motion.evaluate(self._piece_time, piece_time=self._piece_time)[2] \
-                if _piecewise_constant(motion) else None
             _mj.set_mjcb_control(self._control)
-            _mj.mj_step(m, d)
+            while i < n:
+                h = ends[i] - t0
+                if not h > 0:
+                    raise EngineError(f"mujoco: non-positive step [{t0}, {ends[i]}]")
+                piece_time = motion.piece_time(t0, ends[i])
+                piece = bisect.bisect_right(breakpoints, piece_time)
+                j, a = i + 1, ends[i]
+                while j < n:
+                    hj = ends[j] - a
+                    if abs(hj - h) > SAME_STEP_RTOL * h or bisect.bisect_right(breakpoints, motion.piece_time(a, ends[j])) != piece:
+                        break
+                    a = ends[j]
+                    j += 1
+                m.opt.timestep = h
+                d.time = t0  # time from the arguments, never MuJoCo's accumulated d.time
+                self._piece_time = piece_time
+                # trapezoid pieces have constant accelerations: evaluate them once, not per stage
+                self._qdd = motion.evaluate(piece_time, piece_time=piece_time)[2] if constant else None
+                self._stages = 0
+                _mj.mj_step(m, d, j - i)
+                if self._stages != per_step * (j - i):
+                    raise EngineError(f"mujoco: control callback ran {self._stages} times in {j - i} step(s) "
+                                      f"(expected {per_step * (j - i)})")
+                self._check_state(t0)
+                t0, i = ends[j - 1], j
+        except EngineError:
+            raise
         except Exception as exc:
             raise EngineError(f"mujoco: step at t={t0:g} failed: {exc}".splitlines()[0]) from None
         finally:
             _mj.set_mjcb_control(None)
             self._motion = None
-        d.time = float(t1)
-        stages = self._stage_torques
-        self._stage_torques = None
-        expected = 4 if self.integrator == "rk4" else 1
-        if len(stages) != expected:
-            raise EngineError(f"mujoco: control callback ran {len(stages)} times in a step (expected {expected})")
-        self.last_step_torques = stages[0]
-        bad = [w for w in ("mjWARN_BADQACC", "mjWARN_BADQVEL", "mjWARN_BADQPOS")
-               if d.warning[int(getattr(_mj.mjtWarning, w))].number > 0]
-        if bad or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+        d.time = t0
+        # the callback's last write is the last step's last stage; the first stage's torques of the
+        # last step are those of its start state
+        self.last_step_torques = np.array(self._applied[self._dof])
+
+    def _check_state(self, t0: float) -> None:
+        d = self.data
+        warning = d.warning
+        bad = [name for name, i in _BAD_STATE_WARNINGS if warning[i].number > 0]
+        # the sum of finite numbers of a state's size is finite
+        if bad or not np.isfinite(d.qpos.sum() + d.qvel.sum()):
             raise EngineError(f"mujoco: unstable state after the step at t={t0:g} ({', '.join(bad) or 'non-finite'})")
+
+    def native_step(self, t0: float, t1: float, motion: JointMotion) -> None:
+        """One step by MuJoCo's own call alone: ``mj_step`` without the control callback, with
+        ``qfrc_applied`` as the last step left it (no Python runs inside the step, so the state leaves
+        the prescribed motion): the engine's cost of one step on this model."""
+        _mj.mj_step(self.model, self.data)
 
     def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         qdd = motion.evaluate(t, piece_time=piece_time)[2]
