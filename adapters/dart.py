@@ -288,7 +288,11 @@ class DartEngine(Engine):
             raise EngineError(f"dart: non-finite state after the steps to t={t0:g}")
         self.last_step_torques = forces[6:].copy()
 
-    def native_step(self, t0: float, t1: float, motion: JointMotion) -> None:
+    def native_step(self, t0: float, t1: float, motion: JointMotion):
+        """The engine's own call(s) of one step [t0, t1] as a callable (see :meth:`_native_call`)."""
+        return lambda: self._native_call(t0, t1, motion)
+
+    def _native_call(self, t0: float, t1: float, motion: JointMotion) -> None:
         """One step by DART's own call alone: ``world.step(False)`` with the joint commands and the
         time step as they are (no motion evaluation, no checks): the engine's cost of one step."""
         self.world.step(False)

@@ -398,7 +398,11 @@ class DrakeEngine(Engine):
         self.plant_context.SetDiscreteState(update.value())
         self.context.SetTime(t1)
 
-    def native_step(self, t0: float, t1: float, motion: JointMotion) -> None:
+    def native_step(self, t0: float, t1: float, motion: JointMotion):
+        """The engine's own call(s) of one step [t0, t1] as a callable (see :meth:`_native_call`)."""
+        return lambda: self._native_call(t0, t1, motion)
+
+    def _native_call(self, t0: float, t1: float, motion: JointMotion) -> None:
         """One step by Drake's own call alone, the controller's output held at its last value (Drake
         still calls it, into Python, at every evaluation; no mass matrix, no motion evaluation):
         ``Simulator.AdvanceTo(t1)`` for the continuous plant (error-controlled RK3, as many internal

@@ -370,7 +370,11 @@ class ExudynEngine(Engine):
         if not np.all(np.isfinite(self._mbs.systemData.GetODE2Coordinates_t())):
             raise EngineError(f"exudyn: non-finite state after the step to t = {t1}")
 
-    def native_step(self, t0: float, t1: float, motion: JointMotion) -> None:
+    def native_step(self, t0: float, t1: float, motion: JointMotion):
+        """The engine's own call(s) of one step [t0, t1] as a callable (see :meth:`_native_call`)."""
+        return lambda: self._native_call(t0, t1, motion)
+
+    def _native_call(self, t0: float, t1: float, motion: JointMotion) -> None:
         """One RK44 step by Exudyn's own call alone: ``SolveSteps`` for [t0, t1] with the force user
         function returning the torques of the last stage it computed (Exudyn still calls it, from
         C++ into Python, 4 times; no mass matrix, no motion evaluation, no checks).  The state then

@@ -358,7 +358,11 @@ class MujocoEngine(Engine):
         if bad or not np.isfinite(d.qpos.sum() + d.qvel.sum()):
             raise EngineError(f"mujoco: unstable state after the step at t={t0:g} ({', '.join(bad) or 'non-finite'})")
 
-    def native_step(self, t0: float, t1: float, motion: JointMotion) -> None:
+    def native_step(self, t0: float, t1: float, motion: JointMotion):
+        """The engine's own call(s) of one step [t0, t1] as a callable (see :meth:`_native_call`)."""
+        return lambda: self._native_call(t0, t1, motion)
+
+    def _native_call(self, t0: float, t1: float, motion: JointMotion) -> None:
         """One step by MuJoCo's own call alone: ``mj_step`` without the control callback, with
         ``qfrc_applied`` as the last step left it (no Python runs inside the step, so the state leaves
         the prescribed motion): the engine's cost of one step on this model."""

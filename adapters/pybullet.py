@@ -627,7 +627,11 @@ class PyBulletEngine(Engine):
             raise EngineError(f"pybullet: step at t = {t0:.6g} s failed: {one_line(exc)}") from None
         self._t = t1
 
-    def native_step(self, t0: float, t1: float, motion: JointMotion) -> None:
+    def native_step(self, t0: float, t1: float, motion: JointMotion):
+        """The engine's own call(s) of one step [t0, t1] as a callable (see :meth:`_native_call`)."""
+        return lambda: self._native_call(t0, t1, motion)
+
+    def _native_call(self, t0: float, t1: float, motion: JointMotion) -> None:
         """One step by PyBullet's own calls alone: ``stepSimulation`` with the joint motors as the last
         step set them (no motion evaluation, no check): the engine's cost of one step."""
         p.stepSimulation(physicsClientId=self._cid)

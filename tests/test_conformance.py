@@ -101,8 +101,11 @@ def test_conformance(name, setup):
 
 # ------------------------------------------------------------------------------------------------
 # prismatic joints and URDF robots (joints named by the URDF, no module numbers)
-#: the adapters that build prismatic tree joints as the engine's own prismatic/slide joints
-PRISMATIC_ENGINES = ["dart", "pybullet", "exudyn", "mujoco", "drake"]
+#: the adapters that build prismatic tree joints as the engine's own prismatic/slide joints.  The R-W
+#: solver's joint coordinates are always the motion's (prescribed joints are not part of its integrated
+#: state), so the random states off the motion used here do not apply to it: its prismatic checks,
+#: on states that follow the motion, are in tests/test_prismatic_engines.py.
+PRISMATIC_ENGINES = ["pinocchio", "dart", "pybullet", "exudyn", "mujoco", "drake"]
 #: first-order engines: error at 1 ms over error at 0.5 ms (the step halves, so does the error)
 HALVING = (1.8, 2.2)
 
@@ -251,7 +254,12 @@ class _NoEvaluation(JointMotion):
         raise AssertionError("native_step evaluated the motion")
 
 
-@pytest.mark.parametrize("name", PRISMATIC_ENGINES)
+#: adapters whose native step is the engine's stepping call on its state as it is (Pinocchio and R-W
+#: prepare their native calls from the motion instead: tests/test_compiled_kernels.py)
+STEPPING_NATIVE = ["dart", "pybullet", "exudyn", "mujoco", "drake"]
+
+
+@pytest.mark.parametrize("name", STEPPING_NATIVE)
 def test_advance_equals_single_steps_and_native_step_is_the_engine_alone(name, setup):
     """``advance`` over sample intervals (the run loop's call) gives the same motion as one ``step``
     per step, to round-off, across the profiles' breakpoints; ``native_step`` advances the engine by
@@ -285,7 +293,7 @@ def test_advance_equals_single_steps_and_native_step_is_the_engine_alone(name, s
         before = many.state()
         frozen = _NoEvaluation(motion.joint_names, motion.q0, {}, 0.0, 1.0)
         for k in range(3):
-            many.native_step(0.3 + 0.01 * k, 0.3 + 0.01 * (k + 1), frozen)
+            many.native_step(0.3 + 0.01 * k, 0.3 + 0.01 * (k + 1), frozen)()
         after = many.state()
         assert np.abs(after.base_position - before.base_position).max() > 0.0  # the engine stepped
     finally:
