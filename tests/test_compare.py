@@ -173,7 +173,7 @@ def test_reference_comparison_values_are_the_summary_columns(shared_run):
     tol = load_tolerances()
     table = reference_comparison(shared_run, tol)
     # every engine x stage x listed metric, reference only for its drifts
-    assert len(table) == 3 * (2 + 4 + 4)
+    assert len(table) == 3 * (2 + 4 + 5)  # dart: also its final base rate
     for r in table.itertuples(index=False):
         assert r.value == stage_value(shared_run, r.engine, r.stage, r.metric)
         assert r.tol == tol.get(r.engine, r.metric).tol
@@ -264,9 +264,12 @@ def test_agreement_matrix(shared_run):
     assert row["tol"] == pytest.approx(1e-6 + 0.05) and row["passed"]
     row = m[(m["metric"] == "max_base_attitude_deg") & (m["engine_a"] == "reference") & (m["engine_b"] == "pinocchio")].iloc[0]
     assert row["tol"] == 1e-6 and row["passed"] and row["max_diff"] < 1e-9
-    # no rate tolerance in the file: the rate column is compared but not judged
+    # the first-order engine's final base rate has its measured tolerance; between the two fourth-order
+    # engines, with no rate tolerance for them in the file, the rate is compared but not judged
     row = m[(m["metric"] == "final_base_rate_deg_s") & (m["engine_a"] == "reference") & (m["engine_b"] == "dart")].iloc[0]
-    assert math.isnan(row["tol"]) and row["passed"] is None and row["max_diff"] > 0
+    assert row["tol"] == 0.01 and row["passed"] and row["max_diff"] > 0
+    row = m[(m["metric"] == "final_base_rate_deg_s") & (m["engine_a"] == "reference") & (m["engine_b"] == "pinocchio")].iloc[0]
+    assert math.isnan(row["tol"]) and row["passed"] is None
     # peak torque: the reference's stage peak times the relative torque tolerance
     row = m[(m["metric"] == "peak_abs_torque_Nm") & (m["engine_a"] == "reference") & (m["engine_b"] == "dart")].iloc[0]
     assert row["tol"] == pytest.approx(5e-3 * stage_value(shared_run, "reference", row["stage"], "peak_abs_torque_Nm"))
