@@ -1,0 +1,360 @@
+"""A search lane: Hypothesis searching generated missions for findings, one case at a time.
+
+The property (:func:`fuzz_property`): every engine runs the generated mission within its
+tolerances of the reference, with no crash, hang or divergence, no momentum jump across an event,
+and no exception escaping the harness.  Each kind of finding is raised as its own exception class
+from its own line (:func:`raise_finding`), one class per kind and engine, so that Hypothesis
+(``report_multiple_bugs``) keeps distinct findings apart and shrinks each to a minimal mission.
+
+A lane runs Hypothesis in *rounds*.  A round generates cases (seeded from the campaign seed, the
+lane and the round) until one shows a finding whose signature is not yet known, then shrinks it;
+while shrinking, only the reference and the engines of the findings being shrunk run (an engine's
+result does not depend on the others).  The round ends when Hypothesis has shrunk what it found; the
+next round starts with those signatures known, so a finding is shrunk once per campaign and known
+findings met again are only recorded.  Every minimal case is run once more on every engine, so its
+file carries all the engines' numbers.  The budget (wall time or case count) is checked before each
+generated case; reaching it stops the round at once (:class:`StopSearch`), never in the middle of a
+shrink (a shrink is bounded by ``shrink_seconds`` and by the time left).  The first round of a lane
+with ``replay`` set only replays the examples stored in the campaign's database (findings of
+earlier runs: still failing, or gone and removed).
+
+Results leave the lane as messages (dicts with a ``type``) through a channel: ``case`` (one per
+case run, with every engine's numbers), ``rejected`` (a draw the harness refused), ``finding`` (a
+shrunk finding), ``db`` (example-database changes), ``note`` (anything else worth a line).
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import threading
+import time
+from collections import Counter, OrderedDict
+from dataclasses import asdict, dataclass, field
+
+from hypothesis import HealthCheck, Phase, Verbosity, given, reject, seed, settings, target
+
+from harness.ops.fuzz.case import CaseOutcome, run_case
+from harness.ops.fuzz.classify import Finding
+from harness.ops.fuzz.database import RelayDatabase
+from harness.ops.fuzz.strategies import FuzzCase, GeneratorOptions, missions
+
+REFERENCE = "reference"
+CACHE_SIZE = 4096  # case outcomes kept per lane (a shrink revisits cases)
+MIN_SHRINK_SECONDS = 30.0
+MAX_IDLE_ROUNDS = 3  # rounds in a row that end in an error without a finding
+
+
+class StopSearch(BaseException):
+    """The lane's budget is spent: ends a Hypothesis round at once (not a test failure)."""
+
+
+class FuzzFinding(Exception):
+    """A finding of a fuzz case; ``finding`` and ``outcome`` say which and where."""
+
+    finding: Finding
+    outcome: CaseOutcome
+
+
+class HarnessFinding(FuzzFinding):
+    pass
+
+
+class CrashedFinding(FuzzFinding):
+    pass
+
+
+class TimeoutFinding(FuzzFinding):
+    pass
+
+
+class DivergedFinding(FuzzFinding):
+    pass
+
+
+class FailedFinding(FuzzFinding):
+    pass
+
+
+class MomentumJumpFinding(FuzzFinding):
+    pass
+
+
+class TorqueFinding(FuzzFinding):
+    pass
+
+
+class ToleranceFinding(FuzzFinding):
+    pass
+
+
+KIND_CLASSES = {"harness": HarnessFinding, "crashed": CrashedFinding, "timeout": TimeoutFinding,
+                "diverged": DivergedFinding, "failed": FailedFinding, "momentum_jump": MomentumJumpFinding,
+                "torque": TorqueFinding, "tolerance": ToleranceFinding}
+_CLASSES: dict[str, type] = {}
+
+
+def finding_class(finding: Finding) -> type:
+    """The exception class of a finding's signature: one subclass per kind and engine (or origin)."""
+    cls = _CLASSES.get(finding.signature)
+    if cls is None:
+        base = KIND_CLASSES[finding.kind]
+        cls = type(f"{base.__name__}[{finding.signature.split(':', 1)[1]}]", (base,), {"signature": finding.signature})
+        _CLASSES[finding.signature] = cls
+    return cls
+
+
+def raise_finding(finding: Finding, outcome: CaseOutcome):
+    exc = finding_class(finding)(finding.line)
+    exc.finding, exc.outcome = finding, outcome
+    if finding.kind == "harness":
+        exc.__context__ = outcome.exception  # distinct harness exceptions stay distinct findings
+        raise exc
+    if finding.kind == "crashed":
+        raise exc
+    if finding.kind == "timeout":
+        raise exc
+    if finding.kind == "diverged":
+        raise exc
+    if finding.kind == "failed":
+        raise exc
+    if finding.kind == "momentum_jump":
+        raise exc
+    if finding.kind == "torque":
+        raise exc
+    if finding.kind == "tolerance":
+        raise exc
+    raise ValueError(f"unknown finding kind {finding.kind!r}")
+
+
+# ---------------------------------------------------------------------------------------------- lane
+
+
+@dataclass
+class LaneTask:
+    """What a lane needs (sent to a Dask worker): engines, tolerances, generator and budget."""
+
+    lane: int
+    seed: int
+    specs: list  # EngineSpec, the reference first
+    tolerances: object  # harness.results.compare.Tolerances
+    options: GeneratorOptions = field(default_factory=GeneratorOptions)
+    timeout_s: float | None = None  # per engine run
+    budget_s: float | None = None  # wall time of the lane's search (from its start)
+    cases: int | None = None  # generated cases of this lane
+    shrink_seconds: float = 300.0
+    replay: bool = False
+    snapshot: dict = field(default_factory=dict)  # the campaign database's examples (replaying lane)
+    known: tuple = ()  # finding signatures already shrunk in earlier runs
+
+
+_current = threading.local()
+
+
+def fuzz_property(case: FuzzCase) -> None:
+    """Every engine runs the generated mission within its tolerances of the reference: no crash,
+    hang or divergence, no momentum jump across an event, no exception escaping the harness."""
+    _current.lane.check(case)
+
+
+def round_seed(campaign_seed: int, lane: int, round_: int) -> int:
+    return int.from_bytes(hashlib.sha256(f"{campaign_seed}/{lane}/{round_}".encode()).digest()[:8], "big")
+
+
+class Lane:
+    """One search lane (see the module docstring); ``channel`` has ``emit(message)`` and
+    ``known()`` (signatures other lanes have shrunk)."""
+
+    def __init__(self, task: LaneTask, channel):
+        self.task = task
+        self.channel = channel
+        self.labels = [s.label for s in task.specs]
+        self.start = time.monotonic()
+        self.cache: OrderedDict[str, CaseOutcome] = OrderedDict()
+        self.found: set[str] = set(task.known)
+        self.stats = Counter()
+        self.db = RelayDatabase(task.snapshot if task.replay else {}, channel.emit)
+        self.round = 0
+        self.phase = "search"
+        self.known: frozenset = frozenset()
+        self.shrinking = False
+        self.focus: set[str] = set()
+
+    # --- budget
+    def time_left(self) -> float:
+        if self.task.budget_s is None:
+            return math.inf
+        return self.task.budget_s - (time.monotonic() - self.start)
+
+    def spent(self) -> bool:
+        return self.time_left() <= 0 or (self.task.cases is not None and self.stats["cases"] >= self.task.cases)
+
+    # --- the property's body
+    def engines_now(self) -> list[str]:
+        if self.shrinking and self.focus:
+            return [e for e in self.labels if e == REFERENCE or e in self.focus]
+        return list(self.labels)
+
+    def outcome(self, case: FuzzCase, engines: list[str]) -> CaseOutcome:
+        cached = self.cache.get(case.case_id)
+        if cached is not None and (cached.rejected or set(engines) <= set(cached.engines)):
+            self.cache.move_to_end(case.case_id)
+            return cached if cached.rejected else cached.restricted(engines)
+        specs = [s for s in self.task.specs if s.label in engines]
+        out = run_case(case, specs, self.task.tolerances, self.task.timeout_s)
+        self.cache[case.case_id] = out
+        while len(self.cache) > CACHE_SIZE:
+            self.cache.popitem(last=False)
+        if out.rejected:
+            self.stats["rejected"] += 1
+            self.channel.emit({"type": "rejected", "lane": self.task.lane, "case": case.case_id, "reason": out.rejected})
+        else:
+            phase = "shrink" if self.shrinking else self.phase
+            self.stats["cases" if phase == "search" else f"{phase}_cases"] += 1
+            self.stats["engine_runs"] += len(specs)
+            self.emit_case(out, phase)
+        return out
+
+    def emit_case(self, out: CaseOutcome, phase: str, raised: str = "") -> None:
+        c = out.case
+        self.channel.emit({
+            "type": "case", "lane": self.task.lane, "round": self.round, "phase": phase, "case": c.case_id,
+            "kind": c.kind, "modules": c.modules, "bodies": out.bodies, "stages": c.stages, "events": c.events,
+            "moving": c.moving, "stowed": c.stowed, "engines": out.engines, "wall_time_s": out.wall_time_s,
+            "rows": [asdict(out.numbers[e]) for e in out.engines if e in out.numbers],
+            "findings": [{"kind": f.kind, "engine": f.engine, "who": f.who, "line": f.line, "signature": f.signature,
+                          "known": f.signature in self.known} for f in out.findings],
+        })
+
+    def check(self, case: FuzzCase) -> None:
+        if not self.shrinking and self.phase == "search" and self.spent():
+            raise StopSearch()
+        out = self.outcome(case, self.engines_now())
+        if out.rejected:
+            reject()
+        for engine, score in out.targets.items():
+            if math.isfinite(score):
+                target(score, label=f"{engine}: log10(error / tolerance)")
+        new = [f for f in out.findings if f.signature not in self.known]
+        if new:
+            self.enter_shrink(new[0])
+            raise_finding(new[0], out)
+
+    def enter_shrink(self, finding: Finding) -> None:
+        if self.phase != "search":
+            return
+        from hypothesis.internal.conjecture import engine as conjecture_engine
+
+        if not self.shrinking:
+            left = self.time_left()
+            conjecture_engine.MAX_SHRINKING_SECONDS = (
+                max(MIN_SHRINK_SECONDS, min(self.task.shrink_seconds, left)) if math.isfinite(left) else self.task.shrink_seconds)
+        self.shrinking = True
+        if finding.involved:
+            self.focus.add(finding.involved[0])
+
+    # --- rounds
+    def run_round(self, phases) -> tuple[list[FuzzFinding], list[BaseException], bool]:
+        test = given(case=missions(self.task.options))(fuzz_property)
+        test = seed(round_seed(self.task.seed, self.task.lane, self.round))(test)
+        test = settings(database=self.db, max_examples=10 ** 6, deadline=None, report_multiple_bugs=True,
+                        phases=phases, suppress_health_check=list(HealthCheck), verbosity=Verbosity.quiet,
+                        print_blob=False)(test)
+        _current.lane = self
+        try:
+            test()
+        except StopSearch:
+            return [], [], True
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except BaseException as exc:  # noqa: BLE001 - what Hypothesis reports
+            found, other = _split(exc)
+            return found, other, False
+        finally:
+            _current.lane = None
+        return [], [], False
+
+    def confirm(self, exc: FuzzFinding) -> dict:
+        """The finding's minimal case on every engine, reported as a ``finding`` message."""
+        f, minimal = exc.finding, exc.outcome
+        full = self.cache.get(minimal.case.case_id)
+        if full is None or set(full.engines) != set(self.labels):
+            self.phase = "confirm"
+            try:
+                full = self.outcome(minimal.case, self.labels)
+            finally:
+                self.phase = "search"
+        c = minimal.case
+        return {"type": "finding", "lane": self.task.lane, "round": self.round, "kind": f.kind, "engine": f.engine,
+                "who": f.who, "engines": list(f.involved),
+                "signature": f.signature, "slug": f.slug, "line": f.line, "origin": f.origin, "case": c.case_id,
+                "toml": c.toml, "size": list(c.size_key), "modules": c.modules, "bodies": minimal.bodies,
+                "stages": c.stages, "events": c.events, "moving": c.moving, "replayed": self.task.replay and self.round == 0,
+                "rows": [asdict(full.numbers[e]) for e in full.engines if e in full.numbers],
+                "other_findings": [g.line for g in full.findings if g.signature != f.signature],
+                "reproduced": any(g.signature == f.signature for g in full.findings),
+                "flaky": bool(getattr(exc, "flaky", False))}
+
+    def run(self) -> dict:
+        stopped = False
+        while not stopped:
+            replay = self.task.replay and self.round == 0
+            if not replay and self.spent():
+                break
+            self.known = frozenset(set(self.channel.known()) | (set() if replay else self.found))
+            self.phase = "replay" if replay else "search"
+            self.shrinking = False
+            self.focus = set()
+            phases = (Phase.reuse,) if replay else (Phase.generate, Phase.target, Phase.shrink)
+            found, other, stopped = self.run_round(phases)
+            self.phase = "search"
+            self.shrinking = False
+            for exc in found:
+                message = self.confirm(exc)
+                self.found.add(exc.finding.signature)
+                self.stats["findings"] += 1
+                self.channel.emit(message)
+            for exc in other:
+                self.stats["lane_errors"] += 1
+                self.channel.emit({"type": "note", "lane": self.task.lane,
+                                   "text": f"lane {self.task.lane} round {self.round}: {type(exc).__name__}: "
+                                           f"{str(exc).splitlines()[0] if str(exc) else ''}"[:400]})
+            if not replay and not found and not stopped:
+                self.stats["idle_rounds"] += 1
+                if not other or self.stats["idle_rounds"] >= MAX_IDLE_ROUNDS:
+                    break  # Hypothesis stopped by itself (too many rejected draws, or errors): do not spin
+            self.round += 1
+        return {"lane": self.task.lane, "rounds": self.round + 1, **self.stats,
+                "wall_time_s": time.monotonic() - self.start}
+
+
+def _split(exc: BaseException, flaky: bool = False) -> tuple[list[FuzzFinding], list[BaseException]]:
+    """The findings in what Hypothesis raised (one exception or a group of them), and the rest.  A
+    finding inside Hypothesis's Flaky group (it did not fail again on replay) is marked ``flaky``."""
+    from hypothesis.errors import Flaky
+
+    if isinstance(exc, FuzzFinding):
+        exc.flaky = flaky
+        return [exc], []
+    if isinstance(exc, BaseExceptionGroup):
+        found, other = [], []
+        for e in exc.exceptions:
+            f, o = _split(e, flaky or isinstance(exc, Flaky))
+            found += f
+            other += o
+        if isinstance(exc, Flaky):
+            other.append(exc)
+        return found, other
+    return [], [exc]
+
+
+def run_lane(task: LaneTask, channel) -> dict:
+    """Run one lane to its budget; returns its counts (cases, engine runs, findings, ...)."""
+    import warnings
+
+    from hypothesis.errors import HypothesisDeprecationWarning
+
+    with warnings.catch_warnings():
+        # a Dask worker's own threads draw from the `random` module while a case is drawn; Hypothesis
+        # would warn about it on every draw (the strategy itself uses only Hypothesis's draws)
+        warnings.filterwarnings("ignore", message="Do not use the `random` module", category=HypothesisDeprecationWarning)
+        return Lane(task, channel).run()
