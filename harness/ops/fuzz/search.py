@@ -300,7 +300,8 @@ class Lane:
             replay = self.task.replay and self.round == 0
             if not replay and self.spent():
                 break
-            self.known = frozenset(set(self.channel.known()) | (set() if replay else self.found))
+            # a replay reports every stored finding again; a search round raises only new ones
+            self.known = frozenset() if replay else frozenset(set(self.channel.known()) | self.found)
             self.phase = "replay" if replay else "search"
             self.shrinking = False
             self.focus = set()

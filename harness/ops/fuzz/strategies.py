@@ -404,9 +404,7 @@ class _Draft:
         return name
 
 
-def _draw_assembly(draw, opts: GeneratorOptions) -> tuple[_Draft, str]:
-    n_target = draw(st.integers(1, opts.max_modules), label="modules")
-    kind = draw(st.sampled_from(("chain", "tree")), label="kind")
+def _draw_assembly(draw, opts: GeneratorOptions, n_target: int, kind: str) -> _Draft:
     draft = _Draft({}, [], [], set(), {}, {}, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), [])
     R: dict[str, np.ndarray] = {}
     cell_of: dict[int, tuple] = {}
@@ -467,7 +465,7 @@ def _draw_assembly(draw, opts: GeneratorOptions) -> tuple[_Draft, str]:
     speed = st.tuples(st.integers(-2, 2), st.integers(-2, 2), st.integers(-2, 2))
     draft.base_velocity = tuple(SPEED_UNIT * v for v in draw(speed, label="base velocity"))
     draft.base_angular_velocity = tuple(SPEED_UNIT * v for v in draw(speed, label="base angular velocity"))
-    return draft, kind
+    return draft
 
 
 def _assembly(draft: _Draft) -> Assembly:
@@ -532,10 +530,10 @@ def _draw_release(draw, assembly: Assembly) -> tuple[Assembly, list[dict]]:
     return assembly.release(m), [{"action": "release", "module": m}]
 
 
-def _draw_stages(draw, draft: _Draft, opts: GeneratorOptions) -> None:
+def _draw_stages(draw, draft: _Draft, opts: GeneratorOptions, n_stages: int) -> None:
     assembly = _assembly(draft)
     steps = _steps(draft)
-    for _ in range(draw(st.integers(1, opts.max_stages), label="stages")):
+    for _ in range(n_stages):
         poses = poses_of(assembly, steps, draft.ports)
         assembly, events = _draw_events(draw, assembly, poses, draft)
         free = [m for m in sorted(assembly.modules) if m not in assembly.stowed]
@@ -622,8 +620,12 @@ def render_toml(draft: _Draft, kind: str, opts: GeneratorOptions) -> tuple[str, 
 
 @st.composite
 def _missions(draw, opts: GeneratorOptions) -> FuzzCase:
-    draft, kind = _draw_assembly(draw, opts)
-    _draw_stages(draw, draft, opts)
+    # the sizes first, the details after: shrinking a size then leaves the other draws in place
+    n_modules = draw(st.integers(1, opts.max_modules), label="modules")
+    n_stages = draw(st.integers(1, opts.max_stages), label="stages")
+    kind = draw(st.sampled_from(("chain", "tree")), label="kind")
+    draft = _draw_assembly(draw, opts, n_modules, kind)
+    _draw_stages(draw, draft, opts, n_stages)
     case_id, text = render_toml(draft, kind, opts)
     return FuzzCase(case_id, text, kind, len(draft.modules), len(draft.stages),
                     sum(len(s["events"]) for s in draft.stages), sum(len(s["motion"]) for s in draft.stages),
