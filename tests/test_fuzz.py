@@ -371,11 +371,11 @@ def test_a_lane_shrinks_each_finding_to_its_minimal_case(monkeypatch):
     shrink = [c for c in cases if c["phase"] == "shrink"]
     assert shrink and all(set(c["engines"]) <= {"reference", "rw", "dart"} and len(c["engines"]) <= 3 for c in shrink)
     assert any(len(c["engines"]) == 2 for c in shrink)  # only the reference and the engine being shrunk
-    raised_in = {}  # a signature is raised (not known) in one round only: shrunk once, then only recorded
+    raised_in = {}  # the first new finding of a case is raised; each in one round only: shrunk once
     for c in cases:
-        for f in c["findings"]:
-            if not f["known"]:
-                raised_in.setdefault(f["signature"], set()).add(c["round"])
+        new = [f for f in c["findings"] if not f["known"]]
+        if new:
+            raised_in.setdefault(new[0]["signature"], set()).add(c["round"])
     assert set(raised_in) == set(found) and all(len(r) == 1 for r in raised_in.values())
     assert any(f["known"] for c in cases for f in c["findings"])
     assert channel.of("db")  # Hypothesis saved its examples through the relay

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from harness.errors import InputError
-from harness.ops.fuzz.classify import EngineNumbers, Finding, classify, engine_numbers, harness_finding, target_scores
+from harness.ops.fuzz.classify import EngineNumbers, Finding, classify, engine_numbers, harness_finding
 from harness.ops.fuzz.strategies import FuzzCase
 
 
@@ -30,7 +30,6 @@ class CaseOutcome:
     rejected: str = ""  # why the harness refused the scenario (an infeasible draw)
     wall_time_s: float = 0.0
     exception: BaseException | None = None  # the exception of a harness finding
-    targets: dict = field(default_factory=dict)  # engine -> log10(worst value / tolerance)
 
     def restricted(self, engines) -> "CaseOutcome":
         """The outcome as a run of only ``engines`` would have found it (harness findings kept)."""
@@ -38,7 +37,7 @@ class CaseOutcome:
         return CaseOutcome(self.case, [e for e in self.engines if e in keep], self.bodies,
                            {e: n for e, n in self.numbers.items() if e in keep},
                            [f for f in self.findings if f.kind == "harness" or keep & set(f.involved)], self.rejected,
-                           self.wall_time_s, self.exception, {e: t for e, t in self.targets.items() if e in keep})
+                           self.wall_time_s, self.exception)
 
 
 def run_case(case: FuzzCase, specs, tolerances, timeout_s: float | None = None, jobs: int = 1) -> CaseOutcome:
@@ -71,7 +70,6 @@ def run_case(case: FuzzCase, specs, tolerances, timeout_s: float | None = None, 
             stage = "comparing with the reference"
             outcome.findings = classify(result, runs, tolerances)
             outcome.numbers = engine_numbers(result, runs)
-            outcome.targets = target_scores(result, runs, tolerances)
         for f in outcome.findings:
             if f.engine in outcome.numbers:
                 outcome.numbers[f.engine].findings.append(f.kind)

@@ -259,18 +259,3 @@ def classify(result, runs, tolerances) -> list[Finding]:
                                     unmeasured=True, engines=tuple(names)))
     findings.sort(key=lambda f: priority(f, engines))
     return findings
-
-
-def target_scores(result, runs, tolerances) -> dict[str, float]:
-    """Per engine, log10 of its largest value/tolerance ratio over the checked metrics (for
-    Hypothesis's targeted search: cases near a tolerance are mutated further)."""
-    from harness.results.compare import reference_comparison
-
-    table = reference_comparison(result, tolerances)
-    out = {}
-    for engine, g in table.groupby("engine"):
-        ratios = [_ratio(v, t) for v, t in zip(g["value"], g["tol"])]
-        ratios = [r for r in ratios if math.isfinite(r) and r > 0]
-        if ratios:
-            out[engine] = math.log10(max(ratios))
-    return out

@@ -6,8 +6,9 @@ and no exception escaping the harness.  Each kind of finding is raised as its ow
 from its own line (:func:`raise_finding`), one class per kind and engine, so that Hypothesis
 (``report_multiple_bugs``) keeps distinct findings apart and shrinks each to a minimal mission.
 
-A lane runs Hypothesis in *rounds*.  A round generates cases (seeded from the campaign seed, the
-lane and the round) until one shows a finding whose signature is not yet known, then shrinks it;
+A lane runs Hypothesis in *rounds*.  A round generates up to :data:`ROUND_CASES` cases (seeded from
+the campaign seed, the lane and the round; the first is always the simplest mission, run once per
+lane) and when one shows a finding whose signature is not yet known, Hypothesis shrinks it;
 while shrinking, only the reference and the engines of the findings being shrunk run (an engine's
 result does not depend on the others).  The round ends when Hypothesis has shrunk what it found; the
 next round starts with those signatures known, so a finding is shrunk once per campaign and known
@@ -31,7 +32,7 @@ import time
 from collections import Counter, OrderedDict
 from dataclasses import asdict, dataclass, field
 
-from hypothesis import HealthCheck, Phase, Verbosity, given, reject, seed, settings, target
+from hypothesis import HealthCheck, Phase, Verbosity, given, reject, seed, settings
 
 from harness.ops.fuzz.case import CaseOutcome, run_case
 from harness.ops.fuzz.classify import Finding
@@ -41,7 +42,10 @@ from harness.ops.fuzz.strategies import FuzzCase, GeneratorOptions, missions
 REFERENCE = "reference"
 CACHE_SIZE = 4096  # case outcomes kept per lane (a shrink revisits cases)
 MIN_SHRINK_SECONDS = 30.0
-MAX_IDLE_ROUNDS = 3  # rounds in a row that end in an error without a finding
+MAX_IDLE_ROUNDS = 3  # rounds that ran no case (every draw rejected, or an error)
+#: valid cases of one Hypothesis round.  Below 10 Hypothesis runs no zero-extended "small case"
+#: twins and no target optimisation, which cost a full engine run each: every call is a fresh draw
+ROUND_CASES = 9
 
 
 class StopSearch(BaseException):
@@ -231,9 +235,6 @@ class Lane:
         out = self.outcome(case, self.engines_now())
         if out.rejected:
             reject()
-        for engine, score in out.targets.items():
-            if math.isfinite(score):
-                target(score, label=f"{engine}: log10(error / tolerance)")
         new = [f for f in out.findings if f.signature not in self.known]
         if new:
             self.enter_shrink(new[0])
@@ -256,7 +257,7 @@ class Lane:
     def run_round(self, phases) -> tuple[list[FuzzFinding], list[BaseException], bool]:
         test = given(case=missions(self.task.options))(fuzz_property)
         test = seed(round_seed(self.task.seed, self.task.lane, self.round))(test)
-        test = settings(database=self.db, max_examples=10 ** 6, deadline=None, report_multiple_bugs=True,
+        test = settings(database=self.db, max_examples=ROUND_CASES, deadline=None, report_multiple_bugs=True,
                         phases=phases, suppress_health_check=list(HealthCheck), verbosity=Verbosity.quiet,
                         print_blob=False)(test)
         _current.lane = self
@@ -305,7 +306,8 @@ class Lane:
             self.phase = "replay" if replay else "search"
             self.shrinking = False
             self.focus = set()
-            phases = (Phase.reuse,) if replay else (Phase.generate, Phase.target, Phase.shrink)
+            phases = (Phase.reuse,) if replay else (Phase.generate, Phase.shrink)
+            before = self.stats["cases"]
             found, other, stopped = self.run_round(phases)
             self.phase = "search"
             self.shrinking = False
@@ -319,10 +321,10 @@ class Lane:
                 self.channel.emit({"type": "note", "lane": self.task.lane,
                                    "text": f"lane {self.task.lane} round {self.round}: {type(exc).__name__}: "
                                            f"{str(exc).splitlines()[0] if str(exc) else ''}"[:400]})
-            if not replay and not found and not stopped:
-                self.stats["idle_rounds"] += 1
-                if not other or self.stats["idle_rounds"] >= MAX_IDLE_ROUNDS:
-                    break  # Hypothesis stopped by itself (too many rejected draws, or errors): do not spin
+            if not replay and not found and not stopped and self.stats["cases"] == before:
+                self.stats["idle_rounds"] += 1  # nothing ran: every draw rejected, or an error
+                if self.stats["idle_rounds"] >= MAX_IDLE_ROUNDS:
+                    break
             self.round += 1
         return {"lane": self.task.lane, "rounds": self.round + 1, **self.stats,
                 "wall_time_s": time.monotonic() - self.start}

@@ -7,18 +7,20 @@ lattice with the library's own lattice model (:mod:`harness.model.lattice`,
 
 * the platform of the generated assemblies (800 kg, 1.2 m cube, deck cells x, y = 0..7 at z = 0);
   ports on any of its faces, one per root module;
-* 1 to ``max_modules`` real modules (0.15 m, 1.5 kg, a few lighter), as a serial chain (each module
-  docked to a free face of the one before) or a branched tree (docked to a free face of any module,
-  or to a new platform port), each docking with a random face of the guest (active or passive half)
-  and a random twist; cells are distinct and outside the platform; random initial joint angles
-  (multiples of 120 deg), stowed (locked) modules and a small initial base velocity;
-* 1 to ``max_stages`` stages, each with at most one group of events and a trapezoidal motion of a
-  few joints by +-120 or +-240 deg.  Events are drawn from what the lattice state at the stage
-  start allows: ``stow`` a free module, ``release`` a stowed one (when that leaves no kinematic
-  loop), or ``dock`` two free faces that are adjacent and opposed (module to module, or a module
-  face against the platform, which gets a port there) together with the ``undock`` that breaks the
-  loop the docking closes (re-routing an arm as in the paper's stage 2; docking a stowed module
-  and undocking it from its port, then releasing it, is the paper's stage-3 capture).
+* 1 to ``max_modules`` real modules (half the draws up to 8; 0.15 m, 1.5 kg, a few lighter), as a
+  serial chain (each module docked to a free face of the one before) or a branched tree (docked to
+  a free face of any module, or to a new platform port), each docking with a random face of the
+  guest (active or passive half) and a random twist; cells are distinct and outside the platform;
+  random initial joint angles (multiples of 120 deg), stowed (locked) modules and a small initial
+  base velocity;
+* 1 to ``max_stages`` stages, each with at most one group of events and a trapezoidal motion of
+  one to ``max_moving`` joints by +-120 or +-240 deg (one stage in ten holds every joint).  Events
+  are drawn from what the lattice state at the stage start allows: ``stow`` a free module,
+  ``release`` a stowed one (when that leaves no kinematic loop), or ``dock`` two free faces that
+  are adjacent and opposed (module to module, or a module face against the platform, which gets a
+  port there) together with the ``undock`` that breaks the loop the docking closes (re-routing an
+  arm as in the paper's stage 2; docking a stowed module and undocking it from its port, then
+  releasing it, is the paper's stage-3 capture).
 
 Every joint added to a stage's motion is kept only if the stage still ends with distinct cells
 outside the platform and its sweep keeps every module centre at least half an edge from the
@@ -28,7 +30,9 @@ is feasible); compiling the scenario remains the authority and rejects the rare 
 Stage timing stays inside the envelope the shipped tolerances were measured on (peak joint rate
 and acceleration of the paper mission with 2 s stages, ``scenarios/tolerances.toml`` [short]):
 a drawn duration is lengthened until the trapezoid's peak rate and acceleration fit
-(:class:`GeneratorOptions`).  Shrinking goes towards one module, one stage, no events, no motion.
+(:class:`GeneratorOptions`).  The sizes (modules, stages) are drawn first, so that shrinking one
+leaves the other draws in place; shrinking goes towards one module on the deck, one stage, no
+events, one joint turning +120 deg, the base at rest.
 """
 from __future__ import annotations
 
@@ -621,7 +625,8 @@ def render_toml(draft: _Draft, kind: str, opts: GeneratorOptions) -> tuple[str, 
 @st.composite
 def _missions(draw, opts: GeneratorOptions) -> FuzzCase:
     # the sizes first, the details after: shrinking a size then leaves the other draws in place
-    n_modules = draw(st.integers(1, opts.max_modules), label="modules")
+    # half the draws small (cheap to run, and where a shrink ends anyway), half over the whole range
+    n_modules = draw(st.one_of(st.integers(1, min(8, opts.max_modules)), st.integers(1, opts.max_modules)), label="modules")
     n_stages = draw(st.integers(1, opts.max_stages), label="stages")
     kind = draw(st.sampled_from(("chain", "tree")), label="kind")
     draft = _draw_assembly(draw, opts, n_modules, kind)
