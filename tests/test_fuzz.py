@@ -554,3 +554,11 @@ def test_finding_page_lists_findings_and_counts():
     page = render_fuzz(table, findings, {"runs": [{"id": "r", "counts": {"cases": 1}}], "generator": {}}, DESCRIPTIONS)
     assert "findings/tolerance-dart.toml" in page and "attitude_error_deg = 0.06" in page
     assert '<tr class="hit"><td>tolerance</td>' in page
+
+
+def test_round_seeds_differ_by_lane_round_and_resumed_run():
+    from harness.ops.fuzz.search import round_seed
+
+    seeds = {round_seed(s, lane, r, run) for s in (0, 1) for lane in (0, 1) for r in (0, 1) for run in (0, 1)}
+    assert len(seeds) == 16
+    assert round_seed(0, 1, 2) == round_seed(0, 1, 2, 0)  # a fresh directory repeats its seed's draws

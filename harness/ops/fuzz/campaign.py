@@ -18,7 +18,8 @@ Outputs in ``DIR``:
 * ``hypothesis/`` and ``hypothesis.keys``: the example database (:mod:`harness.ops.fuzz.database`).
 
 Running again with the same ``DIR`` resumes: lane 0 first replays the stored examples (the findings
-of earlier runs), then every lane searches on with those findings known.
+of earlier runs) and goes on shrinking them, then every lane searches on, with new seeds and those
+findings known.
 """
 from __future__ import annotations
 
@@ -274,11 +275,15 @@ class Campaign:
         stored = sum(len(v) for v in snapshot.values())
         left = None if c.budget_s is None else max(0.0, c.budget_s - (time.monotonic() - self.started))
         tasks = []
+        labels = {s.label for s in c.specs}
+        replay_engines = sorted({e for r in self.registry.values() for e in (r.get("engines") or [r.get("engine")])
+                                 if e in labels})
         for i in range(k):
             share = None if c.cases is None else c.cases // k + (1 if i < c.cases % k else 0)
             tasks.append(LaneTask(i, c.seed, list(c.specs), c.tolerances, c.options, c.timeout_s, left, share,
                                   c.shrink_seconds, replay=(i == 0 and stored > 0), snapshot=snapshot if i == 0 else {},
-                                  known=tuple(sorted(self.known))))
+                                  known=tuple(sorted(self.known)), replay_engines=tuple(replay_engines),
+                                  run_index=len(self.info["runs"]) - 1))
         return tasks
 
 

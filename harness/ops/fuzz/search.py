@@ -16,8 +16,10 @@ findings met again are only recorded.  Every minimal case is run once more on ev
 file carries all the engines' numbers.  The budget (wall time or case count) is checked before each
 generated case; reaching it stops the round at once (:class:`StopSearch`), never in the middle of a
 shrink (a shrink is bounded by ``shrink_seconds`` and by the time left).  The first round of a lane
-with ``replay`` set only replays the examples stored in the campaign's database (findings of
-earlier runs: still failing, or gone and removed).
+with ``replay`` set replays the examples stored in the campaign's database (findings of earlier
+runs: still failing, or gone and removed) on the reference and the stored findings' engines, and
+goes on shrinking them (a shrink cut short by a budget resumes there).  Round seeds include the
+number of earlier runs of the directory, so a resumed campaign draws new cases.
 
 Results leave the lane as messages (dicts with a ``type``) through a channel: ``case`` (one per
 case run, with every engine's numbers), ``rejected`` (a draw the harness refused), ``finding`` (a
@@ -149,6 +151,8 @@ class LaneTask:
     replay: bool = False
     snapshot: dict = field(default_factory=dict)  # the campaign database's examples (replaying lane)
     known: tuple = ()  # finding signatures already shrunk in earlier runs
+    replay_engines: tuple = ()  # the engines of the stored findings (run while replaying them)
+    run_index: int = 0  # how many campaign runs the output directory had before this one
 
 
 _current = threading.local()
@@ -160,8 +164,11 @@ def fuzz_property(case: FuzzCase) -> None:
     _current.lane.check(case)
 
 
-def round_seed(campaign_seed: int, lane: int, round_: int) -> int:
-    return int.from_bytes(hashlib.sha256(f"{campaign_seed}/{lane}/{round_}".encode()).digest()[:8], "big")
+def round_seed(campaign_seed: int, lane: int, round_: int, run_index: int = 0) -> int:
+    """The seed of a round: a fresh directory repeats a campaign seed's cases, a resumed one goes on
+    with new ones."""
+    text = f"{campaign_seed}/{lane}/{round_}" + (f"/run{run_index}" if run_index else "")
+    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "big")
 
 
 class Lane:
@@ -212,7 +219,7 @@ class Lane:
             self.stats["rejected"] += 1
             self.channel.emit({"type": "rejected", "lane": self.task.lane, "case": case.case_id, "reason": out.rejected})
         else:
-            phase = "shrink" if self.shrinking else self.phase
+            phase = "shrink" if self.shrinking and self.phase == "search" else self.phase
             self.stats["cases" if phase == "search" else f"{phase}_cases"] += 1
             self.stats["engine_runs"] += len(specs)
             self.emit_case(out, phase)
@@ -240,15 +247,19 @@ class Lane:
             self.enter_shrink(new[0])
             raise_finding(new[0], out)
 
+    def limit_shrinking(self) -> None:
+        """Hypothesis's shrink time limit: ``shrink_seconds``, within the budget left (at least 30 s)."""
+        from hypothesis.internal.conjecture import engine as conjecture_engine
+
+        left = self.time_left()
+        conjecture_engine.MAX_SHRINKING_SECONDS = (
+            max(MIN_SHRINK_SECONDS, min(self.task.shrink_seconds, left)) if math.isfinite(left) else self.task.shrink_seconds)
+
     def enter_shrink(self, finding: Finding) -> None:
         if self.phase != "search":
             return
-        from hypothesis.internal.conjecture import engine as conjecture_engine
-
         if not self.shrinking:
-            left = self.time_left()
-            conjecture_engine.MAX_SHRINKING_SECONDS = (
-                max(MIN_SHRINK_SECONDS, min(self.task.shrink_seconds, left)) if math.isfinite(left) else self.task.shrink_seconds)
+            self.limit_shrinking()
         self.shrinking = True
         if finding.involved:
             self.focus.add(finding.involved[0])
@@ -256,7 +267,7 @@ class Lane:
     # --- rounds
     def run_round(self, phases) -> tuple[list[FuzzFinding], list[BaseException], bool]:
         test = given(case=missions(self.task.options))(fuzz_property)
-        test = seed(round_seed(self.task.seed, self.task.lane, self.round))(test)
+        test = seed(round_seed(self.task.seed, self.task.lane, self.round, self.task.run_index))(test)
         test = settings(database=self.db, max_examples=ROUND_CASES, deadline=None, report_multiple_bugs=True,
                         phases=phases, suppress_health_check=list(HealthCheck), verbosity=Verbosity.quiet,
                         print_blob=False)(test)
@@ -304,9 +315,12 @@ class Lane:
             # a replay reports every stored finding again; a search round raises only new ones
             self.known = frozenset() if replay else frozenset(set(self.channel.known()) | self.found)
             self.phase = "replay" if replay else "search"
-            self.shrinking = False
-            self.focus = set()
-            phases = (Phase.reuse,) if replay else (Phase.generate, Phase.shrink)
+            # a replay runs the stored findings' engines only and goes on shrinking what it replays
+            self.shrinking = replay
+            self.focus = set(self.task.replay_engines) if replay else set()
+            if replay:
+                self.limit_shrinking()
+            phases = (Phase.reuse, Phase.shrink) if replay else (Phase.generate, Phase.shrink)
             before = self.stats["cases"]
             found, other, stopped = self.run_round(phases)
             self.phase = "search"
