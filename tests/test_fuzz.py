@@ -322,8 +322,8 @@ def test_each_kind_is_raised_as_its_own_class_from_its_own_line():
 class Messages:
     """A channel that keeps the messages."""
 
-    def __init__(self, known=()):
-        self.messages, self._known = [], list(known)
+    def __init__(self, known=None):
+        self.messages, self._known = [], dict(known or {})
 
     def emit(self, message):
         self.messages.append(message)
@@ -359,25 +359,31 @@ def test_a_lane_shrinks_each_finding_to_its_minimal_case(monkeypatch):
     task = search.LaneTask(0, 1, specs, load_tolerances(), GeneratorOptions(max_modules=8, max_stages=3),
                            cases=60, shrink_seconds=60)
     stats = search.run_lane(task, channel)
-    found = {m["signature"]: m for m in channel.of("finding")}
+    found = {}  # the smallest case of each signature (a structurally smaller one is shrunk again)
+    for m in channel.of("finding"):
+        if m["signature"] not in found or m["size"] < found[m["signature"]]["size"]:
+            found[m["signature"]] = m
     assert set(found) == {"crashed:dart", "tolerance:rw"}
     assert (found["crashed:dart"]["stages"], found["crashed:dart"]["modules"]) == (2, 1)
     assert (found["tolerance:rw"]["modules"], found["tolerance:rw"]["stages"]) == (3, 1)
     for m in found.values():
         assert m["reproduced"] and {r["engine"] for r in m["rows"]} == {"reference", "rw", "dart"}
         assert tomllib.loads(m["toml"])["modules"]["count"] == m["modules"]
-    assert stats["cases"] == 60 and stats["findings"] == 2
+    assert stats["cases"] == 60 and stats["findings"] == len(channel.of("finding")) >= 2
     cases = channel.of("case")
     shrink = [c for c in cases if c["phase"] == "shrink"]
     assert shrink and all(set(c["engines"]) <= {"reference", "rw", "dart"} and len(c["engines"]) <= 3 for c in shrink)
     assert any(len(c["engines"]) == 2 for c in shrink)  # only the reference and the engine being shrunk
-    raised_in = {}  # the first new finding of a case is raised; each in one round only: shrunk once
+    raised_in = {}  # the first new finding of a case is raised, in the rounds that shrink it
     for c in cases:
         new = [f for f in c["findings"] if not f["known"]]
         if new:
             raised_in.setdefault(new[0]["signature"], set()).add(c["round"])
-    assert set(raised_in) == set(found) and all(len(r) == 1 for r in raised_in.values())
-    assert any(f["known"] for c in cases for f in c["findings"])
+    rounds = {}
+    for m in channel.of("finding"):
+        rounds.setdefault(m["signature"], set()).add(m["round"])
+    assert raised_in == rounds  # raised only in the rounds that reported it shrunk
+    assert any(f["known"] for c in cases for f in c["findings"])  # met again, only recorded
     assert channel.of("db")  # Hypothesis saved its examples through the relay
 
 
@@ -398,13 +404,37 @@ def test_a_lane_replays_stored_findings_first(monkeypatch):
         else:
             db.move(m["key"], m["dest"], m["value"])
     snapshot = {k: sorted(v) for k, v in db.data.items() if v}
-    again = Messages(known=[m["signature"] for m in first.of("finding")])
+    from harness.ops.fuzz.search import merge_known
+
+    known = merge_known([(m["signature"], m["size"]) for m in first.of("finding")])
+    again = Messages(known=known)
     search.run_lane(search.LaneTask(0, 8, specs, load_tolerances(), GeneratorOptions(max_modules=8, max_stages=3),
-                                    cases=1, replay=True, snapshot=snapshot,
-                                    known=tuple(m["signature"] for m in first.of("finding"))), again)
+                                    cases=1, replay=True, snapshot=snapshot, known=tuple(known.items())), again)
     replayed = [m for m in again.of("finding") if m["replayed"]]
-    assert {m["signature"] for m in replayed} == {m["signature"] for m in first.of("finding")}
-    assert {m["case"] for m in replayed} == {m["case"] for m in first.of("finding")}
+    assert {m["signature"] for m in replayed} == set(known)
+    smallest = {sig: min(tuple(m["size"]) for m in first.of("finding") if m["signature"] == sig) for sig in known}
+    assert {m["signature"]: tuple(m["size"]) for m in replayed} == smallest  # the minimal stored example
+
+
+def test_a_known_finding_is_shrunk_again_only_from_a_smaller_case(monkeypatch):
+    import harness.ops.fuzz.search as search
+
+    monkeypatch.setattr(search, "run_case", _fake_run_case)
+    specs = [EngineSpec("reference"), EngineSpec("rw")]
+    opts = GeneratorOptions(max_modules=8, max_stages=1)
+    minimal = Messages(known={"tolerance:rw": (3, 1, 0, 0, 0)})  # smaller than any case that shows it
+    search.run_lane(search.LaneTask(0, 2, specs, load_tolerances(), opts, cases=30, shrink_seconds=30), minimal)
+    assert minimal.of("finding") == [] and any(c["findings"] for c in minimal.of("case"))
+    large = Messages(known={"tolerance:rw": (8, 1, 0, 0, 10 ** 6)})  # a shrink cut short at 8 modules
+    search.run_lane(search.LaneTask(0, 2, specs, load_tolerances(), opts, cases=30, shrink_seconds=30), large)
+    found = large.of("finding")
+    assert found and {m["signature"] for m in found} == {"tolerance:rw"} and min(m["modules"] for m in found) == 3
+
+
+def test_merge_known_keeps_the_smallest_size():
+    from harness.ops.fuzz.search import merge_known
+
+    assert merge_known({"a": (3, 1)}, [("a", (2, 5)), ("b", (1,))], {"b": (4,)}) == {"a": (2, 5), "b": (1,)}
 
 
 def test_relay_and_campaign_databases_round_trip(tmp_path):

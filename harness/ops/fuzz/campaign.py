@@ -18,8 +18,7 @@ Outputs in ``DIR``:
 * ``hypothesis/`` and ``hypothesis.keys``: the example database (:mod:`harness.ops.fuzz.database`).
 
 Running again with the same ``DIR`` resumes: lane 0 first replays the stored examples (the findings
-of earlier runs) and goes on shrinking them, then every lane searches on, with new seeds and those
-findings known.
+of earlier runs), then every lane searches on, with new seeds and those findings known.
 """
 from __future__ import annotations
 
@@ -35,7 +34,7 @@ from pathlib import Path
 from harness.errors import UsageError
 from harness.ops.fuzz.classify import DESCRIPTIONS, KINDS
 from harness.ops.fuzz.database import CampaignDatabase
-from harness.ops.fuzz.search import LaneTask, run_lane
+from harness.ops.fuzz.search import LaneTask, merge_known, run_lane
 from harness.ops.fuzz.strategies import GeneratorOptions
 
 CSV_COLUMNS = ["campaign", "case", "lane", "round", "phase", "kind", "modules", "bodies", "stages", "events",
@@ -81,12 +80,12 @@ class LocalChannel:
     def emit(self, message: dict) -> None:
         self.campaign.handle(message)
 
-    def known(self) -> list[str]:
-        return sorted(self.campaign.known)
+    def known(self) -> dict:
+        return dict(self.campaign.known)
 
 
 class DaskChannel:
-    """Messages through a named Dask queue; known signatures from a named Dask variable."""
+    """Messages through a named Dask queue; the known findings from a named Dask variable."""
 
     def __init__(self, queue_name: str, known_name: str):
         self.queue_name, self.known_name = queue_name, known_name
@@ -105,15 +104,15 @@ class DaskChannel:
             self._queue = Queue(self.queue_name)
         self._queue.put(message)
 
-    def known(self) -> list[str]:
+    def known(self) -> dict:
         from distributed import Variable
 
         if self._known is None:
             self._known = Variable(self.known_name)
         try:
-            return list(self._known.get(timeout=30) or [])
+            return {sig: tuple(size) for sig, size in (self._known.get(timeout=30) or [])}
         except Exception:  # noqa: BLE001 - no variable yet: nothing known
-            return []
+            return {}
 
 
 def lane_task(task: LaneTask, channel) -> dict:
@@ -153,7 +152,7 @@ class Campaign:
         self.info["generator"] = generator
         self.registry_file = self.out / "findings.json"
         self.registry: dict[str, dict] = json.loads(self.registry_file.read_text()) if self.registry_file.is_file() else {}
-        self.known: set[str] = set(self.registry)
+        self.known: dict[str, tuple] = {sig: tuple(r.get("size", ())) for sig, r in self.registry.items()}
         self.csv_file = self.out / "fuzz.csv"
         if self.csv_file.is_file():
             with open(self.csv_file, newline="") as f:
@@ -236,7 +235,7 @@ class Campaign:
                           + ("" if m["reproduced"] else "; not reproduced in the all-engine run"),
                 "other_findings": m["other_findings"]}
             self.write_registry()
-        self.known.add(m["signature"])
+        self.known = merge_known(self.known, {m["signature"]: tuple(m["size"])})
         self.publish_known()
         self.log(f"finding: {m['kind']} {m['who']}: {m['line']}")
         self.log(f"  {'replayed' if m['replayed'] else 'shrunk to'} {m['modules']} module(s), {m['stages']} stage(s), "
@@ -282,7 +281,7 @@ class Campaign:
             share = None if c.cases is None else c.cases // k + (1 if i < c.cases % k else 0)
             tasks.append(LaneTask(i, c.seed, list(c.specs), c.tolerances, c.options, c.timeout_s, left, share,
                                   c.shrink_seconds, replay=(i == 0 and stored > 0), snapshot=snapshot if i == 0 else {},
-                                  known=tuple(sorted(self.known)), replay_engines=tuple(replay_engines),
+                                  known=tuple(sorted(self.known.items())), replay_engines=tuple(replay_engines),
                                   run_index=len(self.info["runs"]) - 1))
         return tasks
 
@@ -316,7 +315,7 @@ def finding_toml(m: dict) -> str:
 class DaskCampaign(Campaign):
     def publish_known(self) -> None:
         if getattr(self, "known_var", None) is not None:
-            self.known_var.set(sorted(self.known))
+            self.known_var.set([[sig, list(size)] for sig, size in sorted(self.known.items())])
 
 
 def _local_cluster(n_workers: int):

@@ -8,18 +8,20 @@ from its own line (:func:`raise_finding`), one class per kind and engine, so tha
 
 A lane runs Hypothesis in *rounds*.  A round generates up to :data:`ROUND_CASES` cases (seeded from
 the campaign seed, the lane and the round; the first is always the simplest mission, run once per
-lane) and when one shows a finding whose signature is not yet known, Hypothesis shrinks it;
+lane) and when one shows a finding whose signature is not yet known (or is known only from a
+larger case), Hypothesis shrinks it;
 while shrinking, only the reference and the engines of the findings being shrunk run (an engine's
 result does not depend on the others).  The round ends when Hypothesis has shrunk what it found; the
-next round starts with those signatures known, so a finding is shrunk once per campaign and known
-findings met again are only recorded.  Every minimal case is run once more on every engine, so its
+next round starts with those signatures known with their sizes: a known finding met again is only
+recorded, unless in a smaller case, which is shrunk further (so a shrink cut short by the budget
+goes on when the finding turns up again, in a later round or run).  Every minimal case is run once more on every engine, so its
 file carries all the engines' numbers.  The budget (wall time or case count) is checked before each
 generated case; reaching it stops the round at once (:class:`StopSearch`), never in the middle of a
 shrink (a shrink is bounded by ``shrink_seconds`` and by the time left).  The first round of a lane
 with ``replay`` set replays the examples stored in the campaign's database (findings of earlier
-runs: still failing, or gone and removed) on the reference and the stored findings' engines, and
-goes on shrinking them (a shrink cut short by a budget resumes there).  Round seeds include the
-number of earlier runs of the directory, so a resumed campaign draws new cases.
+runs: still failing, or gone and removed) on the reference and the stored findings' engines
+(Hypothesis does not shrink a stored failure again).  Round seeds include the number of earlier
+runs of the directory, so a resumed campaign draws new cases.
 
 Results leave the lane as messages (dicts with a ``type``) through a channel: ``case`` (one per
 case run, with every engine's numbers), ``rejected`` (a draw the harness refused), ``finding`` (a
@@ -43,7 +45,7 @@ from harness.ops.fuzz.strategies import FuzzCase, GeneratorOptions, missions
 
 REFERENCE = "reference"
 CACHE_SIZE = 4096  # case outcomes kept per lane (a shrink revisits cases)
-MIN_SHRINK_SECONDS = 30.0
+MIN_SHRINK_SECONDS = 120.0  # a shrink met near the end of the budget still gets this long
 MAX_IDLE_ROUNDS = 3  # rounds that ran no case (every draw rejected, or an error)
 #: valid cases of one Hypothesis round.  Below 10 Hypothesis runs no zero-extended "small case"
 #: twins and no target optimisation, which cost a full engine run each: every call is a fresh draw
@@ -150,7 +152,7 @@ class LaneTask:
     shrink_seconds: float = 300.0
     replay: bool = False
     snapshot: dict = field(default_factory=dict)  # the campaign database's examples (replaying lane)
-    known: tuple = ()  # finding signatures already shrunk in earlier runs
+    known: tuple = ()  # (signature, size key) of the findings already shrunk
     replay_engines: tuple = ()  # the engines of the stored findings (run while replaying them)
     run_index: int = 0  # how many campaign runs the output directory had before this one
 
@@ -173,7 +175,7 @@ def round_seed(campaign_seed: int, lane: int, round_: int, run_index: int = 0) -
 
 class Lane:
     """One search lane (see the module docstring); ``channel`` has ``emit(message)`` and
-    ``known()`` (signatures other lanes have shrunk)."""
+    ``known()`` (signature -> size key of the findings shrunk so far, by any lane)."""
 
     def __init__(self, task: LaneTask, channel):
         self.task = task
@@ -181,12 +183,12 @@ class Lane:
         self.labels = [s.label for s in task.specs]
         self.start = time.monotonic()
         self.cache: OrderedDict[str, CaseOutcome] = OrderedDict()
-        self.found: set[str] = set(task.known)
+        self.found: dict[str, tuple] = {sig: tuple(size) for sig, size in task.known}
         self.stats = Counter()
         self.db = RelayDatabase(task.snapshot if task.replay else {}, channel.emit)
         self.round = 0
         self.phase = "search"
-        self.known: frozenset = frozenset()
+        self.known: dict[str, tuple] = {}
         self.shrinking = False
         self.focus: set[str] = set()
 
@@ -201,7 +203,7 @@ class Lane:
 
     # --- the property's body
     def engines_now(self) -> list[str]:
-        if self.shrinking and self.focus:
+        if self.focus and (self.shrinking or self.phase == "replay"):
             return [e for e in self.labels if e == REFERENCE or e in self.focus]
         return list(self.labels)
 
@@ -233,8 +235,14 @@ class Lane:
             "moving": c.moving, "stowed": c.stowed, "engines": out.engines, "wall_time_s": out.wall_time_s,
             "rows": [asdict(out.numbers[e]) for e in out.engines if e in out.numbers],
             "findings": [{"kind": f.kind, "engine": f.engine, "who": f.who, "line": f.line, "signature": f.signature,
-                          "known": f.signature in self.known} for f in out.findings],
+                          "known": not self.is_new(f, out.case)} for f in out.findings],
         })
+
+    def is_new(self, finding: Finding, case: FuzzCase) -> bool:
+        """Not known, or known only from a structurally larger case (more modules, stages, events or
+        moving joints: then worth shrinking from this one)."""
+        size = self.known.get(finding.signature)
+        return size is None or tuple(case.size_key[:4]) < tuple(size[:4])
 
     def check(self, case: FuzzCase) -> None:
         if not self.shrinking and self.phase == "search" and self.spent():
@@ -242,7 +250,7 @@ class Lane:
         out = self.outcome(case, self.engines_now())
         if out.rejected:
             reject()
-        new = [f for f in out.findings if f.signature not in self.known]
+        new = [f for f in out.findings if self.is_new(f, out.case)]
         if new:
             self.enter_shrink(new[0])
             raise_finding(new[0], out)
@@ -296,6 +304,9 @@ class Lane:
             finally:
                 self.phase = "search"
         c = minimal.case
+        same = [g for g in full.findings if g.signature == f.signature]
+        if same:  # the line as every engine's run states it (a shrink ran only some engines)
+            f = same[0]
         return {"type": "finding", "lane": self.task.lane, "round": self.round, "kind": f.kind, "engine": f.engine,
                 "who": f.who, "engines": list(f.involved),
                 "signature": f.signature, "slug": f.slug, "line": f.line, "origin": f.origin, "case": c.case_id,
@@ -313,21 +324,18 @@ class Lane:
             if not replay and self.spent():
                 break
             # a replay reports every stored finding again; a search round raises only new ones
-            self.known = frozenset() if replay else frozenset(set(self.channel.known()) | self.found)
+            self.known = {} if replay else merge_known(self.channel.known(), self.found)
             self.phase = "replay" if replay else "search"
-            # a replay runs the stored findings' engines only and goes on shrinking what it replays
-            self.shrinking = replay
-            self.focus = set(self.task.replay_engines) if replay else set()
-            if replay:
-                self.limit_shrinking()
-            phases = (Phase.reuse, Phase.shrink) if replay else (Phase.generate, Phase.shrink)
+            self.shrinking = False
+            self.focus = set(self.task.replay_engines) if replay else set()  # a replay runs the stored findings' engines
+            phases = (Phase.reuse,) if replay else (Phase.generate, Phase.shrink)
             before = self.stats["cases"]
             found, other, stopped = self.run_round(phases)
             self.phase = "search"
             self.shrinking = False
             for exc in found:
                 message = self.confirm(exc)
-                self.found.add(exc.finding.signature)
+                self.found = merge_known(self.found, {exc.finding.signature: tuple(exc.outcome.case.size_key)})
                 self.stats["findings"] += 1
                 self.channel.emit(message)
             for exc in other:
@@ -342,6 +350,17 @@ class Lane:
             self.round += 1
         return {"lane": self.task.lane, "rounds": self.round + 1, **self.stats,
                 "wall_time_s": time.monotonic() - self.start}
+
+
+def merge_known(*knowns) -> dict[str, tuple]:
+    """Signature -> the smallest size key among ``knowns`` (dicts, or lists of (signature, size))."""
+    out: dict[str, tuple] = {}
+    for known in knowns:
+        for sig, size in (known.items() if isinstance(known, dict) else known):
+            size = tuple(size)
+            if sig not in out or size < out[sig]:
+                out[sig] = size
+    return out
 
 
 def _split(exc: BaseException, flaky: bool = False) -> tuple[list[FuzzFinding], list[BaseException]]:
