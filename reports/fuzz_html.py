@@ -73,7 +73,7 @@ def error_figure(table: pd.DataFrame):
                                                                      g["phase"].to_numpy()[keep])],
                 hovertemplate=f"%{{text}}<br>bodies %{{x}}<br>{col} %{{y:.4g}} {unit}<extra>{_esc(engine)}</extra>"),
                 row=k // 2 + 1, col=k % 2 + 1)
-    for k, (col, _, unit) in enumerate(PANELS):
+    for k, (_, _, unit) in enumerate(PANELS):
         fig.update_yaxes(type="log", title_text=unit or "relative", row=k // 2 + 1, col=k % 2 + 1, exponentformat="e")
         fig.update_xaxes(title_text="bodies", row=k // 2 + 1, col=k % 2 + 1)
     fig.update_layout(height=760, template="plotly_white", margin=dict(l=70, r=20, t=60, b=50),
@@ -126,13 +126,14 @@ def render_fuzz(table: pd.DataFrame, findings: list[dict], info: dict, descripti
                                                  config=PLOT_CONFIG, default_height="760px", default_width="100%"))
         parts.append("<h2>Engines</h2><table><tr><th>engine</th><th>runs</th><th>not ok</th><th>max attitude error (deg)</th>"
                      "<th>max torque error (rel)</th><th>max momentum drift (rel)</th><th>mean wall time (s)</th></tr>")
+        def mx(g, c):
+            v = pd.to_numeric(g[c], errors="coerce")
+            return float(v.max()) if v.notna().any() else math.nan
+
         for engine, g in table.groupby("engine", sort=False):
-            def mx(c):
-                v = pd.to_numeric(g[c], errors="coerce")
-                return float(v.max()) if v.notna().any() else math.nan
             parts.append(f"<tr><td>{_esc(engine)}</td><td class=\"num\">{len(g)}</td>"
-                         f"<td class=\"num\">{int((g['status'] != 'ok').sum())}</td><td class=\"num\">{_num(mx('attitude_error_deg'))}</td>"
-                         f"<td class=\"num\">{_num(mx('torque_error_rel'))}</td><td class=\"num\">{_num(mx('momentum_drift_rel'))}</td>"
+                         f"<td class=\"num\">{int((g['status'] != 'ok').sum())}</td><td class=\"num\">{_num(mx(g, 'attitude_error_deg'))}</td>"
+                         f"<td class=\"num\">{_num(mx(g, 'torque_error_rel'))}</td><td class=\"num\">{_num(mx(g, 'momentum_drift_rel'))}</td>"
                          f"<td class=\"num\">{_num(float(pd.to_numeric(g['wall_time_s'], errors='coerce').mean()))}</td></tr>")
         parts.append("</table>")
     rejections = last.get("rejections", {})

@@ -497,7 +497,7 @@ def test_campaign_writes_csv_findings_and_a_self_contained_page(campaign_dir):
     registry = json.loads((out / "findings.json").read_text())
     assert rc == 1 and list(registry) == ["tolerance:pinocchio"]
     assert registry["tolerance:pinocchio"]["line"].startswith("pinocchio stage 1: attitude_error_deg = ")
-    for sig, rec in registry.items():
+    for rec in registry.values():
         text = (out / rec["file"]).read_text()
         assert text.startswith(f"# msr-harness fuzz finding: {rec['kind']} ")
         assert f"# {rec['line']}" in text and "# reference " in text and "# pinocchio " in text
@@ -592,3 +592,48 @@ def test_round_seeds_differ_by_lane_round_and_resumed_run():
     seeds = {round_seed(s, lane, r, run) for s in (0, 1) for lane in (0, 1) for r in (0, 1) for run in (0, 1)}
     assert len(seeds) == 16
     assert round_seed(0, 1, 2) == round_seed(0, 1, 2, 0)  # a fresh directory repeats its seed's draws
+
+
+ZERO_JOINTS = """[scenario]
+name = "zero_joints"
+[module]
+edge = 0.15
+sphere_radius = 0.0975
+mass = 1.5
+[modules]
+count = 1
+[platform]
+mass = 800.0
+size = [1.2, 1.2, 1.2]
+centre = [0.525, 0.525, -0.675]
+[platform.ports]
+p1 = { face = "+z", cell = [0, 0, 0] }
+[initial]
+stowed = [1]
+docks = [{ a = "platform.p1", b = "m1.active.+x" }]
+[[stages]]
+duration = 0.2
+accel_time = 0.05
+motion = {}
+"""
+
+
+def test_a_mission_without_free_joints_runs_on_the_reference(tmp_path):
+    from harness.sim.runner import run_engine
+
+    (tmp_path / "zero.toml").write_text(ZERO_JOINTS)
+    plan = compile_mission(tmp_path / "zero.toml")
+    assert plan.tree.n_joints == 0
+    assert run_engine(plan, "reference").status == "ok"
+
+
+@pytest.mark.xfail(strict=True, reason="known bug (found by msr-harness fuzz): adapters/pybullet.py _mixed indexes "
+                                       "with an empty float array when the tree has no joints (every module stowed): "
+                                       "'inverse dynamics at t = 0 s failed: arrays used as indices must be of integer "
+                                       "(or boolean) type'")
+def test_a_mission_without_free_joints_runs_on_pybullet(tmp_path):
+    from harness.sim.runner import run_engine
+
+    (tmp_path / "zero.toml").write_text(ZERO_JOINTS)
+    run = run_engine(compile_mission(tmp_path / "zero.toml"), "pybullet")
+    assert run.status == "ok", run.message

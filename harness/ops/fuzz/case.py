@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from harness.errors import InputError
-from harness.ops.fuzz.classify import EngineNumbers, Finding, classify, engine_numbers, harness_finding
+from harness.ops.fuzz.classify import EngineNumbers, classify, engine_numbers, harness_finding
 from harness.ops.fuzz.strategies import FuzzCase
 
 
@@ -26,7 +26,7 @@ class CaseOutcome:
     engines: list  # the labels of the engines run
     bodies: int = 0  # largest number of bodies over the stages (0: not compiled)
     numbers: dict = field(default_factory=dict)  # engine -> EngineNumbers
-    findings: list = field(default_factory=list)  # Finding, by priority
+    findings: list = field(default_factory=list)  # harness.ops.fuzz.classify.Finding, by priority
     rejected: str = ""  # why the harness refused the scenario (an infeasible draw)
     wall_time_s: float = 0.0
     exception: BaseException | None = None  # the exception of a harness finding
@@ -83,5 +83,3 @@ def run_case(case: FuzzCase, specs, tolerances, timeout_s: float | None = None, 
         outcome.wall_time_s = time.perf_counter() - t0
     return outcome
 
-
-__all__ = ["CaseOutcome", "Finding", "run_case"]

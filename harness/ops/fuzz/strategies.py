@@ -47,7 +47,6 @@ import numpy as np
 from hypothesis import strategies as st
 
 from harness.mission.generate import (
-    DECK,
     EDGE,
     MODULE_MASS,
     PLATFORM_MASS,
