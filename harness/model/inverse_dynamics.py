@@ -7,6 +7,10 @@ torques that produce the motion.
 
 A joint's generalized force is the moment of its subtree's wrench about the joint axis (revolute, N m)
 or the subtree's force along the axis (prismatic, N).
+
+These functions are numpy (single evaluations, checks); the reference engine evaluates the same
+recursion compiled, :func:`harness.model.compiled_recursions.mixed_dynamics` (same results to
+round-off).
 """
 from __future__ import annotations
 

@@ -1,7 +1,10 @@
 """Recursive forward kinematics and Jacobians of a :class:`MultibodyTree` (plain loops, engine-free).
 
 Used by the harness itself (state transfer, reference solution, checks); it is deliberately not the
-R-W solver's vectorised formulation, so the two check each other.
+R-W solver's vectorised formulation, so the two check each other.  These functions are numpy, for
+single evaluations in any process (they never import Numba); the reference engine's per-sample
+evaluations use their compiled forms, :mod:`harness.model.compiled_recursions` (same results to
+round-off).
 """
 from __future__ import annotations
 
