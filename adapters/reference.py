@@ -8,7 +8,8 @@ accelerations jump, and through the docking events (handled by the harness like 
 
 Torques come from the harness's own recursive Newton-Euler mixed dynamics
 (:mod:`harness.model.inverse_dynamics`) on the reference trajectory: not the R-W solver (under test) and
-not any engine.
+not any engine.  The per-sample recursions (the momentum map's base twist, the body states, the
+Newton-Euler passes) run compiled (:mod:`harness.model.compiled_recursions`).
 """
 from __future__ import annotations
 
@@ -16,11 +17,10 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from adapters.base import Engine, EngineError
-from harness.model.conventions import quat_multiply, quat_to_matrix
-from harness.model.inverse_dynamics import joint_torques as ne_joint_torques
-from harness.model.conventions import cross, skew
-from harness.model.kinematics import body_poses, joint_jacobian_columns, momentum_matrix, support, world_axes
-from harness.model.tree import MultibodyTree, TreeState
+from harness.model import compiled_recursions as compiled
+from harness.model.conventions import quat_multiply
+from harness.model.kinematics import body_poses, momentum_matrix
+from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 
 class ReferenceEngine(Engine):
@@ -46,59 +46,27 @@ class ReferenceEngine(Engine):
         self._mass = tree.total_mass
         com = sum(b.mass * (p[i] + R[i] @ b.com) for i, b in enumerate(tree.bodies)) / self._mass
         self._c0 = com
+        self._gravity = np.asarray(tree.gravity, dtype=float)
+        self._weightless = not np.any(self._gravity)
         self._solution = None
-        self._constants = (
-            np.array([b.mass for b in tree.bodies]),
-            np.array([b.inertia for b in tree.bodies]),
-            np.array([b.com for b in tree.bodies]),
-            support(tree).T.astype(float),
-        )
-        self._prismatic = tree.has_prismatic
 
     def _momentum(self, t: float) -> np.ndarray:
-        """Total momentum at t: constant, or changed by uniform gravity."""
-        g = np.asarray(self.tree.gravity, dtype=float)
+        """Total momentum at t: constant (the array kept from load, not to be changed), or changed by
+        uniform gravity."""
+        if self._weightless:
+            return self._h0
+        g = self._gravity
         h = self._h0.copy()
-        if np.any(g):
-            s = t - self._t_h0
-            M = self._mass
-            P0 = h[:3]
-            h[:3] = P0 + M * g * s
-            h[3:] = h[3:] + np.cross(M * self._c0 * s + 0.5 * P0 * s * s, g)
+        s = t - self._t_h0
+        M = self._mass
+        P0 = h[:3]
+        h[:3] = P0 + M * g * s
+        h[3:] = h[3:] + np.cross(M * self._c0 * s + 0.5 * P0 * s * s, g)
         return h
 
     def _base_velocity(self, t, pos, quat, q, qd):
-        """Solve the momentum map for the base twist (vectorised over bodies)."""
-        tree = self.tree
-        m, I_body, com_body, mask_T = self._constants
-        R = quat_to_matrix(quat)
-        Rb, pb = body_poses(tree, R, pos, q)
-        axes, anchors = world_axes(tree, Rb, pb)
-        com = pb + np.einsum("iab,ib->ia", Rb, com_body)
-        Iw = np.einsum("iab,ibc,idc->iad", Rb, I_body, Rb)
-        # momentum of the joint rates with the base at rest
-        if self._prismatic:
-            angular, linear = joint_jacobian_columns(tree, axes, anchors, com)
-            w_q = mask_T @ (angular * qd[:, None])
-            v_q = np.einsum("ij,ija->ia", mask_T, linear * qd[None, :, None])
-        else:
-            u = axes * qd[:, None]
-            w_q = mask_T @ u
-            lever = com[:, None, :] - anchors[None, :, :]
-            v_q = np.einsum("ij,ija->ia", mask_T, cross(u[None, :, :], lever))
-        P_q = m @ v_q
-        L_q = np.einsum("iab,ib->a", Iw, w_q) + m @ cross(com, v_q)
-        # locked inertia of the whole system about the world origin, for [v_base, w_base]
-        M = m.sum()
-        c = m @ com / M
-        r = com - pos
-        A = np.zeros((6, 6))
-        A[:3, :3] = M * np.eye(3)
-        A[:3, 3:] = -M * skew(c - pos)
-        A[3:, :3] = M * skew(c)
-        A[3:, 3:] = Iw.sum(0) - np.einsum("i,iab,ibc->ac", m, skew(com), skew(r))
-        rhs = self._momentum(t) - np.concatenate([P_q, L_q])
-        return np.linalg.solve(A, rhs)
+        """Solve the momentum map for the base twist (compiled, body by body)."""
+        return compiled.base_twist(self.tree, pos, quat, q, qd, self._momentum(t))
 
     def _rhs(self, t, y, motion, piece_time):
         q, qd, _ = motion.evaluate(t, piece_time)
@@ -143,9 +111,12 @@ class ReferenceEngine(Engine):
     def state(self) -> TreeState:
         return self._state.copy()
 
+    def body_states(self) -> BodyStates:
+        return compiled.body_states(self.tree, self._state)
+
     def joint_torques(self, t: float, motion, piece_time: float) -> np.ndarray:
         q, qd, qdd = motion.evaluate(t, piece_time)
-        return ne_joint_torques(self.tree, self._state, qdd)
+        return compiled.joint_torques(self.tree, self._state, qdd)
 
     @classmethod
     def versions(cls) -> dict:
