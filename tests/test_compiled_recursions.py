@@ -140,3 +140,12 @@ def test_adapters_share_the_model_layer_jit_helper():
     from adapters.jit import njit
 
     assert njit is harness.model.jit.njit
+
+
+def test_a_massless_system_has_no_base_twist():
+    """With no mass and no inertia the momentum map is singular: an error, as numpy's solve gives."""
+    from harness.model.tree import Body, MultibodyTree
+
+    tree = MultibodyTree((Body("B1", 0.0, np.zeros(3), np.zeros((3, 3))),), ())
+    with pytest.raises(np.linalg.LinAlgError, match="singular"):
+        C.base_twist(tree, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(0), np.zeros(0), np.ones(6))

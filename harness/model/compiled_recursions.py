@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import lapack
 
 from harness.model import kinematics_kernels as kk
 from harness.model import newton_euler_kernels as nk
@@ -89,6 +90,15 @@ def _vec(x) -> np.ndarray:
     return np.ascontiguousarray(x, dtype=np.float64)
 
 
+def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with A x = b: LAPACK's ``dgesv`` (what ``np.linalg.solve`` calls) through SciPy's direct
+    wrapper, a fraction of ``np.linalg.solve``'s call cost for these 6x6 systems."""
+    _, _, x, info = lapack.dgesv(A, b)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular matrix (dgesv info {info})")
+    return x
+
+
 def body_poses(tree: MultibodyTree, base_R: np.ndarray, base_p: np.ndarray, q: np.ndarray):
     """World orientation (N,3,3) and frame origin (N,3) of every body."""
     return kk.poses(*tree_arrays(tree).joints, _vec(base_R), _vec(base_p), _vec(q))
@@ -110,7 +120,7 @@ def base_twist(tree: MultibodyTree, position, quat, q, qd, momentum) -> np.ndarr
     a = tree_arrays(tree)
     A, rhs = kk.momentum_map(*a.joints, *a.mass, a.support, _vec(position), _vec(quat), _vec(q), _vec(qd),
                              _vec(momentum))
-    return np.linalg.solve(A, rhs)
+    return _solve(A, rhs)
 
 
 def newton_euler(tree: MultibodyTree, R, p, w0, v0, alpha0, a0, qd, qdd, g):
@@ -121,11 +131,8 @@ def newton_euler(tree: MultibodyTree, R, p, w0, v0, alpha0, a0, qd, qdd, g):
                            _vec(a0), _vec(qd), _vec(qdd), _vec(g))
 
 
-def mixed_dynamics(tree: MultibodyTree, state: TreeState, qdd: np.ndarray):
-    """Base accelerations (origin linear, angular; world), joint torques for prescribed ``qdd``, and
-    the norm of the base wrench left (:func:`harness.model.inverse_dynamics.mixed_dynamics`: one
-    Newton-Euler pass with the base at rest, the base accelerations that cancel its wrench, a second
-    pass with them)."""
+def _mixed(tree: MultibodyTree, state: TreeState, qdd: np.ndarray):
+    """a0, alpha0, tau and the residual base wrench (force, moment) of :func:`mixed_dynamics`."""
     a = tree_arrays(tree)
     R, p = kk.poses(*a.joints, kk.quat_matrix(_vec(state.base_quat)), _vec(state.base_position), _vec(state.q))
     w0, v0 = _vec(state.base_angular_velocity), _vec(state.base_linear_velocity)
@@ -133,12 +140,21 @@ def mixed_dynamics(tree: MultibodyTree, state: TreeState, qdd: np.ndarray):
     zero = np.zeros(3)
     ne = (a.parents, a.axes, a.prismatic, *a.mass, R, p, w0, v0)
     F, Nm, _ = nk.newton_euler(*ne, zero, zero, qd, qdd, a.gravity)
-    acc = -np.linalg.solve(nk.locked_inertia(*a.mass, R, p), np.concatenate([F, Nm]))
+    acc = -_solve(nk.locked_inertia(*a.mass, R, p), np.concatenate([F, Nm]))
     a0, alpha0 = acc[:3], acc[3:]
     F1, N1, tau = nk.newton_euler(*ne, alpha0, a0, qd, qdd, a.gravity)
+    return a0, alpha0, tau, F1, N1
+
+
+def mixed_dynamics(tree: MultibodyTree, state: TreeState, qdd: np.ndarray):
+    """Base accelerations (origin linear, angular; world), joint torques for prescribed ``qdd``, and
+    the norm of the base wrench left (:func:`harness.model.inverse_dynamics.mixed_dynamics`: one
+    Newton-Euler pass with the base at rest, the base accelerations that cancel its wrench, a second
+    pass with them)."""
+    a0, alpha0, tau, F1, N1 = _mixed(tree, state, qdd)
     return a0, alpha0, tau, float(np.linalg.norm(np.concatenate([F1, N1])))
 
 
 def joint_torques(tree: MultibodyTree, state: TreeState, qdd: np.ndarray) -> np.ndarray:
     """Joint torques (N m) / forces (N) that produce ``qdd`` with the base free."""
-    return mixed_dynamics(tree, state, qdd)[2]
+    return _mixed(tree, state, qdd)[2]
