@@ -115,7 +115,7 @@ class ReferenceEngine(Engine):
         return compiled.body_states(self.tree, self._state)
 
     def joint_torques(self, t: float, motion, piece_time: float) -> np.ndarray:
-        q, qd, qdd = motion.evaluate(t, piece_time)
+        qdd = motion.evaluate(t, piece_time)[2]
         return compiled.joint_torques(self.tree, self._state, qdd)
 
     @classmethod

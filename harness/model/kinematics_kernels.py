@@ -21,7 +21,6 @@ import numpy as np
 
 from harness.model.jit import njit
 
-
 # --- small helpers (each compiled once; calls keep the kernels' typed code short) --------------
 
 
