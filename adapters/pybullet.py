@@ -303,7 +303,8 @@ class PyBulletEngine(Engine):
                 raise EngineError(f"pybullet: joint {joint.name} has the wrong parent link")
             idx.append(i)
         self._body, self._n = body, n
-        self._idx = idx  # PyBullet joint index of tree joint j
+        self._idx = idx  # PyBullet joint index of tree joint j (a list, for PyBullet's calls)
+        self._order = np.asarray(idx, dtype=int)  # the same, for indexing arrays (integer even when empty)
         self._perm = np.empty(n, dtype=int)  # tree joint of PyBullet joint i
         self._perm[idx] = np.arange(n)
         self.tree = tree
@@ -390,8 +391,8 @@ class PyBulletEngine(Engine):
             js = p.getJointStates(body, list(range(self._n)), physicsClientId=cid) if self._n else []
         except Exception as exc:
             raise EngineError(f"pybullet: cannot read the state: {one_line(exc)}") from None
-        q = np.array([s[0] for s in js])[self._idx]
-        qd = np.array([s[1] for s in js])[self._idx]
+        q = np.array([s[0] for s in js])[self._order]
+        qd = np.array([s[1] for s in js])[self._order]
         return np.array(pos), np.array(orn), np.array(v), np.array(w), q, qd, js
 
     def state(self) -> TreeState:
@@ -451,7 +452,7 @@ class PyBulletEngine(Engine):
         T[0:3, 3:6] = Rin_T
         T[3:6, 0:3] = Rin_T
         T[3:6, 3:6] = -Rin_T @ skew(r)
-        T[6 + np.asarray(self._idx), 6 + np.arange(n)] = 1.0
+        T[6 + self._order, 6 + np.arange(n)] = 1.0
         return T
 
     def mass_matrix(self, q_tree=None) -> np.ndarray:
@@ -495,7 +496,7 @@ class PyBulletEngine(Engine):
         h = self.generalized_forces(u_pb, np.zeros(6 + self._n))
         a_b = -np.linalg.solve(M[:6, :6], M[:6, 6:] @ qdd_pb + h[:6])
         tau_pb = M[6:, :6] @ a_b + M[6:, 6:] @ qdd_pb + h[6:]
-        return a_b, tau_pb[self._idx]
+        return a_b, tau_pb[self._order]
 
     # -- stepping -------------------------------------------------------------------------------
     def _drive(self, h: float, q_ref: np.ndarray, qd_ref: np.ndarray) -> np.ndarray:

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from adapters.base import EngineError
-from harness.errors import InputError, UsageError
+from harness.errors import InputError, UsageError, one_line
 from harness.outputs import check_output_dir
 from harness.model.topology import TopologyError
 from harness.ops import bench, fuzz, nightly, sweep
@@ -230,7 +230,7 @@ def main(argv=None) -> int:
     try:
         return int(args.func(args) or 0)
     except (InputError, TopologyError, UsageError, EngineError, FileNotFoundError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {one_line(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
@@ -238,7 +238,7 @@ def main(argv=None) -> int:
     except Exception as exc:
         if os.environ.get("MSR_DEBUG"):
             raise
-        print(f"error: internal: {type(exc).__name__}: {exc}".splitlines()[0], file=sys.stderr)
+        print(f"error: internal: {type(exc).__name__}: {one_line(exc)}", file=sys.stderr)
         return 1
 
 

@@ -4,7 +4,6 @@ callables, and the Numba cache (its place when the package is read-only, its fre
 function calls into another file)."""
 from __future__ import annotations
 
-import dataclasses
 import importlib.util
 import os
 import subprocess

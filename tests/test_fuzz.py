@@ -239,22 +239,37 @@ def test_tolerance_and_torque_breaches_are_separate_findings(in_process_result):
     assert findings[0].signature == "torque:pinocchio" and findings[0].slug == "torque-pinocchio"
 
 
-def test_unmeasured_metrics_make_one_finding_for_all_engines(tmp_path):
-    """A mission at rest: the reference's torques are all zero, the relative torque error NaN."""
+def test_unmeasured_metrics_make_one_finding_for_all_engines(in_process_result):
+    """A torque error that is NaN for every engine is one finding for all of them, not one each."""
+    import copy
+
+    _plan, runs, result = in_process_result
+    broken = copy.copy(result)
+    broken.summary = result.summary.copy()
+    broken.summary.loc[broken.summary["engine"] != "reference", "torque_error_rel"] = math.nan
+    tol = _tolerances(pinocchio={"torque_error_rel": 1.0}, rw={"torque_error_rel": 1.0})
+    findings = classify(broken, runs, tol)
+    assert [(f.kind, f.signature) for f in findings] == [("torque", "torque:unmeasured")]
+    assert set(findings[0].involved) == {"pinocchio"} and findings[0].engine == ""
+
+
+@pytest.mark.parametrize("free_joints", [False, True])
+def test_a_mission_at_rest_has_no_findings(tmp_path, free_joints):
+    """Every joint held: the reference's torques are all zero (or, with every module stowed, there are
+    none) and the relative torque error is 0 for an exact match, not NaN."""
     from harness.results.assemble import assemble_result
     from harness.sim.runner import run_engine
 
-    plan = compile_mission(at_rest(tmp_path, find_case(lambda c: c.modules >= 2 and c.events == 0)))
+    case = find_case(lambda c: c.modules >= 2 and c.events == 0 and (c.moving >= 1) == free_joints)
+    plan = compile_mission(at_rest(tmp_path, case))
+    assert (plan.tree.n_joints > 0) == free_joints
     runs = [run_engine(plan, e) for e in ("reference", "pinocchio", "rw")]
-    findings = classify(assemble_result(plan, runs, plan.dt), runs, load_tolerances())
-    assert [(f.kind, f.signature) for f in findings] == [("torque", "torque:unmeasured")]
-    assert set(findings[0].involved) == {"rw", "pinocchio"} and findings[0].engine == ""
+    result = assemble_result(plan, runs, plan.dt)
+    assert classify(result, runs, load_tolerances()) == []
+    rel = result.summary["torque_error_rel"]
+    assert (rel == 0).all() if free_joints else rel.isna().all()
 
 
-@pytest.mark.xfail(strict=True, reason="known bug (found by msr-harness fuzz): harness/results/summary.py gives "
-                                       "torque_error_rel = NaN when the reference's torques are all zero (a stage "
-                                       "without joint motion), and harness/results/compare.py check counts NaN as a "
-                                       "breach, so `msr-harness check` fails every such run")
 def test_a_stage_without_motion_passes_check(tmp_path):
     from harness.results.assemble import assemble_result
     from harness.results.compare import check
@@ -627,10 +642,6 @@ def test_a_mission_without_free_joints_runs_on_the_reference(tmp_path):
     assert run_engine(plan, "reference").status == "ok"
 
 
-@pytest.mark.xfail(strict=True, reason="known bug (found by msr-harness fuzz): adapters/pybullet.py _mixed indexes "
-                                       "with an empty float array when the tree has no joints (every module stowed): "
-                                       "'inverse dynamics at t = 0 s failed: arrays used as indices must be of integer "
-                                       "(or boolean) type'")
 def test_a_mission_without_free_joints_runs_on_pybullet(tmp_path):
     from harness.sim.runner import run_engine
 

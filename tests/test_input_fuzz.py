@@ -6,11 +6,9 @@ nightly.toml): fields deleted, added and retyped (huge, NaN, infinite and negati
 unicode, very long strings, nested lists and tables) and the TOML written again, or the raw bytes
 flipped, inserted, deleted and truncated.  Hypothesis runs derandomized with bounded examples.
 
-Inputs that hit known bugs are left out of the random draws, each bug shown by its own strict xfail
-test below: text with line-break characters (keys and paths are echoed raw into the error line),
-huge ``modules.count`` values (the parser builds every module before the first check), and in
-nightly configurations paths too long for the file system or starting with ``~user`` (an internal
-error instead of one error line).
+Inputs that once broke the rule have their own tests below as well: text with line-break characters
+(echoed into the error line, which escapes them), huge ``modules.count`` values (refused before any
+module is built), and paths too long for the file system or starting with an unknown ``~user``.
 """
 from __future__ import annotations
 
@@ -34,7 +32,6 @@ SCENARIOS = ROOT / "scenarios"
 PAPER = SCENARIOS / "paper_mission.toml"
 TOLERANCES = SCENARIOS / "tolerances.toml"
 NIGHTLY = SCENARIOS / "nightly.toml"
-MAX_MODULE_COUNT = 10_000  # larger counts hit the known slow-parse bug (test_huge_module_count_fails_fast)
 
 
 def fuzz_settings(n: int):
@@ -46,9 +43,8 @@ def fuzz_settings(n: int):
 # ---------------------------------------------------------------------------------------------- mutations
 
 WEIRD_NUMBERS = (0, -1, -1.5, 1e308, -1e308, math.nan, math.inf, -math.inf, 2 ** 63 - 1, -2 ** 63, 5e-324, 10 ** 6)
-#: text without line-break characters: raw text in an error line is a known bug
-#: (test_key_with_a_line_break_gives_one_error_line, test_path_with_a_line_break_gives_one_error_line)
-CHARACTERS = st.characters(exclude_categories=("Cc", "Cs", "Zl", "Zp"), exclude_characters="\x1c\x1d\x1e\x85")
+#: any text TOML can hold (no surrogates), line breaks included
+CHARACTERS = st.characters(exclude_categories=("Cs",))
 KEYS = st.text(alphabet=CHARACTERS, min_size=1, max_size=10)
 SCALARS = st.one_of(
     st.sampled_from(WEIRD_NUMBERS),
@@ -56,8 +52,8 @@ SCALARS = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
     st.booleans(),
     st.text(alphabet=CHARACTERS, max_size=20),
-    st.text(alphabet=st.characters(min_codepoint=0x80, max_codepoint=0x10FFFF, exclude_categories=("Cs", "Zl", "Zp"),
-                                   exclude_characters="\x85"), min_size=1, max_size=8),
+    st.text(alphabet=st.characters(min_codepoint=0x80, max_codepoint=0x10FFFF, exclude_categories=("Cs",)),
+            min_size=1, max_size=8),
     st.integers(1_000, 100_000).map(lambda n: "x" * n),  # very long strings
 )
 VALUES = st.recursive(SCALARS, lambda inner: st.one_of(st.lists(inner, max_size=4), st.dictionaries(KEYS, inner, max_size=3)),
@@ -133,34 +129,6 @@ def inputs(raw: bytes, doc: dict | None = None):
     )
 
 
-def _module_count(raw: bytes):
-    try:
-        return tomllib.loads(raw.decode("utf-8")).get("modules", {}).get("count")
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError, AttributeError):
-        return None
-
-
-def avoid_known_bugs(raw: bytes) -> None:
-    count = _module_count(raw)
-    assume(not (isinstance(count, int) and not isinstance(count, bool) and count > MAX_MODULE_COUNT))
-
-
-def _bad_path(p) -> bool:
-    """A path text that hits a known bug: a name too long for the file system, or ~user."""
-    return isinstance(p, str) and (p.startswith("~") or any(len(part.encode()) > 255 for part in p.split("/")))
-
-
-def avoid_known_config_bugs(raw: bytes) -> None:
-    try:
-        n = tomllib.loads(raw.decode("utf-8")).get("nightly")
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError):
-        return
-    if isinstance(n, dict):
-        scenarios = n.get("scenarios")
-        paths = (scenarios if isinstance(scenarios, list) else []) + [n.get("tolerances")]
-        assume(not any(_bad_path(p) for p in paths))
-
-
 def assert_loads_or_one_error_line(rc: int, err: str, ok=(0,)) -> None:
     assert "Traceback" not in err, err
     if rc in ok:
@@ -183,7 +151,6 @@ def _write(path: Path, raw: bytes) -> str:
 @fuzz_settings(300)
 @given(raw=inputs(PAPER.read_bytes()))
 def test_mutated_scenarios_validate_or_fail_in_one_line(tmp_path, capsys, raw):
-    avoid_known_bugs(raw)
     before = sorted(p.name for p in tmp_path.iterdir())
     path = _write(tmp_path / "scenario.toml", raw)
     capsys.readouterr()
@@ -231,7 +198,6 @@ def test_mutated_nightly_configs_load_or_fail_in_one_line(tmp_path, raw):
     from harness.errors import InputError
     from harness.ops.nightly import NightlyConfig, load_config
 
-    avoid_known_config_bugs(raw)
     (tmp_path / "paper_mission.toml").write_bytes(PAPER.read_bytes())  # the scenario the config names
     path = _write(tmp_path / "nightly.toml", raw)
     try:
@@ -274,7 +240,6 @@ def test_mutated_one_module_runs_or_fail_in_one_line_without_output(tmp_path, ca
     from harness.errors import InputError
     from harness.mission.plan import compile_mission
 
-    avoid_known_bugs(raw)
     path = _write(tmp_path / "one.toml", raw)
     out = tmp_path / "out"
     try:
@@ -297,12 +262,9 @@ def test_mutated_one_module_runs_or_fail_in_one_line_without_output(tmp_path, ca
         shutil.rmtree(out)
 
 
-# ---------------------------------------------------------------------------------------------- known bugs
+# ---------------------------------------------------------------------------------------------- inputs that once broke the rule
 
 
-@pytest.mark.xfail(strict=True, reason="known bug: a TOML key is echoed raw into the error line "
-                                       "(harness/mission/scenario.py _Reader.name, harness/errors.py InputError), so a "
-                                       "key containing a newline splits the error over two lines")
 def test_key_with_a_line_break_gives_one_error_line(tmp_path, capsys):
     text = PAPER.read_text().replace("[platform]\n", '[platform]\n"bad\\nkey" = 1\n', 1)
     path = _write(tmp_path / "key.toml", text.encode())
@@ -317,9 +279,6 @@ def _limit_cpu():
     resource.setrlimit(resource.RLIMIT_CPU, (5, 5))
 
 
-@pytest.mark.xfail(strict=True, reason="known bug: harness/mission/scenario.py builds every module of modules.count "
-                                       "before checking anything, so a huge count (1e9) keeps validate busy for hours "
-                                       "instead of one error line")
 def test_huge_module_count_fails_fast(tmp_path):
     path = tmp_path / "count.toml"
     path.write_text(PAPER.read_text().replace("count = 10 ", "count = 1000000000 ", 1))
@@ -329,8 +288,6 @@ def test_huge_module_count_fails_fast(tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1
 
 
-@pytest.mark.xfail(strict=True, reason="known bug: harness/ops/nightly.py load_config echoes a scenario path raw "
-                                       "into the error line; a path containing a newline splits it over two lines")
 def test_path_with_a_line_break_gives_one_error_line(tmp_path):
     from harness.errors import InputError
     from harness.ops.nightly import load_config
@@ -341,9 +298,6 @@ def test_path_with_a_line_break_gives_one_error_line(tmp_path):
     assert len(f"error: {exc.value}".splitlines()) == 1, str(exc.value)
 
 
-@pytest.mark.xfail(strict=True, reason="known bug: harness/ops/nightly.py load_config calls Path.is_file() on a "
-                                       "scenario path without catching OSError: a name longer than the file system "
-                                       "allows ends in 'error: internal: OSError', exit 1")
 def test_too_long_scenario_path_in_nightly_config_gives_one_error_line(tmp_path, capsys):
     name = "x" * 300 + ".toml"
     path = _write(tmp_path / "nightly.toml", f'[nightly]\nscenarios = ["{name}"]\n'.encode())
@@ -353,8 +307,6 @@ def test_too_long_scenario_path_in_nightly_config_gives_one_error_line(tmp_path,
     assert_loads_or_one_error_line(rc, err)
 
 
-@pytest.mark.xfail(strict=True, reason="known bug: harness/ops/nightly.py _resolve calls Path.expanduser(), whose "
-                                       "RuntimeError for an unknown ~user escapes: 'error: internal: RuntimeError', exit 1")
 def test_unknown_home_directory_in_nightly_config_gives_one_error_line(tmp_path, capsys):
     path = _write(tmp_path / "nightly.toml", b'[nightly]\nscenarios = ["~no-such-user-here/x.toml"]\n')
     capsys.readouterr()
@@ -363,9 +315,6 @@ def test_unknown_home_directory_in_nightly_config_gives_one_error_line(tmp_path,
     assert_loads_or_one_error_line(rc, err)
 
 
-@pytest.mark.xfail(strict=True, reason="known bug: harness/results/compare.py load_tolerances calls Path.is_file() "
-                                       "without catching OSError: a --tolerances name too long for the file system "
-                                       "ends in 'error: internal: OSError', exit 1")
 def test_too_long_tolerance_path_gives_one_error_line(run_dir, capsys):
     capsys.readouterr()
     rc = cli.main(["check", str(run_dir), "--tolerances", "z" * 300 + ".toml"])

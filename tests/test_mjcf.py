@@ -15,7 +15,6 @@ from scipy.spatial import cKDTree
 from harness.mission.generate import PLATFORM_SIZE, generate
 from harness.mission.plan import stage_trees
 from harness.mission.plan import load_scenario
-from harness.model.conventions import quat_to_matrix
 from harness.model.kinematics import body_poses, mass_matrix
 from harness.model.mesh import body_meshes, part_shapes
 from harness.model.mjcf import BASE_JOINT, tree_to_mjcf, write_mjcf

@@ -38,7 +38,7 @@ from harness.mission.toml_reader import TomlReader, load_toml
 from harness.model.topology import PLATFORM, Assembly, PartLibrary, half_name
 
 __all__ = ["Event", "PathMotion", "PlatformSpec", "Scenario", "ScenarioError", "Stage", "parse_scenario",
-           "parse_scenario_bytes", "project_file"]
+           "parse_scenario_bytes"]
 
 
 @dataclass(frozen=True)

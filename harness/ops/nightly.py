@@ -30,13 +30,12 @@ import datetime as _dt
 import json
 import os
 import shutil
-import sys
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from adapters.registry import parse_engine_list, with_options
-from harness.errors import ScenarioError, UsageError
+from harness.errors import ScenarioError, UsageError, is_file
 from harness.outputs import check_output_dir, check_output_file
 from harness.resources import NIGHTLY_CONFIG, shipped
 
@@ -76,13 +75,16 @@ class NightlyConfig:
                 "tolerances": str(self.tolerances) if self.tolerances else None, "report": self.report}
 
 
-def _resolve(base: Path, p: str) -> Path:
-    q = Path(p).expanduser()
+def _resolve(base: Path, p: str, where=None, field_name: str = "") -> Path:
+    try:
+        q = Path(p).expanduser()
+    except RuntimeError:  # ~user with no such user
+        raise ConfigError(where, field_name, f"{p}: no such home directory") from None
     return q if q.is_absolute() else (base / q)
 
 
-def _history_location(base: Path, s: str) -> str:
-    return s if "://" in s or s.startswith("sqlite:") else str(_resolve(base, s).resolve())
+def _history_location(base: Path, s: str, where=None) -> str:
+    return s if "://" in s or s.startswith("sqlite:") else str(_resolve(base, s, where, "nightly.history").resolve())
 
 
 def load_config(path) -> NightlyConfig:
@@ -111,9 +113,9 @@ def load_config(path) -> NightlyConfig:
     scen = n.get("scenarios")
     if not isinstance(scen, list) or not scen or not all(isinstance(s, str) for s in scen):
         fail("scenarios", "expected a non-empty list of scenario file paths")
-    scenarios = [_resolve(base, s) for s in scen]
+    scenarios = [_resolve(base, s, path, f"nightly.scenarios[{i}]") for i, s in enumerate(scen)]
     for i, s in enumerate(scenarios):
-        if not s.is_file():
+        if not is_file(s):
             fail(f"scenarios[{i}]", f"{s}: no such file")
     engines = n.get("engines", "core")
     if isinstance(engines, list) and not all(isinstance(e, str) for e in engines):
@@ -159,14 +161,15 @@ def load_config(path) -> NightlyConfig:
     tol = n.get("tolerances")
     if tol is not None and not isinstance(tol, str):
         fail("tolerances", "expected a path")
-    tol_path = _resolve(base, tol) if tol else None
+    tol_path = _resolve(base, tol, path, "nightly.tolerances") if tol else None
     report = n.get("report", True)
     if not isinstance(report, bool):
         fail("report", f"expected true or false, got {report!r}")
-    if tol_path is not None and not tol_path.is_file():
+    if tol_path is not None and not is_file(tol_path):
         fail("tolerances", f"{tol_path}: no such file")
     return NightlyConfig(path=path.resolve(), scenarios=scenarios, engines=specs, dt=float(dt) if dt else None,
-                         output_root=_resolve(Path.cwd(), out), history=_history_location(Path.cwd(), hist),
+                         output_root=_resolve(Path.cwd(), out, path, "nightly.output_root"),
+                         history=_history_location(Path.cwd(), hist, path),
                          timeouts=timeouts,
                          engine_options=opts, label=label, tolerances=tol_path,
                          report=report)
@@ -293,7 +296,6 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
             sdir.mkdir()
             for fname, data in files.items():
                 (sdir / fname).write_bytes(data)
-            scenario = plan
             summary, info = result.summary, result.info
             results[plan.name] = result
             records.append(ScenarioRecord(
@@ -381,7 +383,7 @@ def _history_url(args) -> str:
     url = args.db or os.environ.get("MSR_HISTORY_URL")
     if url is None:
         url = load_config(args.config or default_config()).history
-    if not str(url).startswith(("postgresql", "postgres", "sqlite:")) and not Path(url).is_file():
+    if not str(url).startswith(("postgresql", "postgres", "sqlite:")) and not is_file(url):
         raise UsageError(f"{url}: no history database here (run msr-harness nightly first, or pass --db)")
     return url
 
@@ -422,7 +424,7 @@ def cmd_history(args) -> int:
             since = _dt.date.fromisoformat(args.since).isoformat()
         except ValueError:
             raise UsageError(f"--since: expected a date YYYY-MM-DD, got {args.since!r}") from None
-    if not str(url).startswith(("postgresql", "postgres", "sqlite:")) and not Path(url).is_file():
+    if not str(url).startswith(("postgresql", "postgres", "sqlite:")) and not is_file(url):
         raise UsageError(f"{url}: no history database here (run msr-harness nightly first, or pass --db)")
     check_output_file(out, "--out")
     try:

@@ -43,8 +43,6 @@ import itertools
 import json
 import math
 import os
-import re
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -32,7 +33,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from harness.errors import ScenarioError
+from harness.errors import ScenarioError, is_file
 from harness.resources import TOLERANCES, shipped
 from harness.results.summary import SUMMARY_COLUMNS
 
@@ -109,7 +110,7 @@ def default_tolerances_path(result=None) -> Path:
     scenario = (getattr(result, "info", None) or {}).get("scenario", {}).get("path") if result is not None else None
     if scenario:
         beside = Path(scenario).parent / TOLERANCES
-        if beside.is_file():
+        if is_file(beside):
             return beside
     return DEFAULT_TOLERANCES
 
@@ -117,8 +118,8 @@ def default_tolerances_path(result=None) -> Path:
 def load_tolerances(path=None, result=None) -> Tolerances:
     """Read and validate a tolerance file (default: :func:`default_tolerances_path`)."""
     path = Path(path) if path is not None else default_tolerances_path(result)
-    if not path.is_file():
-        raise ToleranceError(path, "file", "not found" if not path.exists() else "not a file")
+    if not is_file(path):
+        raise ToleranceError(path, "file", "not found" if not os.path.exists(path) else "not a file")
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
@@ -217,6 +218,15 @@ def _value(rows: pd.DataFrame, stage: str, metric: str) -> float:
         return math.nan
 
 
+def _no_joint_torques(metric: str, engine_rows: pd.DataFrame, ref_rows: pd.DataFrame, stage: str) -> bool:
+    """Whether ``metric`` is a torque metric of a stage where neither the engine nor the reference has
+    any joint torque (every module stowed: a torque error is not applicable, not unmeasured)."""
+    if "torque" not in metric and not _PEAK_TAU.match(metric):
+        return False
+    return not ref_rows.empty and all(not math.isfinite(_value(rows, stage, "peak_abs_torque_Nm"))
+                                      for rows in (engine_rows, ref_rows))
+
+
 def reference_comparison(result, tolerances: Tolerances) -> pd.DataFrame:
     """One row per engine, stage and tolerance metric: measured value, tolerance, passed.
 
@@ -246,6 +256,8 @@ def reference_comparison(result, tolerances: Tolerances) -> pd.DataFrame:
                     if kind == "error" and ref.empty:
                         note = "no reference in this run"
                 passed = bool(math.isfinite(value) and value <= t.tol)
+                if not math.isfinite(value) and not note and _no_joint_torques(metric, er, ref, stage):
+                    passed, note = True, "no free joint in this stage: no torque to compare"
                 if not math.isfinite(value) and not note:
                     note = "not measured (NaN)"
                 rows.append(dict(engine=engine, stage=stage, metric=metric, kind=kind, value=value, tol=t.tol,

@@ -1,6 +1,8 @@
 """Per-engine, per-stage summary of a run (the rows of summary.csv), computed from the time series."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pandas as pd
 
@@ -21,7 +23,25 @@ def tau_columns(df: pd.DataFrame) -> list[str]:
     return [c for c in df.columns if c.startswith("tau_")]
 
 
-def _errors_vs_reference(ts: pd.DataFrame, ref: pd.DataFrame | None):
+def _peak(values: np.ndarray) -> float:
+    """The largest finite |value|; NaN when there is none (no joint, or every joint locked)."""
+    finite = np.abs(values[np.isfinite(values)])
+    return float(finite.max()) if finite.size else math.nan
+
+
+def _relative(err: float, peak: float, scale: float) -> float:
+    """``err`` relative to the reference's peak |torque| ``peak``.  A stage whose reference torques are
+    all zero (no joint motion) has no scale of its own: the mission's reference peak ``scale`` is
+    used; with none at all, a zero error is 0 and any other infinite."""
+    if not math.isfinite(err):
+        return math.nan
+    for s in (peak, scale):
+        if math.isfinite(s) and s > 0:
+            return err / s
+    return 0.0 if err == 0 else math.inf
+
+
+def _errors_vs_reference(ts: pd.DataFrame, ref: pd.DataFrame | None, scale: float = math.nan):
     if ref is None or ref.empty or ts.empty:
         return np.nan, np.nan, np.nan, np.nan, np.nan
     key = ["stage", "t", "side"]
@@ -36,12 +56,12 @@ def _errors_vs_reference(ts: pd.DataFrame, ref: pd.DataFrame | None):
     last = merged["t"].idxmax()
     taus = tau_columns(ts)
     d = np.abs(merged[taus].to_numpy() - merged[[c + "_ref" for c in taus]].to_numpy())
-    ref_peak = np.nanmax(np.abs(merged[[c + "_ref" for c in taus]].to_numpy())) if taus else np.nan
+    ref_peak = _peak(merged[[c + "_ref" for c in taus]].to_numpy())
     tau_err = float(np.nanmax(d)) if d.size and np.any(np.isfinite(d)) else np.nan
     w = [f"base_w{a}_deg_s" for a in "xyz"]
     rate_err = float(np.max(np.linalg.norm(merged[w].to_numpy() - merged[[c + "_ref" for c in w]].to_numpy(), axis=1)))
     return (float(att.max()), float(att[merged.index.get_loc(last)]), tau_err,
-            (tau_err / ref_peak if ref_peak else np.nan), rate_err)
+            _relative(tau_err, float(ref_peak), scale), rate_err)
 
 
 def _stats(ts: pd.DataFrame) -> dict:
@@ -56,7 +76,7 @@ def _stats(ts: pd.DataFrame) -> dict:
         "max_angular_momentum_drift": ts["angular_momentum_drift"].max(),
         "max_linear_momentum_drift_rel": ts["linear_momentum_drift_rel"].max(),
         "max_angular_momentum_drift_rel": ts["angular_momentum_drift_rel"].max(),
-        "peak_abs_torque_Nm": np.nanmax(np.abs(ts[taus].to_numpy())) if taus else np.nan,
+        "peak_abs_torque_Nm": _peak(ts[taus].to_numpy()),
     }
     powers, rates = [], []
     for c in taus:
@@ -82,6 +102,8 @@ def _stats(ts: pd.DataFrame) -> dict:
 def summarize(timeseries: pd.DataFrame, runs: list) -> pd.DataFrame:
     """One row per engine and stage plus one per engine for the whole mission (stage 'all')."""
     ref = timeseries[timeseries["engine"] == "reference"] if not timeseries.empty else None
+    ref_taus = tau_columns(ref) if ref is not None else []
+    scale = _peak(ref[ref_taus].to_numpy()) if ref is not None else math.nan
     rows = []
     for run in runs:
         ts_e = timeseries[timeseries["engine"] == run.engine] if not timeseries.empty else timeseries
@@ -100,7 +122,7 @@ def summarize(timeseries: pd.DataFrame, runs: list) -> pd.DataFrame:
                 "wall_time_s": run.stage_wall_s[s - 1] if ok else np.nan,
             }
             row.update(_stats(part))
-            e = _errors_vs_reference(part, ref_s)
+            e = _errors_vs_reference(part, ref_s, scale)
             row.update(attitude_error_deg=e[0], final_attitude_error_deg=e[1], torque_error_Nm=e[2], torque_error_rel=e[3],
                        rate_error_deg_s=e[4])
             rows.append(row)
@@ -115,7 +137,7 @@ def summarize(timeseries: pd.DataFrame, runs: list) -> pd.DataFrame:
         }
         if len(ts_e):
             row.update(_stats(ts_e))
-            e = _errors_vs_reference(ts_e, ref)
+            e = _errors_vs_reference(ts_e, ref, scale)
             row.update(attitude_error_deg=e[0], final_attitude_error_deg=e[1], torque_error_Nm=e[2], torque_error_rel=e[3],
                        rate_error_deg_s=e[4])
         rows.append(row)
