@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from adapters.jit import njit
-from harness.model.motion import JointMotion, Trapezoid
-from harness.model.profiles import SIDE_TOL, PiecewisePolynomial, derivative_coefficients
+from harness.model.motion import JointMotion, Trapezoid, polynomial_table
+from harness.model.profiles import SIDE_TOL, PiecewisePolynomial
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,17 +93,8 @@ def motion_arrays(motion: JointMotion) -> MotionArrays | None:
             return None
     knots, knot_ptr, orders, blocks, coef_ptr = [], [0], [], [], [0]
     for group_knots, members in polynomials.items():
-        order = max(p.coefficients.shape[1] for _, p in members)
-        m = len(group_knots) - 1
-        C = np.zeros((m + 2, order, 3, n))
-        for i, p in members:
-            c = np.zeros((m, order))
-            c[:, : p.coefficients.shape[1]] = p.coefficients
-            d1, d2 = derivative_coefficients(c.T)
-            C[1 : m + 1, :, 0, i] = c
-            C[1 : m + 1, :, 1, i] = d1.T
-            C[1 : m + 1, :, 2, i] = d2.T
-            C[m + 1, 0, 0, i] = p.final_displacement
+        C = polynomial_table(group_knots, members, n)
+        order = C.shape[1]
         knots.extend(group_knots)
         knot_ptr.append(len(knots))
         orders.append(order)

@@ -1,4 +1,4 @@
-"""Command-line interface: ``msr-harness validate|export|view|run|report|check|bench|nightly|history|sweep``.
+"""Command-line interface: ``msr-harness validate|export|view|run|report|check|bench|nightly|history|sweep|fuzz``.
 
 Bad input ends in one line ``error: FILE: field: what is wrong`` and exit code 2, with no traceback
 and no output file written.  Set MSR_DEBUG=1 to see tracebacks of internal errors.
@@ -167,7 +167,8 @@ def cmd_run(args) -> int:
         print(f"note: {note}")
     report_cli.warn_unreadable_tolerances(result)
     whole = df[df["stage"] == "all"]
-    print(f"wrote {out}/summary.csv, timeseries.csv, run.json" + (", index.html" if (out / "index.html").exists() else ""))
+    written = [n for n in ("summary.csv", "timeseries.csv", "poses.parquet", "run.json", "index.html") if (out / n).exists()]
+    print(f"wrote {out}/{', '.join(written)}")
     for _, r in whole.iterrows():
         status = r["status"] if r["status"] == "ok" else f"{r['status']}: {r['message']}"
         print(f"  {r['engine']:<10s} {status:<8s} max attitude {r['max_base_attitude_deg']:.6f} deg, "

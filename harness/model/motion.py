@@ -81,22 +81,32 @@ class Trapezoid:
         return self.delta - 0.5 * a * u * u, a * u, -a
 
 
+def polynomial_table(knots: tuple, members: list, n: int) -> np.ndarray:
+    """The coefficient table of piecewise polynomials sharing ``knots``: ``members`` is a list of
+    (joint index, PiecewisePolynomial); the result C has shape (pieces + 2, order, 3, n), C[k, :, d, i]
+    the power coefficients of joint i's d-th derivative on piece k (about the piece start).  Piece 0
+    (before the first knot) is zero, the last (after the last knot) holds the final displacement."""
+    order = max(p.coefficients.shape[1] for _, p in members)
+    m = len(knots) - 1
+    C = np.zeros((m + 2, order, 3, n))
+    for i, p in members:
+        c = np.zeros((m, order))
+        c[:, : p.coefficients.shape[1]] = p.coefficients
+        d1, d2 = derivative_coefficients(c.T)
+        C[1 : m + 1, :, 0, i] = c
+        C[1 : m + 1, :, 1, i] = d1.T
+        C[1 : m + 1, :, 2, i] = d2.T
+        C[m + 1, 0, 0, i] = p.final_displacement  # held after the last knot
+    return C
+
+
 class _PolynomialGroup:
     """Piecewise polynomials of several joints that share their knots, evaluated together: one
     power vector times one (order, 3 n) coefficient matrix per piece gives q, q', q'' of all joints."""
 
     def __init__(self, knots: tuple, members: list, n: int):
-        order = max(p.coefficients.shape[1] for _, p in members)
-        m = len(knots) - 1
-        C = np.zeros((m + 2, order, 3, n))
-        for i, p in members:
-            c = np.zeros((m, order))
-            c[:, : p.coefficients.shape[1]] = p.coefficients
-            d1, d2 = derivative_coefficients(c.T)
-            C[1 : m + 1, :, 0, i] = c
-            C[1 : m + 1, :, 1, i] = d1.T
-            C[1 : m + 1, :, 2, i] = d2.T
-            C[m + 1, 0, 0, i] = p.final_displacement  # held after the last knot
+        C = polynomial_table(knots, members, n)
+        m, order = len(knots) - 1, C.shape[1]
         self.knots = list(knots)
         self.origins = [knots[0]] + list(knots[:-1]) + [knots[-1]]
         self.order = order

@@ -31,10 +31,10 @@ from harness.mission.limits import (
     MAX_LABEL_CHARS,
     MAX_STAGES,
     MAX_VELOCITY_M_S,
-    MIN_ACCEL_TIME_S,
     STAGE_DURATION_S,
 )
 from harness.mission.tables.motions import merge_motion_forms, read_polynomials, read_trajectory
+from harness.mission.tables.stages import read_accel_time
 from harness.mission.toml_reader import TomlReader
 from harness.model.motion import Trapezoid
 
@@ -128,15 +128,7 @@ def read_robot_stage(sr: TomlReader, index: int, joints: JointNames, base_dir: P
     polynomials = read_polynomials(sr, duration, lambda r, key: joints.resolve(r, key), joints.prismatic)
     trajectory = read_trajectory(sr, duration, {j: j for j in joints.names}, base_dir, joints.prismatic)
     paths = merge_motion_forms(sr, fields, polynomials, trajectory)
-    accel = None
-    if trapezoids and not sr.has("accel_time"):
-        sr.fail("accel_time", "missing required field (the acceleration time of the motion's trapezoids, s)")
-    if sr.has("accel_time"):
-        accel = sr.number("accel_time", positive=True, unit="s")
-        if accel < MIN_ACCEL_TIME_S:
-            sr.fail("accel_time", f"must be at least {MIN_ACCEL_TIME_S:g} s, got {accel:g}")
-        if accel > duration / 2:
-            sr.fail("accel_time", f"{accel:g} s is longer than half the motion ({duration:g} s)")
+    accel = read_accel_time(sr, duration, trapezoids)
     return RobotStage(name, duration, accel, trapezoids, paths, sr.prefix)
 
 

@@ -55,18 +55,25 @@ def read_stage(sr: TomlReader, index: int, module_ids, platform_ports, base_dir:
     duration = sr.number("duration", required=True, positive=True, bounds=STAGE_DURATION_S, unit="s")
     events = read_events(sr, module_ids, platform_ports)
     trapezoids, paths = read_motions(sr, duration, module_ids, base_dir)
-    accel = None
-    if trapezoids and not sr.has("accel_time"):
-        sr.fail("accel_time", "missing required field (the acceleration time of the motion's trapezoids, s)")
-    if sr.has("accel_time"):
-        accel = sr.number("accel_time", positive=True, unit="s")
-        if accel < MIN_ACCEL_TIME_S:
-            sr.fail("accel_time", f"must be at least {MIN_ACCEL_TIME_S:g} s, got {accel:g}")
-        if accel > duration / 2:
-            sr.fail("accel_time", f"{accel:g} s is longer than half the motion ({duration:g} s)")
+    accel = read_accel_time(sr, duration, trapezoids)
     return Stage(name, duration, accel, events, trapezoids, paths, sr.prefix)
 
 
 def read_stages(top: TomlReader, module_ids, platform_ports, base_dir: Path) -> tuple[Stage, ...]:
     readers = top.table_list("stages", required=True, nonempty=True, max_items=MAX_STAGES, what="[[stages]]")
     return tuple(read_stage(sr, k, module_ids, platform_ports, base_dir) for k, sr in enumerate(readers))
+
+
+def read_accel_time(sr, duration: float, trapezoids) -> float | None:
+    """A stage's ``accel_time`` (s): required when the stage has trapezoids, at least
+    MIN_ACCEL_TIME_S and at most half the stage."""
+    if trapezoids and not sr.has("accel_time"):
+        sr.fail("accel_time", "missing required field (the acceleration time of the motion's trapezoids, s)")
+    if not sr.has("accel_time"):
+        return None
+    accel = sr.number("accel_time", positive=True, unit="s")
+    if accel < MIN_ACCEL_TIME_S:
+        sr.fail("accel_time", f"must be at least {MIN_ACCEL_TIME_S:g} s, got {accel:g}")
+    if accel > duration / 2:
+        sr.fail("accel_time", f"{accel:g} s is longer than half the motion ({duration:g} s)")
+    return accel
