@@ -92,3 +92,18 @@ def test_reference_is_converged_in_its_tolerance(tiny, reference_run):
 def test_engine_failure_is_a_status_row(tiny):
     run = run_engine(tiny, "no-such-engine")
     assert run.status == "failed" and "unknown engine" in run.message
+
+
+@pytest.mark.parametrize("at", [0.0005, 0.237, 0.9995])
+def test_divergence_is_caught_at_its_first_sample_and_the_record_ends_before_it(tiny, at):
+    """Samples are checked in blocks: the message names the first non-finite sample wherever it falls
+    in a block, and the time series stops just before it."""
+    from adapters.registry import parse_spec
+
+    run = run_engine(tiny, parse_spec(f"nan=fake_engines:NaNEngine:at={at}"))
+    first = np.ceil(at * 100 - 1e-9) / 100  # the first 100 Hz sample at or after ``at``
+    assert run.status == "diverged"
+    assert run.message == f"non-finite body state at t = {first:.4f} s (stage 1)"
+    t = np.asarray(run.columns["t"])
+    assert len(t) and t.max() < first - 1e-12
+    assert np.isfinite(np.asarray(run.columns["base_wx_deg_s"], dtype=float)).all()

@@ -51,8 +51,9 @@ def _system(tree: MultibodyTree, R, com, v, w) -> dict:
     P = np.einsum("n,sna->sa", m, v)
     vc = P / M
     r = com - c[:, None, :]
-    Iw = np.einsum("snab,nbc,sndc->snad", R, inertia, R)
-    Jw = np.einsum("snab,snb->sna", Iw, w)
+    # J w = R I R^T w, as three matrix-vector products per body (no 3x3 triple product)
+    w_body = (np.swapaxes(R, -1, -2) @ w[..., None])
+    Jw = (R @ (inertia[None] @ w_body))[..., 0]
     rxv = cross(r, v)
     L = (Jw + m[None, :, None] * rxv).sum(1)
     lin_scale = np.sum(m * np.linalg.norm(v, axis=-1), axis=1)

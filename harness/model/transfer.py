@@ -83,9 +83,10 @@ def part_jacobians(tree: MultibodyTree, state: TreeState, parts: dict[str, PartM
     return out
 
 
-def project_velocity(tree: MultibodyTree, state: TreeState, parts: dict[str, PartMotion]) -> np.ndarray:
-    """Kinetic-energy-weighted least-squares generalized velocity of ``tree`` for the parts' motion."""
-    J = part_jacobians(tree, state, parts)
+def project_velocity(tree: MultibodyTree, state: TreeState, parts: dict[str, PartMotion], J=None) -> np.ndarray:
+    """Kinetic-energy-weighted least-squares generalized velocity of ``tree`` for the parts' motion
+    (``J``: :func:`part_jacobians` of the same arguments, when already computed)."""
+    J = J if J is not None else part_jacobians(tree, state, parts)
     M = np.zeros((tree.nv, tree.nv))
     rhs = np.zeros(tree.nv)
     for name, pm in parts.items():
@@ -95,9 +96,10 @@ def project_velocity(tree: MultibodyTree, state: TreeState, parts: dict[str, Par
     return np.linalg.solve(M, rhs)
 
 
-def momentum_matrix_parts(tree: MultibodyTree, state: TreeState, parts: dict[str, PartMotion]) -> np.ndarray:
-    """Map nu -> [P; L about the world origin] for ``tree`` (parts give the mass distribution)."""
-    J = part_jacobians(tree, state, parts)
+def momentum_matrix_parts(tree: MultibodyTree, state: TreeState, parts: dict[str, PartMotion], J=None) -> np.ndarray:
+    """Map nu -> [P; L about the world origin] for ``tree`` (parts give the mass distribution;
+    ``J`` as in :func:`project_velocity`)."""
+    J = J if J is not None else part_jacobians(tree, state, parts)
     A = np.zeros((6, tree.nv))
     for name, pm in parts.items():
         Jv, Jw = J[name]
@@ -161,13 +163,14 @@ def transfer_state(
     }
     poses = {name: (pm.R, pm.origin) for name, pm in parts.items()}
     tree, state = build_tree(new_assembly, poses, library, angles, gravity, label=label)
-    nu = project_velocity(tree, state, parts)
+    J = part_jacobians(tree, state, parts)
+    nu = project_velocity(tree, state, parts, J)
     residual = float(np.linalg.norm(nu[6:]))
     qd = np.zeros(tree.n_joints)
     if prescribed_qd:
         for i, name in enumerate(tree.joint_names):
             qd[i] = prescribed_qd.get(name, 0.0)
-    A = momentum_matrix_parts(tree, state, parts)
+    A = momentum_matrix_parts(tree, state, parts, J)
     h = A @ nu
     nu_b = np.linalg.solve(A[:, :6], h - A[:, 6:] @ qd)
     set_velocity(state, np.concatenate([nu_b, qd]))

@@ -28,6 +28,7 @@ from harness.model.topology import TopologyError
 from harness.sim.grid import stage_grid
 
 DIVERGENCE_RATE = 1e3  # rad/s: any body spinning faster than this has diverged
+CHECK_EVERY = 50  # samples recorded between two divergence checks (and at a stage's end, a failure, the budget)
 
 
 class Diverged(RuntimeError):
@@ -172,16 +173,29 @@ def _run_stages(plan: MissionPlan, engine: Engine, run: EngineRun, dt: float, ou
         row = 0
         done = 0
         t_prev = stage.start
-        for s, (t, n_done) in enumerate(zip(grid.sample_t, grid.sample_steps)):
-            if n_done > done:
-                engine.advance(t_prev, ends[done:n_done], motion)
-                run.steps += n_done - done
-                done = n_done
-                t_prev = float(ends[done - 1])
-            row = _record(engine, rec, s, float(t), motion, grid, row, offsets, k)
-            if progress is not None and (s % 100 == 0 or s == grid.n_samples - 1):
+        checked, checked_row = 0, 0  # samples and output rows checked for divergence
+        last = grid.n_samples - 1
+        row_bounds = np.searchsorted(grid.row_sample, np.arange(grid.n_samples + 1)).tolist()  # rows of sample s
+        piece_times = [float(x) for x in grid.row_piece_time]
+        for s, (t, n_done) in enumerate(zip(grid.sample_t.tolist(), grid.sample_steps.tolist())):
+            try:
+                if n_done > done:
+                    engine.advance(t_prev, ends[done:n_done], motion)
+                    run.steps += n_done - done
+                    done = n_done
+                    t_prev = float(ends[done - 1])
+                row = row_bounds[s + 1]
+                _record(engine, rec, s, t, motion, range(row_bounds[s], row), piece_times, offsets)
+            except Exception:
+                _check_samples(rec, checked, checked_row, k)  # a divergence before the failure is what happened
+                raise
+            if s - checked >= CHECK_EVERY - 1 or s == last:
+                _check_samples(rec, checked, checked_row, k)
+                checked, checked_row = s + 1, row
+            if progress is not None and (s % 100 == 0 or s == last):
                 progress(run.engine, k, n_stages, (s + 1) / grid.n_samples)
-            if budget_s is not None and time.perf_counter() - t_wall0 > budget_s and s < grid.n_samples - 1:
+            if budget_s is not None and time.perf_counter() - t_wall0 > budget_s and s < last:
+                _check_samples(rec, checked, checked_row, k)
                 run.message = f"stopped at t = {t:.3f} s of {plan.duration:g} s: over the {budget_s:g} s budget"
                 return
         run.stage_steps.append(grid.n_steps)
@@ -200,27 +214,53 @@ def _new_record(k: int, tree, grid) -> StageRecord:
                        grid.row_t, np.empty((rows, n)))
 
 
-def _record(engine: Engine, rec: StageRecord, s: int, t: float, motion, grid, row: int, offsets, k: int) -> int:
+def _record(engine: Engine, rec: StageRecord, s: int, t: float, motion, rows: range, piece_times: list,
+            offsets) -> None:
+    """Store sample ``s``: body states, joint state and the torques of its output ``rows`` (at their
+    piece times); checked in blocks by :func:`_check_samples`."""
     bs = engine.body_states()
-    if not bs.is_finite():
-        raise Diverged(f"non-finite body state at t = {t:.4f} s (stage {k})")
-    w = np.asarray(bs.w)
-    if np.max(np.einsum("ij,ij->i", w, w)) > DIVERGENCE_RATE ** 2:
-        raise Diverged(f"body angular velocity above {DIVERGENCE_RATE:g} rad/s at t = {t:.4f} s (stage {k})")
-    rec.R[s], rec.origin[s], rec.com[s], rec.v[s], rec.w[s] = bs.R, bs.origin, bs.com, bs.v, w
+    rec.R[s], rec.origin[s], rec.com[s], rec.v[s], rec.w[s] = bs.R, bs.origin, bs.com, bs.v, bs.w
     st = engine.state()
-    rec.q[s] = offsets + st.q
+    np.add(offsets, st.q, out=rec.q[s])
     rec.qd[s] = st.qd
     rec.n_samples = s + 1
-    n_rows = grid.n_rows
-    while row < n_rows and grid.row_sample[row] == s:
-        tau = engine.joint_torques(t, motion, float(grid.row_piece_time[row]))
-        if not np.all(np.isfinite(tau)):
-            raise Diverged(f"non-finite joint torque at t = {t:.4f} s (stage {k})")
-        rec.tau[row] = tau
-        row += 1
-    rec.n_rows = row
-    return row
+    for row in rows:
+        rec.tau[row] = engine.joint_torques(t, motion, piece_times[row])
+    rec.n_rows = rows.stop
+
+
+def _check_samples(rec: StageRecord, s0: int, row0: int, k: int) -> None:
+    """Raise :class:`Diverged` at the first sample from ``s0`` (output row from ``row0``) on with a
+    non-finite body state, a body angular velocity above DIVERGENCE_RATE, or a non-finite torque; the
+    record is cut before that sample."""
+    s1, row1 = rec.n_samples, rec.n_rows
+    if s1 <= s0 and row1 <= row0:
+        return
+    sl = slice(s0, s1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        finite = np.ones(s1 - s0, dtype=bool)
+        for a in (rec.R, rec.origin, rec.com, rec.v, rec.w):
+            finite &= np.isfinite(a[sl].reshape(s1 - s0, -1)).all(axis=1)
+        w2 = np.einsum("sij,sij->si", rec.w[sl], rec.w[sl]).max(axis=1, initial=0.0)
+        tau_ok = np.isfinite(rec.tau[row0:row1]).all(axis=1)
+    problems = []  # (sample, priority, message)
+    if not finite.all():
+        i = s0 + int(np.argmin(finite))
+        problems.append((i, 0, f"non-finite body state at t = {rec.sample_t[i]:.4f} s (stage {k})"))
+    fast = finite & (w2 > DIVERGENCE_RATE ** 2)
+    if fast.any():
+        i = s0 + int(np.argmax(fast))
+        problems.append((i, 1, f"body angular velocity above {DIVERGENCE_RATE:g} rad/s at t = {rec.sample_t[i]:.4f} s "
+                               f"(stage {k})"))
+    if not tau_ok.all():
+        r = row0 + int(np.argmin(tau_ok))
+        i = int(rec.row_sample[r])
+        problems.append((i, 2, f"non-finite joint torque at t = {rec.sample_t[i]:.4f} s (stage {k})"))
+    if problems:
+        first, _, message = min(problems)
+        rec.n_samples = first  # the record keeps the samples before the divergence
+        rec.n_rows = int(np.searchsorted(rec.row_sample[:row1], first))
+        raise Diverged(message)
 
 
 def _columns(plan: MissionPlan, engine: str, records: list[StageRecord]) -> tuple[dict, list]:
