@@ -39,7 +39,7 @@ figures=$(grep -o 'class="plotly-graph-div' "$dir/report.dom.html" | wc -l)
 rendered=$(python3 - "$dir/report.dom.html" <<'EOF'
 import re, sys
 html = open(sys.argv[1], encoding="utf-8").read()
-starts = [m.start() for m in re.finditer(r'<div id="plot-', html)] + [len(html)]
+starts = [m.start() for m in re.finditer(r'<div id="(?:plot-|anim-plot)', html)] + [len(html)]
 print(sum('class="main-svg"' in html[a:b] for a, b in zip(starts, starts[1:])))
 EOF
 )
