@@ -40,6 +40,11 @@ ENGINES: dict[str, str] = {
 #: list stays cheap; the adapter itself is imported when the engine runs or when options are checked)
 LIBRARIES = {"reference": "scipy", "rw": "numba", "pinocchio": "pinocchio", "dart": "dartpy", "pybullet": "pybullet",
              "exudyn": "exudyn", "mujoco": "mujoco", "drake": "pydrake"}
+#: relative wall time of each engine on the paper mission (seconds, `msr-harness bench`'s mission
+#: split on 2 cores, docs/benchmarks.md), used only to start the slowest engines first when several
+#: run at a time; an engine not listed counts as 1 s
+COST_HINTS = {"reference": 1.0, "rw": 0.6, "pinocchio": 1.8, "dart": 2.3, "pybullet": 5.0, "exudyn": 8.2,
+              "mujoco": 3.6, "drake": 36.0}
 CORE_ENGINES = ("reference", "rw", "pinocchio", "dart", "pybullet", "exudyn")
 EXTRA_ENGINES = ("mujoco", "drake")
 INSTALL_EXTRA = "pip install 'msr-harness[extra-engines]'"
@@ -78,6 +83,11 @@ class EngineSpec:
         """The engine's name in every output: ``rw`` or ``rw:kernel=numpy`` (the options written in
         the spec; options added from a configuration's ``engine_options`` keep the spec's label)."""
         return self.alias or (self.name + (":" + self.options_text if self.options else ""))
+
+    @property
+    def cost_hint(self) -> float:
+        """The engine's :data:`COST_HINTS` entry (1 for an engine not listed)."""
+        return float(COST_HINTS.get(self.name, 1.0)) if self.target is None else 1.0
 
     @property
     def kwargs(self) -> dict:

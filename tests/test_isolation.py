@@ -98,3 +98,16 @@ def test_scenario_of_crash_keeps_the_other_engines(short1):
     info = assemble_result(short1, runs, short1.dt).info
     assert info["engines"]["crash"]["status"] == "crashed"
     assert info["scenario"]["hash"] == short1.checksum
+
+
+def test_slowest_engines_start_first_and_runs_come_back_in_the_order_given(short1):
+    from adapters.registry import COST_HINTS
+
+    specs = [parse_spec(s) for s in ("rw", "reference", "pinocchio")]
+    expected = sorted(specs, key=lambda s: -COST_HINTS[s.name])
+    assert [s.name for s in expected] != [s.name for s in specs]  # the hints reorder this list
+    done = []
+    runs = run_plan_isolated(short1, specs, timeouts={"default": 120}, jobs=1, on_engine_done=lambda r: done.append(r.engine))
+    assert done == [s.label for s in expected]
+    assert [r.engine for r in runs] == ["rw", "reference", "pinocchio"]
+    assert all(r.status == "ok" for r in runs)

@@ -193,7 +193,8 @@ def run_plan_isolated(plan, specs, dt: float | None = None, timeouts: dict | Non
                       output_rate_hz: float | None = None, jobs: int = 1, on_engine_done=None,
                       progress=None) -> list[EngineRun]:
     """Every engine of ``specs`` (EngineSpec objects) on ``plan``, each in its own child process,
-    ``jobs`` at a time, in the order given.  ``timeouts`` maps an engine's label, its name or
+    ``jobs`` at a time, the slowest first (:attr:`~adapters.registry.EngineSpec.cost_hint`); the runs
+    come back in the order given.  ``timeouts`` maps an engine's label, its name or
     ``"default"`` to seconds.  The plan is pickled once for all children."""
     dt = float(dt or plan.dt)
     timeouts = dict(timeouts or {})
@@ -209,8 +210,12 @@ def run_plan_isolated(plan, specs, dt: float | None = None, timeouts: dict | Non
                 on_engine_done(run)
             return run
 
+        specs = list(specs)
         with ThreadPoolExecutor(max_workers=max(1, int(jobs))) as pool:
-            return list(pool.map(one, specs))
+            # the slowest engines start first (shortest total wall time); results in the order given
+            order = sorted(range(len(specs)), key=lambda i: -getattr(specs[i], "cost_hint", 1.0))
+            futures = {i: pool.submit(one, specs[i]) for i in order}
+            return [futures[i].result() for i in range(len(specs))]
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
