@@ -16,7 +16,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from harness.errors import ScenarioError
 from harness.mission.trajectory import START_TOL
@@ -222,6 +221,8 @@ def _path_steps(scenario, stage, m: int, start_steps: int) -> int:
 
 def check_feasibility(scenario, sweep_samples: int = 24) -> list[LatticeStage]:
     """Raise ScenarioError at the first infeasible point; return the ideal plan per stage."""
+    from scipy.spatial import cKDTree  # imported here: an engine's process never needs it
+
     ports = scenario.platform.ports
     assembly = scenario.initial
     steps = {m: angle_to_steps(scenario.initial_angles_deg.get(m, 0.0)) for m in scenario.module_ids}
