@@ -42,7 +42,7 @@ def _num(v) -> str:
 def _cases_with(table: pd.DataFrame, kind: str) -> tuple[int, int]:
     if table.empty or "findings" not in table:
         return 0, 0
-    hit = table["findings"].fillna("").astype(str).str.split(";").apply(lambda ks: kind in ks)
+    hit = table["findings"].astype(object).fillna("").astype(str).str.split(";").apply(lambda ks: kind in ks)
     return int(table.loc[hit, "case"].nunique()), int(hit.sum())
 
 

@@ -208,9 +208,9 @@ def read_result(out_dir) -> RunResult:
         if not (out_dir / name).is_file():
             raise FileNotFoundError(f"{out_dir / name}: missing (not a run directory)")
     summary = pd.read_csv(out_dir / "summary.csv", dtype={"stage": str, "message": str, "side": str}, keep_default_na=True)
-    summary["message"] = summary["message"].fillna("")
+    summary["message"] = summary["message"].astype(object).fillna("")
     ts = pd.read_csv(out_dir / "timeseries.csv", dtype={"side": str})
-    ts["side"] = ts["side"].fillna("")
+    ts["side"] = ts["side"].astype(object).fillna("")
     info = json.loads((out_dir / "run.json").read_text())
     poses = read_poses(out_dir / POSES_FILE) if (out_dir / POSES_FILE).is_file() else None
     return RunResult(summary, ts, out_dir, info, pose_table=poses)
