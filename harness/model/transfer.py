@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.model.conventions import skew
+from harness.model.conventions import cross, cross3, skew
 from harness.model.kinematics import body_poses, body_states, support, world_axes
 from harness.model.topology import Assembly, build_tree, module_angle_from_poses, part_world_poses
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
@@ -37,26 +37,34 @@ def part_motions(tree: MultibodyTree, bs: BodyStates, library) -> dict[str, Part
     poses = part_world_poses(tree, bs.R, bs.origin)
     out = {}
     for i, body in enumerate(tree.bodies):
-        v_origin = bs.v[i] - np.cross(bs.w[i], bs.com[i] - bs.origin[i])
+        w, o = bs.w[i], bs.origin[i]
+        v_origin = bs.v[i] - cross3(w, bs.com[i] - o)
         for part in body.parts:
             R, p = poses[part.name]
             props = library[part.name]
             c = p + R @ props.com
-            out[part.name] = PartMotion(
-                R, p, props.mass, c, R @ props.inertia @ R.T, v_origin + np.cross(bs.w[i], c - bs.origin[i]), bs.w[i].copy()
-            )
+            out[part.name] = PartMotion(R, p, props.mass, c, R @ props.inertia @ R.T, v_origin + cross3(w, c - o), w.copy())
     return out
+
+
+def _stacked(parts: dict[str, PartMotion]):
+    """Masses (K,), CoMs, velocities, angular velocities (K,3) and inertias (K,3,3) of the parts."""
+    pms = list(parts.values())
+    return (np.array([pm.mass for pm in pms]), np.array([pm.com for pm in pms]), np.array([pm.v for pm in pms]),
+            np.array([pm.w for pm in pms]), np.array([pm.inertia for pm in pms]))
 
 
 def momentum_of_parts(parts: dict[str, PartMotion]) -> tuple[np.ndarray, np.ndarray]:
     """Total linear momentum and angular momentum about the world origin."""
-    P = sum(pm.mass * pm.v for pm in parts.values())
-    L = sum(pm.inertia @ pm.w + pm.mass * np.cross(pm.com, pm.v) for pm in parts.values())
+    m, c, v, w, inertia = _stacked(parts)
+    P = m @ v
+    L = np.einsum("kab,kb->a", inertia, w) + m @ cross(c, v)
     return P, L
 
 
 def kinetic_energy(parts: dict[str, PartMotion]) -> float:
-    return float(sum(0.5 * pm.mass * pm.v @ pm.v + 0.5 * pm.w @ pm.inertia @ pm.w for pm in parts.values()))
+    m, _, v, w, inertia = _stacked(parts)
+    return float(0.5 * m @ np.einsum("ka,ka->k", v, v) + 0.5 * np.einsum("ka,kab,kb->", w, inertia, w))
 
 
 def part_jacobians(tree: MultibodyTree, state: TreeState, parts: dict[str, PartMotion]):
@@ -78,7 +86,7 @@ def part_jacobians(tree: MultibodyTree, state: TreeState, parts: dict[str, PartM
                 Jv[:, 6 + j] = axes[j]
             else:
                 Jw[:, 6 + j] = axes[j]
-                Jv[:, 6 + j] = np.cross(axes[j], pm.com - anchors[j])
+                Jv[:, 6 + j] = cross3(axes[j], pm.com - anchors[j])
         out[name] = (Jv, Jw)
     return out
 
