@@ -113,7 +113,7 @@ from typing import ClassVar
 import numpy as np
 
 from adapters.base import Engine, EngineError, one_line
-from harness.model.conventions import quat_multiply, quat_to_matrix, quat_wxyz, quat_xyzw, skew
+from harness.model.conventions import cross3, quat_multiply, quat_to_matrix, quat_wxyz, quat_xyzw, quats_to_matrices, skew
 from harness.model.motion import JointMotion, Trapezoid
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
 from harness.model.urdf import tree_to_urdf
@@ -330,6 +330,7 @@ class PyBulletEngine(Engine):
                 if np.abs(axis - tree.joints[k - 1].axis).max() > 1e-14:
                     raise EngineError(f"pybullet: joint {tree.joints[k - 1].name} axis {axis} differs from the tree's")
         self._R_loc0 = quat_to_matrix(self._loc_q[0])
+        self._loc_R_T = np.swapaxes(quats_to_matrices(self._loc_q), -1, -2)  # body frame -> inertial frame
         # switch off damping, joint damping and the speed clamp; disable the default motors
         for link in links:
             p.changeDynamics(
@@ -404,7 +405,7 @@ class PyBulletEngine(Engine):
             qt = -qt
         R = quat_to_matrix(qt)
         r = R @ self._loc_p[0]
-        return TreeState(pos - r, qt, v - np.cross(w, r), w, q, qd)
+        return TreeState(pos - r, qt, v - cross3(w, r), w, q, qd)
 
     def body_states(self) -> BodyStates:
         """World body states from PyBullet's own link states (URDF link frames = canonical body frames)."""
@@ -429,14 +430,15 @@ class PyBulletEngine(Engine):
         R[0] = st.base_rotation
         origin[0] = st.base_position
         com[0], v[0], w[0] = pos, vb, wb
-        for k, s in enumerate(ls, start=1):
+        if ls:
             # the link frame from the CoM frame [0], [1] and the local inertial frame: PyBullet's own
             # worldLinkFramePosition/Orientation [4], [5] are only accurate to about 2e-7 (measured)
-            R[k] = quat_to_matrix(quat_multiply(quat_wxyz(s[1]), _conj(self._loc_q[k])))
-            com[k] = s[0]
-            origin[k] = com[k] - R[k] @ self._loc_p[k]
-            v[k] = s[6]
-            w[k] = s[7]
+            q_com = np.array([s[1] for s in ls])[:, [3, 0, 1, 2]]  # (x, y, z, w) -> (w, x, y, z)
+            R[1:] = quats_to_matrices(q_com) @ self._loc_R_T[1:]
+            com[1:] = [s[0] for s in ls]
+            origin[1:] = com[1:] - np.einsum("kab,kb->ka", R[1:], self._loc_p[1:])
+            v[1:] = [s[6] for s in ls]
+            w[1:] = [s[7] for s in ls]
         return BodyStates(R=R, origin=origin, com=com, v=v, w=w)
 
     # -- PyBullet's own dynamics ----------------------------------------------------------------

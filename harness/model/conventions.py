@@ -77,6 +77,16 @@ def quat_to_matrix(qt) -> np.ndarray:
     )
 
 
+def quats_to_matrices(q) -> np.ndarray:
+    """Rotation matrices (...,3,3) of quaternions (...,4) in (w, x, y, z) order, normalised first."""
+    q = np.asarray(q, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                     2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                     2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1).reshape(q.shape[:-1] + (3, 3))
+
+
 def matrix_to_quat(R) -> np.ndarray:
     """Rotation matrix to unit quaternion (w, x, y, z) with w >= 0 (Shepperd's method)."""
     R = np.asarray(R, dtype=float)
