@@ -648,3 +648,55 @@ def test_a_mission_without_free_joints_runs_on_pybullet(tmp_path):
     (tmp_path / "zero.toml").write_text(ZERO_JOINTS)
     run = run_engine(compile_mission(tmp_path / "zero.toml"), "pybullet")
     assert run.status == "ok", run.message
+
+
+# A finding of the fuzz campaign, shrunk by Hypothesis: one module stowed at t = 0 on a platform that
+# only translates.  The bodies carry no angular momentum about the CoM; the relative angular drift and
+# the event's angular jump divided rounding noise by a momentum scale of rounding size (drift 1.0 on
+# the reference, jump 1.41 on five engines) until the scale got its floor (harness/model/metrics.py).
+TRANSLATING_STOW = """[scenario]
+name = "translating_stow"
+gravity = [0.0, 0.0, 0.0]
+output_rate_hz = 100.0
+dt = 0.001
+[module]
+edge = 0.15
+sphere_radius = 0.0975
+mass = 1.5
+[modules]
+count = 1
+[platform]
+mass = 800.0
+size = [1.2, 1.2, 1.2]
+centre = [0.525, 0.525, -0.675]
+[platform.ports]
+p1 = { face = "+y", cell = [7, 8, -7] }
+[initial]
+angles_deg = { m1 = -120 }
+base_velocity = [0.0, 0.0, 0.02]
+docks = [{ a = "platform.p1", b = "m1.passive.-y", twist = 0 }]
+[[stages]]
+name = "stage 1"
+duration = 0.2
+events = [{ action = "stow", module = 1 }]
+motion = {}
+[[stages]]
+name = "stage 2"
+duration = 0.3
+motion = {}
+"""
+
+
+def test_a_translating_assembly_has_no_momentum_findings(tmp_path):
+    from harness.results.assemble import assemble_result
+    from harness.sim.runner import run_engine
+
+    (tmp_path / "stow.toml").write_text(TRANSLATING_STOW)
+    plan = compile_mission(tmp_path / "stow.toml")
+    runs = [run_engine(plan, e) for e in ("reference", "rw", "pinocchio", "dart")]
+    result = assemble_result(plan, runs, plan.dt)
+    assert classify(result, runs, load_tolerances()) == []
+    for run in runs:
+        assert np.max(run.columns["angular_momentum_drift_rel"]) < 1e-12, run.engine
+        jumps = event_momentum_jumps(run)
+        assert len(jumps) == 1 and jumps[0]["angular"] < 1e-12 and jumps[0]["linear"] < 1e-12, (run.engine, jumps)

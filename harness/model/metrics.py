@@ -58,6 +58,11 @@ def _system(tree: MultibodyTree, R, com, v, w) -> dict:
     L = (Jw + m[None, :, None] * rxv).sum(1)
     lin_scale = np.sum(m * np.linalg.norm(v, axis=-1), axis=1)
     ang_scale = np.sum(np.linalg.norm(Jw, axis=-1) + m * np.linalg.norm(rxv, axis=-1), axis=1)
+    # floor: the linear momentum's at the system's radius of gyration about its CoM.  Bodies that only
+    # translate carry no angular momentum about the CoM, and a relative drift would divide rounding
+    # noise by rounding noise.
+    rho = np.sqrt((0.5 * np.trace(inertia, axis1=1, axis2=2).sum() + np.einsum("n,sna,sna->s", m, r, r)) / M)
+    ang_scale = np.maximum(ang_scale, rho * lin_scale)
     ke = 0.5 * np.einsum("n,sna,sna->s", m, v, v) + 0.5 * np.einsum("sna,sna->s", w, Jw)
     return dict(mass=np.full(len(R), M), com=c, com_velocity=vc, P=P, L=L, lin_scale=lin_scale, ang_scale=ang_scale,
                 kinetic_energy=ke)
