@@ -1,7 +1,7 @@
 """Files shipped inside the installed package, found from any working directory.
 
 The ``scenarios`` package carries them as package data (``scenarios/*.toml``, ``scenarios/robots/``):
-the paper mission, the tolerance file, the example nightly configuration and the robot scenarios.
+the paper mission, the tolerance files (the shipped scenarios' and the fuzz generator's), the example nightly configuration and the robot scenarios.
 In a source checkout or an editable install they are the repository's own ``scenarios/`` files.
 """
 from __future__ import annotations
@@ -17,4 +17,5 @@ def shipped(*parts: str) -> Path:
 
 PAPER_MISSION = "paper_mission.toml"
 TOLERANCES = "tolerances.toml"
+FUZZ_TOLERANCES = "fuzz_tolerances.toml"  # msr-harness fuzz: the generated missions' envelope
 NIGHTLY_CONFIG = "nightly.toml"

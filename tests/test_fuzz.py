@@ -700,3 +700,33 @@ def test_a_translating_assembly_has_no_momentum_findings(tmp_path):
         assert np.max(run.columns["angular_momentum_drift_rel"]) < 1e-12, run.engine
         jumps = event_momentum_jumps(run)
         assert len(jumps) == 1 and jumps[0]["angular"] < 1e-12 and jumps[0]["linear"] < 1e-12, (run.engine, jumps)
+
+
+def test_fuzz_tolerances_differ_from_the_shipped_ones_only_for_first_order_engines():
+    from harness.resources import FUZZ_TOLERANCES, TOLERANCES, shipped
+
+    shipped_tol, fuzz_tol = load_tolerances(shipped(TOLERANCES)), load_tolerances(shipped(FUZZ_TOLERANCES))
+    assert set(fuzz_tol.engines) == set(shipped_tol.engines) and fuzz_tol.dt == shipped_tol.dt
+    for engine in shipped_tol.engines:
+        a = {m: t.tol for m, t in shipped_tol.engines[engine].items()}
+        b = {m: t.tol for m, t in fuzz_tol.engines[engine].items()}
+        assert set(a) == set(b), engine
+        if engine in ("dart", "pybullet"):  # first order: the generator's envelope, never tighter
+            assert all(b[m] >= a[m] for m in a) and any(b[m] > a[m] for m in a), engine
+        else:
+            assert a == b, engine
+
+
+def test_fuzz_uses_the_fuzz_tolerances_by_default(monkeypatch, tmp_path):
+    import harness.ops.fuzz.campaign as campaign
+
+    seen = {}
+
+    def fake_run_campaign(config, log=print):
+        seen["path"] = config.tolerances.path
+        raise SystemExit(0)
+
+    monkeypatch.setattr(campaign, "run_campaign", fake_run_campaign)
+    with pytest.raises(SystemExit):
+        cli.main(["fuzz", "--engines", "rw", "--cases", "1", "--workers", "0", "--out", str(tmp_path / "f")])
+    assert Path(seen["path"]).name == "fuzz_tolerances.toml"

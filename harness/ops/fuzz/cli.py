@@ -25,6 +25,7 @@ def cmd_fuzz(args) -> int:
     from adapters.registry import parse_engine_list
     from harness.ops.fuzz.campaign import CampaignConfig, run_campaign, summary_lines
     from harness.ops.fuzz.strategies import GeneratorOptions
+    from harness.resources import FUZZ_TOLERANCES, shipped
     from harness.results.compare import load_tolerances
 
     for name in ("budget", "timeout", "shrink-seconds", "max-joint-rate", "max-joint-accel"):
@@ -38,7 +39,7 @@ def cmd_fuzz(args) -> int:
         raise UsageError("--workers 0 runs the search in this process: it cannot go with --scheduler")
     check_output_dir(args.out, "--out")
     specs, notes = parse_engine_list(args.engines, where="--engines", with_reference=True)
-    tolerances = load_tolerances(args.tolerances)
+    tolerances = load_tolerances(args.tolerances or shipped(FUZZ_TOLERANCES))
     options = GeneratorOptions(max_modules=args.max_modules, max_stages=args.max_stages, max_moving=args.max_moving,
                                max_joint_rate_deg_s=args.max_joint_rate, max_joint_accel_deg_s2=args.max_joint_accel)
     budget = args.budget if args.budget is not None or args.cases is not None else DEFAULT_BUDGET_S
@@ -79,7 +80,8 @@ def register(subparsers) -> None:
                         "0: one lane in this process, without Dask")
     f.add_argument("--out", required=True, metavar="DIR", help="campaign directory (reused: the campaign resumes)")
     f.add_argument("--tolerances", default=None, metavar="FILE", help="tolerance file (default: the shipped "
-                                                                      "scenarios/tolerances.toml)")
+                                                                      "scenarios/fuzz_tolerances.toml, the generator's "
+                                                                      "envelope)")
     f.add_argument("--timeout", type=float, default=300.0, metavar="SECONDS", help="wall-time limit per engine run "
                                                                                    "(default 300 s)")
     f.add_argument("--shrink-seconds", type=float, default=300.0, metavar="SECONDS",
