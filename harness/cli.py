@@ -16,6 +16,7 @@ from harness.errors import InputError, UsageError
 from harness.outputs import check_output_dir
 from harness.model.topology import TopologyError
 from harness.ops import bench, fuzz, nightly, sweep
+from harness.ops.planner import command as plan_command
 from reports import cli as report_cli
 
 EXIT_BAD_INPUT = 2
@@ -219,7 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                    help="engines run at a time in isolated runs (default: the number of CPUs)")
     r.set_defaults(func=cmd_run)
-    for module in (report_cli, bench, nightly, sweep, fuzz):
+    for module in (report_cli, bench, nightly, sweep, fuzz, plan_command):
         module.register(sub)
     return p
 

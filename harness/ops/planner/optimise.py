@@ -1,0 +1,210 @@
+"""The optimiser: SLSQP (scipy) on the stage problem's variables, with forward-difference Jacobians.
+
+Every objective is written in epigraph form so that the non-smooth maxima become smooth constraints:
+
+* ``max-attitude``: minimise z subject to attitude(t_s) <= z at every model sample and the final
+  attitude <= ``FINAL_FRACTION`` z (the base returns close to its start attitude);
+* ``final-attitude``: minimise z subject to the final attitude <= z;
+* ``effort``: minimise the integrated squared torque (relative to the start's) subject to
+  attitude(t_s) <= ``limit`` and final attitude <= ``FINAL_FRACTION`` limit; it starts from the
+  ``max-attitude`` optimum (a feasible point when the limit can be met).
+
+All of them subject to the joint limits and the sweep constraints of
+:meth:`~harness.ops.planner.problem.StageProblem.constraint_vector`.  One evaluation of the measures
+(one R-W run of the stage) gives every constraint; the Jacobian takes one more per variable.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize
+
+from harness.ops.planner.paths import KnotPath
+from harness.ops.planner.problem import StageProblem
+
+OBJECTIVES = ("max-attitude", "final-attitude", "effort")
+#: the final attitude of a stage is held below this fraction of the bound on its excursion
+FINAL_FRACTION = 0.1
+#: the effort objective keeps the max attitude below this fraction of the limit (the model's samples
+#: can miss the true peak between them)
+EFFORT_LIMIT_FRACTION = 0.8
+#: forward-difference step of the variables (rad)
+FD_STEP = 1e-5
+
+
+@dataclass
+class StageOptimum:
+    """What the optimiser found for one stage."""
+
+    path: KnotPath
+    x: np.ndarray
+    measures: dict
+    path_at_start: KnotPath  # the optimiser's start (the straight line by default)
+    start_measures: dict
+    objective: str
+    iterations: int
+    evaluations: int
+    message: str
+    feasible: bool  # every constraint holds at the result (on the model)
+    wall_s: float
+    cpu_s: float
+    history: list = field(default_factory=list)  # (evaluation, max attitude deg) of accepted iterates
+
+    @property
+    def max_attitude_deg(self) -> float:
+        return float(np.max(self.measures["attitude_deg"]))
+
+
+class _Evaluator:
+    """Measures and their forward-difference Jacobian, cached at the last point."""
+
+    def __init__(self, problem: StageProblem):
+        self.problem = problem
+        self.param = problem.param
+        self._key = None
+        self._vec = None
+        self._jkey = None
+        self._jac = None
+        self.count = 0
+
+    def vector(self, x: np.ndarray) -> tuple[np.ndarray, dict]:
+        key = x.tobytes()
+        if key != self._key:
+            m = self.problem.measures(self.param.path(x))
+            self.count += 1
+            self._key, self._m = key, m
+            self._vec = np.concatenate([m["attitude_deg"], [m["final_deg"], m["effort"]],
+                                        self.problem.constraint_vector(m)])
+        return self._vec, self._m
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        key = x.tobytes()
+        if key != self._jkey:
+            f0, _ = self.vector(x)
+            J = np.empty((f0.size, x.size))
+            for i in range(x.size):
+                xp = x.copy()
+                xp[i] += FD_STEP
+                m = self.problem.measures(self.param.path(xp))
+                self.count += 1
+                fp = np.concatenate([m["attitude_deg"], [m["final_deg"], m["effort"]],
+                                     self.problem.constraint_vector(m)])
+                J[:, i] = (fp - f0) / FD_STEP
+            self._jkey, self._jac = key, J
+        return self._jac
+
+
+def feasible(problem: StageProblem, m: dict, tol: float = 1e-7) -> bool:
+    """Every constraint of the stage problem holds (``tol``: on the scaled constraint values)."""
+    return bool(np.all(problem.constraint_vector(m) >= -tol))
+
+
+def optimise_stage(problem: StageProblem, objective: str = "max-attitude", limit_deg: float = 0.32,
+                   iterations: int = 150, x0: np.ndarray | None = None) -> StageOptimum:
+    """Optimise one stage's joint paths (``x0``: start variables, default the straight line)."""
+    if objective not in OBJECTIVES:
+        raise ValueError(f"unknown objective {objective!r}")
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    ev = _Evaluator(problem)
+    x0 = np.zeros(problem.param.size) if x0 is None else np.asarray(x0, dtype=float)
+    f0, m0 = ev.vector(x0)
+    S = m0["attitude_deg"].size
+    history = []
+    if objective == "effort":
+        first = optimise_stage(problem, "max-attitude", limit_deg, max(iterations // 2, 1), x0)
+        x0, history = first.x, list(first.history)
+        ev.count += first.evaluations
+    effort0 = max(float(m0["effort"]), 1e-12)
+
+    def split(v):
+        return v[:-1], v[-1]
+
+    if objective == "effort":
+        bound = EFFORT_LIMIT_FRACTION * limit_deg
+
+        def fun(v):
+            f, _ = ev.vector(v)
+            return f[S + 1] / effort0
+
+        def grad(v):
+            return ev.jacobian(v)[S + 1] / effort0
+
+        def cons(v):
+            f, _ = ev.vector(v)
+            return np.concatenate([bound - f[:S], [FINAL_FRACTION * bound - f[S]], f[S + 2:]])
+
+        def cons_jac(v):
+            J = ev.jacobian(v)
+            return np.vstack([-J[:S], -J[S:S + 1], J[S + 2:]])
+
+        v0 = x0
+    else:
+        def fun(v):
+            return v[-1]
+
+        def grad(v):
+            g = np.zeros_like(v)
+            g[-1] = 1.0
+            return g
+
+        def cons(v):
+            x, z = split(v)
+            f, _ = ev.vector(x)
+            if objective == "max-attitude":
+                head = np.concatenate([z - f[:S], [FINAL_FRACTION * z - f[S]]])
+            else:
+                head = np.array([z - f[S]])
+            return np.concatenate([head, f[S + 2:]])
+
+        def cons_jac(v):
+            x, _ = split(v)
+            J = ev.jacobian(x)
+            n = x.size
+            if objective == "max-attitude":
+                head = np.zeros((S + 1, n + 1))
+                head[:S, :n], head[:S, n] = -J[:S], 1.0
+                head[S, :n], head[S, n] = -J[S], FINAL_FRACTION
+            else:
+                head = np.zeros((1, n + 1))
+                head[0, :n], head[0, n] = -J[S], 1.0
+            tail = np.hstack([J[S + 2:], np.zeros((J.shape[0] - S - 2, 1))])
+            return np.vstack([head, tail])
+
+        f_start, _ = ev.vector(x0)
+        z0 = (max(f_start[:S].max(), f_start[S] / FINAL_FRACTION) if objective == "max-attitude" else f_start[S]) * 1.01
+        v0 = np.concatenate([x0, [z0 + 1e-6]])
+
+    best = {"v": v0.copy(), "score": math.inf}
+
+    def track(v):
+        x = v if objective == "effort" else v[:-1]
+        f, m = ev.vector(x)
+        if feasible(problem, m):
+            score = (f[S + 1] if objective == "effort" and np.all(f[:S] <= EFFORT_LIMIT_FRACTION * limit_deg + 1e-9)
+                     else (f[:S].max() if objective == "max-attitude" else f[S]))
+            if objective == "effort" and not np.all(f[:S] <= EFFORT_LIMIT_FRACTION * limit_deg + 1e-9):
+                score = math.inf
+            if objective == "max-attitude":
+                score = max(f[:S].max(), f[S] / FINAL_FRACTION)
+            if score < best["score"]:
+                best["v"], best["score"] = v.copy(), score
+        history.append((ev.count, float(f[:S].max())))
+
+    track(v0)
+    bounds = problem.param.bounds(problem.limits.rate) + ([] if objective == "effort" else [(0.0, None)])
+    v0 = np.clip(v0, [b[0] for b in bounds], [np.inf if b[1] is None else b[1] for b in bounds])
+    res = minimize(fun, v0, jac=grad, method="SLSQP", bounds=bounds,
+                   constraints=[dict(type="ineq", fun=cons, jac=cons_jac)],
+                   options=dict(maxiter=int(iterations), ftol=1e-10), callback=track)
+    track(res.x)
+    if math.isfinite(best["score"]):
+        v = best["v"]
+        x = v if objective == "effort" else v[:-1]
+    else:  # nothing feasible was visited: keep the start (the source's path when x0 is the straight line)
+        x = x0
+    _, m = ev.vector(x)
+    return StageOptimum(problem.param.path(x), x, m, problem.param.path(x0), m0, objective, int(res.nit), ev.count, str(res.message),
+                        feasible(problem, m), time.perf_counter() - wall0, time.process_time() - cpu0, history)

@@ -1,0 +1,206 @@
+"""The motion planner (harness.ops.planner, ``msr-harness plan``): paths, model, constraints, the
+planned scenario, the command line.
+
+Fast cases: the paper mission's first stage shortened to 5 s, planned on its moving joints with one
+interior knot and a few SLSQP iterations.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from harness.cli import main
+from harness.mission.plan import compile_mission, single_stage_plan
+from harness.mission.scenario import parse_scenario_bytes
+from harness.model.profiles import QuinticSegments
+from harness.model.tree import TreeState
+from harness.ops.planner.baselines import best_sequential, sequential_path
+from harness.ops.planner.limits import JointLimits
+from harness.ops.planner.mission import PlanSettings, plan_mission
+from harness.ops.planner.optimise import optimise_stage
+from harness.ops.planner.paths import KnotPath, quintic_coefficients
+from harness.ops.planner.problem import StageProblem
+from harness.ops.planner.scenario_writer import shortened_toml
+from harness.sim.runner import run_engine
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = ROOT / "scenarios" / "paper_mission.toml"
+FAST = PlanSettings(knots=1, iterations=10, moving_only=True, stages=1)
+
+
+@pytest.fixture(scope="module")
+def stage1_file(tmp_path_factory) -> Path:
+    """The paper mission's first stage, lasting 5 s (ramps scaled alike)."""
+    p = tmp_path_factory.mktemp("planner") / "stage1_5s.toml"
+    p.write_text(shortened_toml(PAPER, 1, 5.0))
+    return p
+
+
+@pytest.fixture(scope="module")
+def planned(stage1_file):
+    return plan_mission(stage1_file, FAST)
+
+
+def _stage_run(stage, motion, engine):
+    n = stage.tree.n_joints
+    state = TreeState(np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3),
+                      np.array(stage.motion.q0, dtype=float), np.zeros(n))
+    run = run_engine(single_stage_plan("planner-test", stage.tree, state, motion, stage.end), engine)
+    assert run.status == "ok", run.message
+    return run.frame()
+
+
+def test_quintic_segments_are_the_scenario_tables_polynomials():
+    rng = np.random.default_rng(3)
+    knots = np.array([0.0, 0.7, 1.9, 3.0])
+    p, v, a = rng.normal(size=(3, 4))
+    ours = KnotPath(("m1",), knots, p[None] - p[0], v[None], a[None])
+    ref = QuinticSegments(knots, p, v, a)
+    t = np.linspace(0, 3, 301)[:-1]  # (the profile holds from the last knot on)
+    q, qd, qdd = ours.sample(t)
+    want = np.array([ref.evaluate(x) for x in t]).T
+    assert np.allclose(q[0], want[0], atol=1e-12) and np.allclose(qd[0], want[1], atol=1e-11)
+    assert np.allclose(qdd[0], want[2], atol=1e-10)
+    c = quintic_coefficients(2.0, 1.0, 0.5, -0.25, 3.0, -1.0, 0.5)
+    h = 2.0
+    assert np.isclose(np.polyval(c[::-1], h), 3.0) and np.isclose(np.polyval(np.polyder(c[::-1]), h), -1.0)
+
+
+def test_limits_from_the_motor_claims():
+    plan = compile_mission(PAPER)
+    lim = JointLimits.from_claims(plan.claims)
+    assert math.isclose(math.degrees(lim.rate), 384.0) and lim.power == 23.2
+    assert math.isclose(lim.torque, 4 * 23.2 / math.radians(384.0))  # 13.85 N m: the DC motor's stall torque
+    assert math.isclose(math.degrees(lim.accel), 768.0)
+
+
+def test_model_attitude_matches_the_rw_engine_and_the_reference(stage1_file):
+    plan = compile_mission(stage1_file)
+    st = plan.stages[0]
+    pr = StageProblem(plan, st, JointLimits.from_claims(plan.claims), knots=2)
+    x = np.random.default_rng(0).normal(scale=0.3, size=pr.param.size)
+    path = pr.param.path(x)
+    trace = pr.model.trace(path)
+    df = _stage_run(st, pr.model.motion(path), "reference")
+    ref_final = df["base_attitude_deg"].iloc[-1]
+    assert abs(math.degrees(trace.final_attitude) - ref_final) < 1e-3 * max(ref_final, 1e-3) + 1e-6
+    assert math.degrees(trace.max_attitude) <= df["base_attitude_deg"].max() + 1e-6
+    assert math.degrees(trace.max_attitude) > 0.9 * df["base_attitude_deg"].max()
+
+
+def test_geometry_puts_the_modules_in_their_lattice_cells():
+    plan = compile_mission(PAPER)
+    for st in plan.stages:
+        pr = StageProblem(plan, st, JointLimits.from_claims(plan.claims), knots=1, moving_only=True)
+        g = pr.geometry
+        c = g.centres(np.array([st.motion.evaluate(st.end)[0]]))[0]
+        cells = np.array([st.lattice.cells_end[m] for m in g.modules])
+        assert np.allclose((c - c[0]) / plan.source.edge, cells - cells[0], atol=1e-9)
+        # the paper's own motion rests on the deck (clearance 0) and never goes through it
+        m = pr.measures(pr.param.path(np.zeros(pr.param.size)))
+        assert m["deck_cells"].min() > -1e-9
+        assert m["closest_cells"].min() >= pr.clearance_cells
+
+
+def test_planned_motion_reaches_the_end_angles_exactly(planned):
+    src, out = planned.plan.stages[0], planned.planned_plan.stages[0]
+    q_src, q_out = src.motion.evaluate(src.end)[0], out.motion.evaluate(out.end)[0]
+    assert np.max(np.abs(q_src - q_out)) < 1e-9
+    path = planned.stages[0].optimum.path
+    assert path.displacements == pytest.approx(src.moving, abs=1e-15)
+    assert np.all(path.velocities[:, [0, -1]] == 0) and np.all(path.accelerations[:, [0, -1]] == 0)
+
+
+def test_planned_attitude_is_lower_than_the_trapezoids_on_the_reference(planned):
+    trap = run_engine(planned.plan, "reference").frame()["base_attitude_deg"].max()
+    ours = run_engine(planned.planned_plan, "reference").frame()["base_attitude_deg"].max()
+    assert ours < 0.8 * trap
+    assert planned.stages[0].optimum.feasible
+
+
+def test_planned_scenario_compiles_and_round_trips(planned, stage1_file, tmp_path):
+    f = tmp_path / "planned.toml"
+    f.write_text(planned.planned_text)
+    plan = compile_mission(f)  # the lattice check on the written paths
+    assert plan.name.endswith("_planned")
+    path = planned.stages[0].optimum.path
+    st = plan.stages[0]
+    motion = StageProblem(plan, st, planned.limits, knots=1).model.motion(path)
+    for t in np.linspace(st.start, st.end, 41):
+        a, b = st.motion.evaluate(t), motion.evaluate(t)
+        assert all(np.allclose(x, y, atol=1e-9) for x, y in zip(a, b))
+    # written again from the parsed file: the same text
+    from harness.ops.planner.scenario_writer import planned_toml
+    again = planned_toml(stage1_file, plan, {0: path}, "_planned", plan.source.assumptions["planned_motion"],
+                         {0: "planned: max base attitude on the planner's model "
+                             f"{planned.stages[0].optimum.max_attitude_deg:.4f} deg, final "
+                             f"{planned.stages[0].optimum.measures['final_deg']:.4f} deg"}, 1)
+    assert compile_mission(parse_scenario_bytes(again.encode(), stage1_file)).checksum
+
+
+def test_sequential_schedule_moves_one_joint_at_a_time(stage1_file):
+    plan = compile_mission(stage1_file)
+    pr = StageProblem(plan, plan.stages[0], JointLimits.from_claims(plan.claims), knots=1, moving_only=True)
+    seq = best_sequential(pr)
+    assert seq.orders_tried == 24
+    q, qd, _ = seq.path.sample(np.linspace(0, 5, 501))
+    assert np.all(np.sum(np.abs(qd) > 1e-12, axis=0) <= 1)
+    assert seq.path.displacements == pytest.approx(plan.stages[0].moving, abs=1e-15)
+    p = sequential_path(seq.order, plan.stages[0].moving, 5.0)
+    assert np.isclose(pr.measures(p)["attitude_deg"].max(), seq.max_attitude_deg)
+
+
+def test_optimiser_improves_the_model_and_keeps_the_constraints(stage1_file):
+    plan = compile_mission(stage1_file)
+    pr = StageProblem(plan, plan.stages[0], JointLimits.from_claims(plan.claims), knots=1, moving_only=True)
+    r = optimise_stage(pr, "max-attitude", 0.32, 10)
+    assert r.feasible and r.max_attitude_deg < 0.8 * np.max(r.start_measures["attitude_deg"])
+    assert np.all(pr.constraint_vector(r.measures) >= -1e-7)
+    f = optimise_stage(pr, "final-attitude", 0.32, 10)
+    assert f.measures["final_deg"] < r.start_measures["final_deg"]
+
+
+def test_plan_command_writes_the_planned_scenario_and_the_report(stage1_file, tmp_path, capsys):
+    out = tmp_path / "out"
+    code = main(["plan", str(stage1_file), "--knots", "1", "--iterations", "6", "--moving-only", "--engines",
+                 "reference,rw", "--in-process", "--out", str(out)])
+    assert code in (0, 1)
+    for name in ("planned.toml", "sequential.toml", "trapezoid.toml", "plan.csv", "plan.json", "index.html"):
+        assert (out / name).is_file()
+    import pandas as pd
+
+    table = pd.read_csv(out / "plan.csv")
+    whole = table[table["stage"].astype(str) == "all"].set_index(["variant", "engine"])
+    assert whole.loc[("planned", "reference"), "max_base_attitude_deg"] < whole.loc[("trapezoid", "reference"),
+                                                                                     "max_base_attitude_deg"]
+    assert compile_mission(out / "planned.toml").stages[0].motion.profiles
+    assert main(["check", str(out / "runs" / "planned")]) in (0, 1)
+    assert "Planned joint paths" in (out / "index.html").read_text()
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--objective", "fastest"], "--objective"),
+    (["--limit-deg", "-1"], "--limit-deg"),
+    (["--stages", "4"], "--stages"),
+    (["--knots", "0"], "--knots"),
+    (["--durations", "4,x"], "--durations"),
+    (["--engines", "nosuch"], "nosuch"),
+])
+def test_bad_options_are_one_line_and_write_nothing(args, words, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["plan", str(PAPER), "--out", str(out)] + args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and words in err[0]
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_output_under_a_file_is_refused(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert main(["plan", str(PAPER), "--out", str(f / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is a file" in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
