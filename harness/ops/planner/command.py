@@ -57,7 +57,8 @@ def cmd_plan(args) -> int:
     from harness.ops.planner.report_data import plan_table, plan_info
     from reports.plan_html import render_plan
 
-    settings = PlanSettings(args.objective, args.limit_deg, args.knots, args.iterations, args.moving_only, args.stages)
+    settings = PlanSettings(args.objective, args.limit_deg, args.knots, args.iterations, args.moving_only, args.stages,
+                            args.budget_s, args.workers)
     settings.check()
     durations = parse_durations(args.durations)
     out = Path(args.out) if args.out else None
@@ -129,14 +130,19 @@ def register(subparsers) -> None:
                         "target (default: 0.32, the paper's claim)")
     p.add_argument("--stages", type=int, default=None, help="plan only the first K stages (default: all)")
     p.add_argument("--knots", type=int, default=5, help="interior quintic knots per joint and stage (default: 5)")
-    p.add_argument("--iterations", type=int, default=150, help="SLSQP iterations per stage (default: 150)")
+    p.add_argument("--iterations", type=int, default=2000, help="SLSQP iterations per stage at most (default: 2000)")
+    p.add_argument("--budget-s", type=float, default=480.0,
+                   help="wall time (s) of the optimisation of all stages, shared by their straight-line attitude "
+                        "(default: 480)")
+    p.add_argument("--workers", type=int, default=0,
+                   help="threads of the optimiser's finite-difference Jacobian (default: 0, the CPUs available)")
     p.add_argument("--moving-only", action="store_true",
                    help="plan only the joints the stage moves (default: every free joint; the others return to "
                         "their angle)")
     p.add_argument("--durations", default=None, metavar="S1,S2,...",
                    help="also plan the mission with every stage lasting each of these durations (s) and report the "
                         "max attitude against the duration")
-    p.add_argument("--engines", default="core", help="engines the three variants run on (default: core)")
+    p.add_argument("--engines", default="all", help="engines the three variants run on (default: all)")
     p.add_argument("--in-process", action="store_true", help="run the engines in this process (default: isolated)")
     p.add_argument("--jobs", type=int, default=2, help="engines run at a time in isolated runs (default: 2)")
     p.add_argument("--out", default=None, help="output directory (default: plan_<scenario name>)")

@@ -9,6 +9,10 @@ joint configurations at once:
   left out (they do not move relative to the platform);
 * closest approach: the smallest distance between two module centres, in module edges (the check
   reports it; it is not a collision check of the modules' shapes).
+
+Both come per sample (the smallest over the modules) and per module or module pair
+(:meth:`ModuleGeometry.module_clearances`, :meth:`ModuleGeometry.pair_distances`), which the optimiser
+constrains: a smallest-over-modules value switches between modules and is not smooth.
 """
 from __future__ import annotations
 
@@ -44,6 +48,8 @@ class ModuleGeometry:
         self.local = np.array([self.local[i] for i in order]).reshape(-1, 3)
         self.moving = self.body != 0
         self.pairs = np.triu_indices(len(self.modules), 1)
+        apart = self.body[self.pairs[0]] != self.body[self.pairs[1]]
+        self.free_pairs = (self.pairs[0][apart], self.pairs[1][apart])  # pairs whose distance can change
         self._K = [_skew(np.asarray(j.axis, dtype=float)) for j in tree.joints]
         self._K2 = [K @ K for K in self._K]
         self._origin = [np.asarray(j.origin, dtype=float) for j in tree.joints]
@@ -63,17 +69,24 @@ class ModuleGeometry:
             R[:, c] = R[:, a] @ (np.eye(3) + sq[:, j] * self._K[j] + cq[:, j] * self._K2[j])
         return np.einsum("smab,mb->sma", R[:, self.body], self.local) + p[:, self.body]
 
-    def deck_clearance(self, centres: np.ndarray) -> np.ndarray:
-        """(S,) smallest clearance (m) of a moving module centre from the platform box, minus edge/2
+    def module_clearances(self, centres: np.ndarray) -> np.ndarray:
+        """(S, M') clearance (m) of every moving module centre from the platform box, minus edge/2
         (negative: through the deck)."""
         local = np.einsum("ba,smb->sma", self.platform_R, centres[:, self.moving] - self.platform_p)
         gap = np.abs(local) - self.half
         outside = np.linalg.norm(np.maximum(gap, 0.0), axis=-1)
         inside = np.all(gap < 0, axis=-1)
-        dist = np.where(inside, np.max(gap, axis=-1), outside)
-        if dist.shape[1] == 0:
-            return np.full(centres.shape[0], np.inf)
-        return np.min(dist, axis=1) - self.edge / 2.0
+        return np.where(inside, np.max(gap, axis=-1), outside) - self.edge / 2.0
+
+    def deck_clearance(self, centres: np.ndarray) -> np.ndarray:
+        """(S,) smallest clearance (m) of a moving module centre from the platform box, minus edge/2."""
+        dist = self.module_clearances(centres)
+        return np.min(dist, axis=1) if dist.shape[1] else np.full(centres.shape[0], np.inf)
+
+    def pair_distances(self, centres: np.ndarray) -> np.ndarray:
+        """(S, P) distance between the centres of every two modules on different bodies (module edges)."""
+        i, j = self.free_pairs
+        return np.linalg.norm(centres[:, i] - centres[:, j], axis=-1) / self.edge
 
     def closest_approach(self, centres: np.ndarray) -> np.ndarray:
         """(S,) smallest distance between two module centres, in module edges."""

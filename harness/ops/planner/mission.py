@@ -24,7 +24,7 @@ from harness.mission.plan import compile_mission
 from harness.mission.scenario import Scenario, parse_scenario_bytes
 from harness.ops.planner.baselines import SequentialSchedule, best_sequential, slot_description
 from harness.ops.planner.limits import JointLimits
-from harness.ops.planner.optimise import OBJECTIVES, StageOptimum, optimise_stage
+from harness.ops.planner.optimise import OBJECTIVES, StageOptimum, default_workers, optimise_stage
 from harness.ops.planner.problem import StageProblem
 from harness.ops.planner.scenario_writer import planned_toml, shortened_toml
 
@@ -34,9 +34,11 @@ class PlanSettings:
     objective: str = "max-attitude"
     limit_deg: float = 0.32
     knots: int = 5
-    iterations: int = 150
+    iterations: int = 2000
     moving_only: bool = False
     stages: int | None = None  # plan only the first N stages
+    budget_s: float | None = 480.0  # wall time (s) of the optimisation of all stages together
+    workers: int = 0  # threads of the optimiser's Jacobian (0: the CPUs this process may use)
 
     def check(self, where: str = "plan") -> None:
         if self.objective not in OBJECTIVES:
@@ -52,6 +54,10 @@ class PlanSettings:
             raise UsageError(f"--iterations: must be at least 1, got {self.iterations}")
         if self.stages is not None and self.stages < 1:
             raise UsageError(f"--stages: must be at least 1, got {self.stages}")
+        if self.budget_s is not None and not (math.isfinite(self.budget_s) and self.budget_s > 0):
+            raise UsageError(f"--budget-s: must be a positive number of seconds, got {self.budget_s:g}")
+        if self.workers < 0:
+            raise UsageError(f"--workers: must be at least 0, got {self.workers}")
 
 
 @dataclass
@@ -120,12 +126,19 @@ def plan_mission(path, settings: PlanSettings = PlanSettings(), log=None, stage_
     limits = JointLimits.from_claims(plan.claims)
     wall0, cpu0 = time.perf_counter(), time.process_time()
     outcomes = []
-    for stage in plan.stages:
-        if not stage.moving:
-            continue
-        problem = StageProblem(plan, stage, limits, knots=settings.knots, moving_only=settings.moving_only)
+    problems = [StageProblem(plan, stage, limits, knots=settings.knots, moving_only=settings.moving_only)
+                for stage in plan.stages if stage.moving]
+    weights = [stage_weight(pr, settings.limit_deg) for pr in problems]
+    workers = settings.workers or default_workers()
+    for k, problem in enumerate(problems):
+        stage = problem.stage
+        budget = None
+        if settings.budget_s is not None:
+            left = settings.budget_s - (time.perf_counter() - wall0)
+            budget = max(left, 0.0) * weights[k] / sum(weights[k:])
         seq = best_sequential(problem)
-        opt = optimise_stage(problem, settings.objective, settings.limit_deg, settings.iterations)
+        opt = optimise_stage(problem, settings.objective, settings.limit_deg, settings.iterations, workers=workers,
+                             budget_s=budget)
         outcomes.append(StageOutcome(stage.index, stage.name, stage.moving, opt, seq, problem.clearance_cells))
         if log:
             log(f"  stage {stage.number}: model max attitude {max(opt.start_measures['attitude_deg']):.4f} deg "
@@ -143,6 +156,13 @@ def plan_mission(path, settings: PlanSettings = PlanSettings(), log=None, stage_
     sequential_plan = _compile_text(sequential_text, path, "sequential", tolerate=True)
     return MissionPlanResult(path, settings, limits, plan, outcomes, planned_text, sequential_text, trapezoid_text,
                              planned_plan, sequential_plan, wall, cpu, notes_out)
+
+
+def stage_weight(problem: StageProblem, limit_deg: float) -> float:
+    """Share of the planning budget a stage gets: its straight-line max attitude over the limit, at least 1
+    (a stage far above the limit needs the most iterations)."""
+    m = problem.measures(problem.param.path(np.zeros(problem.param.size)))
+    return max(1.0, float(np.max(m["attitude_deg"])) / limit_deg)
 
 
 def _planned_scenario(path, plan, outcomes, settings, durations, notes_out, log):

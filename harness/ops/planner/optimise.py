@@ -16,7 +16,9 @@ All of them subject to the joint limits and the sweep constraints of
 from __future__ import annotations
 
 import math
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,6 +33,10 @@ FINAL_FRACTION = 0.1
 #: the effort objective keeps the max attitude below this fraction of the limit (the model's samples
 #: can miss the true peak between them)
 EFFORT_LIMIT_FRACTION = 0.8
+#: an iterate whose constraints (scaled) are violated by at most this much is projected onto them at the end
+NEAR_VIOLATION = 1.0
+#: SLSQP iterations of that projection
+PROJECTION_ITERATIONS = 15
 #: forward-difference step of the variables (rad)
 FD_STEP = 1e-5
 
@@ -58,11 +64,21 @@ class StageOptimum:
         return float(np.max(self.measures["attitude_deg"]))
 
 
-class _Evaluator:
-    """Measures and their forward-difference Jacobian, cached at the last point."""
+def default_workers() -> int:
+    """Threads of the finite-difference Jacobian: the CPUs this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(1, os.cpu_count() or 1)
 
-    def __init__(self, problem: StageProblem):
+
+class _Evaluator:
+    """Measures and their forward-difference Jacobian, cached at the last point; the Jacobian's columns
+    are evaluated by ``workers`` threads (the model's compiled loop releases the GIL)."""
+
+    def __init__(self, problem: StageProblem, workers: int = 1):
         self.problem = problem
+        self.workers = max(1, int(workers))
         self.param = problem.param
         self._key = None
         self._vec = None
@@ -70,31 +86,53 @@ class _Evaluator:
         self._jac = None
         self.count = 0
 
+    def _evaluate(self, x: np.ndarray) -> tuple[np.ndarray, dict]:
+        m = self.problem.measures(self.param.path(x))
+        return np.concatenate([m["attitude_deg"], [m["final_deg"], m["effort"]], self.problem.constraint_vector(m)]), m
+
     def vector(self, x: np.ndarray) -> tuple[np.ndarray, dict]:
         key = x.tobytes()
         if key != self._key:
-            m = self.problem.measures(self.param.path(x))
+            self._vec, self._m = self._evaluate(x)
             self.count += 1
-            self._key, self._m = key, m
-            self._vec = np.concatenate([m["attitude_deg"], [m["final_deg"], m["effort"]],
-                                        self.problem.constraint_vector(m)])
+            self._key = key
         return self._vec, self._m
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         key = x.tobytes()
         if key != self._jkey:
             f0, _ = self.vector(x)
-            J = np.empty((f0.size, x.size))
-            for i in range(x.size):
+
+            def column(i):
                 xp = x.copy()
                 xp[i] += FD_STEP
-                m = self.problem.measures(self.param.path(xp))
-                self.count += 1
-                fp = np.concatenate([m["attitude_deg"], [m["final_deg"], m["effort"]],
-                                     self.problem.constraint_vector(m)])
-                J[:, i] = (fp - f0) / FD_STEP
-            self._jkey, self._jac = key, J
+                return (self._evaluate(xp)[0] - f0) / FD_STEP
+
+            if self.workers > 1:
+                with ThreadPoolExecutor(self.workers) as pool:
+                    cols = list(pool.map(column, range(x.size)))
+            else:
+                cols = [column(i) for i in range(x.size)]
+            self.count += x.size
+            self._jkey, self._jac = key, np.stack(cols, axis=1)
         return self._jac
+
+
+def project(ev: _Evaluator, x: np.ndarray, bounds, iterations: int = PROJECTION_ITERATIONS) -> np.ndarray:
+    """The point nearest ``x`` (least squares in the variables) where the stage's joint-limit and sweep
+    constraints hold (SLSQP from ``x``; a point a little outside them converges in a few iterations)."""
+    S = ev.vector(x)[1]["attitude_deg"].size
+
+    def cons(v):
+        return ev.vector(v)[0][S + 2:]
+
+    def cons_jac(v):
+        return ev.jacobian(v)[S + 2:]
+
+    res = minimize(lambda v: 0.5 * float(np.sum((v - x) ** 2)), x, jac=lambda v: v - x, method="SLSQP",
+                   bounds=bounds, constraints=[dict(type="ineq", fun=cons, jac=cons_jac)],
+                   options=dict(maxiter=int(iterations), ftol=1e-14))
+    return np.asarray(res.x, dtype=float)
 
 
 def feasible(problem: StageProblem, m: dict, tol: float = 1e-7) -> bool:
@@ -103,18 +141,22 @@ def feasible(problem: StageProblem, m: dict, tol: float = 1e-7) -> bool:
 
 
 def optimise_stage(problem: StageProblem, objective: str = "max-attitude", limit_deg: float = 0.32,
-                   iterations: int = 150, x0: np.ndarray | None = None) -> StageOptimum:
-    """Optimise one stage's joint paths (``x0``: start variables, default the straight line)."""
+                   iterations: int = 150, x0: np.ndarray | None = None, workers: int = 1,
+                   budget_s: float | None = None) -> StageOptimum:
+    """Optimise one stage's joint paths (``x0``: start variables, default the straight line;
+    ``workers``: threads of the Jacobian; ``budget_s``: wall time (s) after which the optimiser stops
+    at the end of its current iteration, keeping the best point visited)."""
     if objective not in OBJECTIVES:
         raise ValueError(f"unknown objective {objective!r}")
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    ev = _Evaluator(problem)
+    ev = _Evaluator(problem, workers)
     x0 = np.zeros(problem.param.size) if x0 is None else np.asarray(x0, dtype=float)
     f0, m0 = ev.vector(x0)
     S = m0["attitude_deg"].size
     history = []
     if objective == "effort":
-        first = optimise_stage(problem, "max-attitude", limit_deg, max(iterations // 2, 1), x0)
+        first = optimise_stage(problem, "max-attitude", limit_deg, max(iterations // 2, 1), x0, workers,
+                               None if budget_s is None else budget_s / 2)
         x0, history = first.x, list(first.history)
         ev.count += first.evaluations
     effort0 = max(float(m0["effort"]), 1e-12)
@@ -178,20 +220,28 @@ def optimise_stage(problem: StageProblem, objective: str = "max-attitude", limit
         v0 = np.concatenate([x0, [z0 + 1e-6]])
 
     best = {"v": v0.copy(), "score": math.inf}
+    near = {"v": None, "score": math.inf}
+
+    def score_of(f) -> float:
+        if objective == "max-attitude":
+            return max(float(f[:S].max()), float(f[S]) / FINAL_FRACTION)
+        if objective == "final-attitude":
+            return float(f[S])
+        return float(f[S + 1]) if np.all(f[:S] <= EFFORT_LIMIT_FRACTION * limit_deg + 1e-9) else math.inf
 
     def track(v):
         x = v if objective == "effort" else v[:-1]
         f, m = ev.vector(x)
+        score = score_of(f)
+        g = problem.constraint_vector(m)
         if feasible(problem, m):
-            score = (f[S + 1] if objective == "effort" and np.all(f[:S] <= EFFORT_LIMIT_FRACTION * limit_deg + 1e-9)
-                     else (f[:S].max() if objective == "max-attitude" else f[S]))
-            if objective == "effort" and not np.all(f[:S] <= EFFORT_LIMIT_FRACTION * limit_deg + 1e-9):
-                score = math.inf
-            if objective == "max-attitude":
-                score = max(f[:S].max(), f[S] / FINAL_FRACTION)
             if score < best["score"]:
                 best["v"], best["score"] = v.copy(), score
+        elif g.min() >= -NEAR_VIOLATION and score < near["score"]:
+            near["v"], near["score"] = v.copy(), score
         history.append((ev.count, float(f[:S].max())))
+        if budget_s is not None and time.perf_counter() - wall0 > budget_s:
+            raise StopIteration
 
     track(v0)
     bounds = problem.param.bounds(problem.limits.rate) + ([] if objective == "effort" else [(0.0, None)])
@@ -199,7 +249,18 @@ def optimise_stage(problem: StageProblem, objective: str = "max-attitude", limit
     res = minimize(fun, v0, jac=grad, method="SLSQP", bounds=bounds,
                    constraints=[dict(type="ineq", fun=cons, jac=cons_jac)],
                    options=dict(maxiter=int(iterations), ftol=1e-10), callback=track)
-    track(res.x)
+    try:
+        track(res.x)
+    except StopIteration:
+        pass
+    if near["v"] is not None and near["score"] < best["score"]:
+        # the best iterate that misses the constraints by a little, projected onto them
+        xn = near["v"] if objective == "effort" else near["v"][:-1]
+        xp = project(ev, xn, problem.param.bounds(problem.limits.rate))
+        fp, mp = ev.vector(xp)
+        if feasible(problem, mp) and score_of(fp) < best["score"]:
+            best["v"] = xp if objective == "effort" else np.concatenate([xp, [score_of(fp)]])
+            best["score"] = score_of(fp)
     if math.isfinite(best["score"]):
         v = best["v"]
         x = v if objective == "effort" else v[:-1]

@@ -34,6 +34,9 @@ GEOMETRY_SAMPLES = 120
 MODEL_MARGIN = 0.92
 #: scale of the sweep constraints (cells) in the optimiser: SLSQP's small violations shrink with it
 SWEEP_SCALE = 100.0
+#: the sweep constraints are the smallest clearance of each module (distance of each module pair) within
+#: this many equal windows of the stage
+SWEEP_WINDOWS = 12
 #: the closest-approach bound lies this far (edges) below the source motion's own closest approach
 CLEARANCE_SLACK_CELLS = 1e-4
 
@@ -143,15 +146,25 @@ class StageProblem:
             "power": tr.power[:, idx].max(axis=0) / lim.power,
             "deck_cells": self.geometry.deck_clearance(centres) / self.geometry.edge,
             "closest_cells": self.geometry.closest_approach(centres),
+            "module_deck_cells": self._windows(self.geometry.module_clearances(centres) / self.geometry.edge),
+            "pair_cells": self._windows(self.geometry.pair_distances(centres)),
             "effort": float(np.sum(tr.torque[:, idx] ** 2) * dt),
         }
 
+    def _windows(self, values: np.ndarray) -> np.ndarray:
+        """(W, K) smallest of (S, K) per-sample values (the interior geometry samples) in each window."""
+        inner = values[1:-1]
+        if inner.shape[1] == 0:
+            return np.zeros((SWEEP_WINDOWS, 0))
+        return np.stack([w.min(axis=0) for w in np.array_split(inner, SWEEP_WINDOWS)])
+
     def constraint_vector(self, m: dict) -> np.ndarray:
-        """Inequalities g >= 0 of the limits and the sweep: joint limits (with the model margin), deck
-        clearance at every geometry sample, closest approach at every geometry sample."""
+        """Inequalities g >= 0 of the limits and the sweep: joint limits (with the model margin); every
+        moving module's deck clearance and every module pair's distance (above the closest-approach
+        bound), their smallest in each of ``SWEEP_WINDOWS`` windows of the stage."""
         lim = MODEL_MARGIN
         joint = [lim - m["rate"], lim - m["accel"], lim - m["torque"], lim - m["power"]]
         if not self.sweep_constraints:
             return np.concatenate(joint)
-        return np.concatenate(joint + [SWEEP_SCALE * m["deck_cells"][1:-1],
-                                       SWEEP_SCALE * (m["closest_cells"][1:-1] - self.clearance_cells)])
+        return np.concatenate(joint + [SWEEP_SCALE * m["module_deck_cells"].ravel(),
+                                       SWEEP_SCALE * (m["pair_cells"].ravel() - self.clearance_cells)])

@@ -1,7 +1,8 @@
 """The compiled loop of :meth:`harness.ops.planner.model.StageModel.trace`: the R-W kernel's RK4
 steps (:func:`adapters.rw.kernel.advance`) between the sample instants, and at each sample the base
 attitude angle and the joint torques of the mixed dynamics (:func:`adapters.rw.kernel.mixed_dynamics`),
-in one call (no Python between samples)."""
+in one call (no Python between samples).  It releases the GIL, so that threads evaluate several
+paths at once (the optimiser's finite-difference Jacobian)."""
 from __future__ import annotations
 
 import math
@@ -13,7 +14,7 @@ from adapters.jit import njit
 from adapters.rw import kernel
 
 
-@njit(error_model="numpy", depends=(kernel, compiled_motion))
+@njit(error_model="numpy", nogil=True, depends=(kernel, compiled_motion))
 def trace(y, ends, where, q0, trapezoids, deltas, knots, knot_ptr, orders, coefficients, coef_ptr, breakpoints,
           parents, axes, origin, com, inertia, mass, moments, prismatic, subtree_mass, total_mass, gravity,
           torques, att, rate, accel, tau):
