@@ -141,6 +141,34 @@ def test_planned_scenario_compiles_and_round_trips(planned, stage1_file, tmp_pat
     assert compile_mission(parse_scenario_bytes(again.encode(), stage1_file)).checksum
 
 
+def test_collision_sweep_rejects_a_path_through_the_platform(stage1_file):
+    """Swinging the whole arm about module 1's joint and back (the end angles unchanged) puts modules
+    through the deck in one direction: the optimiser's sweep constraints and the lattice check of the
+    written scenario both refuse it; the straight line between the end angles passes."""
+    from harness.errors import ScenarioError
+    from harness.ops.planner.baselines import sweep_ok
+    from harness.ops.planner.scenario_writer import planned_toml
+
+    plan = compile_mission(stage1_file)
+    pr = StageProblem(plan, plan.stages[0], JointLimits.from_claims(plan.claims), knots=1)
+    x = np.zeros(pr.param.size).reshape(len(pr.param.joints), 1, 2)
+    straight = pr.measures(pr.param.path(x.ravel()))
+    assert np.all(pr.constraint_vector(straight)[-straight["module_deck_cells"].size - straight["pair_cells"].size:]
+                  >= -1e-9)
+    clearances = []
+    for swing in (-1.0, 1.0):
+        x[pr.param.joints.index("m1"), 0, 0] = swing
+        m = pr.measures(pr.param.path(x.ravel()))
+        clearances.append((m["deck_cells"].min(), swing, m))
+    low, swing, m = min(clearances, key=lambda c: c[0])
+    assert low < -0.1  # a module centre a tenth of a cell inside the deck's keep-out
+    assert not sweep_ok(pr, m) and pr.constraint_vector(m).min() < 0
+    x[pr.param.joints.index("m1"), 0, 0] = swing
+    text = planned_toml(stage1_file, plan, {0: pr.param.path(x.ravel())}, "_through", "a path through the deck", None, 1)
+    with pytest.raises(ScenarioError):
+        compile_mission(parse_scenario_bytes(text.encode(), stage1_file))
+
+
 def test_sequential_schedule_moves_one_joint_at_a_time(stage1_file):
     plan = compile_mission(stage1_file)
     pr = StageProblem(plan, plan.stages[0], JointLimits.from_claims(plan.claims), knots=1, moving_only=True)

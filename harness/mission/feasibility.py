@@ -34,6 +34,8 @@ from harness.model.topology import (
 
 #: largest joint turn (deg) between two sweep samples
 SWEEP_STEP_DEG = 10.0
+#: sweep instants of a stage at least
+SWEEP_SAMPLES = 24
 
 
 @dataclass(frozen=True)
@@ -194,11 +196,22 @@ def dock_hint(poses, assembly: Assembly, a: Port, b: Port, ports) -> str:
     return f"; no face of m{mb} is adjacent to {a} (m{mb} is in cell {cells[mb]}, {a} points to cell {target}, {there})"
 
 
+def sweep_sample_count(excursion_deg: float, minimum: int = SWEEP_SAMPLES) -> int:
+    """Sweep instants of a stage whose largest joint excursion is ``excursion_deg``: ``minimum``, or one
+    per SWEEP_STEP_DEG of it."""
+    return max(minimum, math.ceil(excursion_deg / SWEEP_STEP_DEG))
+
+
+def sweep_fractions(excursion_deg: float, minimum: int = SWEEP_SAMPLES) -> np.ndarray:
+    """The interior sweep instants as fractions of the stage duration (evenly spaced)."""
+    return np.linspace(0.0, 1.0, sweep_sample_count(excursion_deg, minimum) + 1)[1:-1]
+
+
 def _sweep_samples(stage, minimum: int) -> int:
     """Sweep instants of a stage: ``minimum``, or one per SWEEP_STEP_DEG of its largest joint excursion."""
     excursion = max([abs(d) for d in stage.motion_deg.values()]
                     + [math.degrees(pm.excursion) for pm in stage.paths.values()] + [0.0])
-    return max(minimum, math.ceil(excursion / SWEEP_STEP_DEG))
+    return sweep_sample_count(excursion, minimum)
 
 
 def _path_steps(scenario, stage, m: int, start_steps: int) -> int:
@@ -220,7 +233,7 @@ def _path_steps(scenario, stage, m: int, start_steps: int) -> int:
     return steps
 
 
-def check_feasibility(scenario, sweep_samples: int = 24) -> list[LatticeStage]:
+def check_feasibility(scenario, sweep_samples: int = SWEEP_SAMPLES) -> list[LatticeStage]:
     """Raise ScenarioError at the first infeasible point; return the ideal plan per stage."""
     ports = scenario.platform.ports
     assembly = scenario.initial
@@ -279,7 +292,7 @@ def check_feasibility(scenario, sweep_samples: int = 24) -> list[LatticeStage]:
             sweep = _Sweep(scenario, st, lattice_poses(assembly, start, ports))
             profiles = stage.profiles(0.0)
             n = _sweep_samples(stage, sweep_samples)
-            for s in np.linspace(0.0, 1.0, n + 1)[1:-1]:
+            for s in np.linspace(0.0, 1.0, n + 1)[1:-1]:  # sweep_fractions
                 t = float(s * stage.duration)
                 turned = {m: math.degrees(profiles[joint_name(m)].evaluate(t)[0]) for m in stage.moved}
                 centres = sweep.centres(turned)

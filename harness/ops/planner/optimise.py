@@ -11,7 +11,14 @@ Every objective is written in epigraph form so that the non-smooth maxima become
 
 All of them subject to the joint limits and the sweep constraints of
 :meth:`~harness.ops.planner.problem.StageProblem.constraint_vector`.  One evaluation of the measures
-(one R-W run of the stage) gives every constraint; the Jacobian takes one more per variable.
+(one R-W run of the stage) gives every constraint; the Jacobian takes one more per variable, run on
+``workers`` threads.
+
+SLSQP's iterates meet active constraints only in the limit (modules grazing the deck sit a fraction of
+a millimetre inside it), so the result is the best iterate that meets every constraint, or the best
+iterate that misses them by at most ``NEAR_VIOLATION`` projected onto them (:func:`project`) when that
+projection meets them and scores better.  A wall-time budget ends the iterations early, keeping that
+best point.
 """
 from __future__ import annotations
 

@@ -11,7 +11,8 @@ joint of the stage's tree, which then leaves and returns to its angle (reaction 
 Yoshida's idea of using redundant joints so that the base does not turn).
 
 Measures (:meth:`StageProblem.measures`) of a path, from the R-W kernel (:class:`StageModel`) and the
-module geometry (:class:`ModuleGeometry`): base attitude at the samples (deg), the final attitude
+module geometry (:class:`ModuleGeometry`) at ``GEOMETRY_SAMPLES`` even instants and at the instants the
+lattice check of the written scenario samples (:meth:`StageProblem.check_times`): base attitude at the samples (deg), the final attitude
 (deg), per joint the peak rate, acceleration, torque and power over their limits (ratios), the deck
 clearance and the closest module approach over the sweep, and the effort (integrated squared
 torque, N^2 m^2 s).
@@ -23,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from harness.mission.feasibility import sweep_fractions
 from harness.ops.planner.geometry import ModuleGeometry
 from harness.ops.planner.limits import JointLimits
 from harness.ops.planner.model import StageModel
@@ -115,6 +117,13 @@ class StageProblem:
         return float(min(self.geometry.closest_approach(self.geometry.centres(q)).min(),
                          self.geometry.closest_approach(self.geometry.centres(Q)).min()))
 
+    def check_times(self, path: KnotPath) -> np.ndarray:
+        """The instants (s from the stage start) at which the lattice check of the written scenario
+        samples this path's sweep (:func:`harness.mission.feasibility.sweep_fractions` of its largest
+        knot excursion)."""
+        excursion_deg = math.degrees(float(np.max(np.abs(path.positions)))) if path.positions.size else 0.0
+        return sweep_fractions(excursion_deg) * self.stage.duration
+
     def joint_coordinates(self, path: KnotPath, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Tree coordinates, rates and accelerations (S, n) of a path at times t (s from the stage start)."""
         q, qd, qdd = path.sample(t)
@@ -133,7 +142,11 @@ class StageProblem:
             tr.torque = np.clip(np.nan_to_num(tr.torque, nan=1e6, posinf=1e6, neginf=-1e6), -1e6, 1e6)
         lim = self.limits
         Q, Qd, Qdd = self.joint_coordinates(path, self.geo_t)
-        centres = self.geometry.centres(Q)
+        t_check = self.check_times(path)
+        Qc = self.joint_coordinates(path, t_check)[0]
+        centres = self.geometry.centres(np.vstack([Q, Qc]))
+        order = np.argsort(np.concatenate([self.geo_t, t_check]), kind="stable")
+        centres = centres[order]
         idx = self.index
         dt = self.stage.duration / len(tr.t)
         return {
