@@ -58,10 +58,10 @@ def attitude_figure(runs: dict, limit: float, engine: str = "reference"):
         ts = res.timeseries
         ts = ts[ts["engine"] == engine] if engine in set(ts["engine"]) else ts[ts["engine"] == ts["engine"].iloc[0]]
         fig.add_trace(go.Scatter(x=ts["t"], y=ts["base_attitude_deg"], mode="lines", name=variant,
-                                 line=dict(color=COLOURS.get(variant))))
-    fig.add_hline(y=limit, line=dict(color="#444", dash="dash", width=1), annotation_text=f"claim {limit:g} deg")
+                                 line={"color": COLOURS.get(variant)}))
+    fig.add_hline(y=limit, line={"color": "#444", "dash": "dash", "width": 1}, annotation_text=f"claim {limit:g} deg")
     fig.update_layout(title=f"Base attitude from t = 0 ({engine})", xaxis_title="t (s)", yaxis_title="deg",
-                      yaxis_type="log", template="plotly_white", height=420, margin=dict(l=60, r=20, t=60, b=50))
+                      yaxis_type="log", template="plotly_white", height=420, margin={"l": 60, "r": 20, "t": 60, "b": 50})
     return fig
 
 
@@ -74,7 +74,7 @@ def joints_figure(res, engine: str = "reference"):
         if np.ptp(ts[c].to_numpy(dtype=float)) > 1e-9:
             fig.add_trace(go.Scatter(x=ts["t"], y=ts[c], mode="lines", name=c[2:-4]))
     fig.update_layout(title=f"Planned joint angles ({engine})", xaxis_title="t (s)", yaxis_title="absolute angle (deg)",
-                      template="plotly_white", height=420, margin=dict(l=60, r=20, t=60, b=50))
+                      template="plotly_white", height=420, margin={"l": 60, "r": 20, "t": 60, "b": 50})
     return fig
 
 
@@ -91,9 +91,9 @@ def limits_figure(table, limits: dict):
             fig.add_trace(go.Bar(x=[f"stage {s}" for s in worst.index], y=worst[col], name=variant,
                                  marker_color=COLOURS[variant], legendgroup=variant, showlegend=k == 1), row=1, col=k)
     for k, lim in enumerate((limits["rate_deg_s"], limits["torque_Nm"], limits["power_W"]), start=1):
-        fig.add_hline(y=lim, line=dict(color="#444", dash="dash", width=1), row=1, col=k,
+        fig.add_hline(y=lim, line={"color": "#444", "dash": "dash", "width": 1}, row=1, col=k,
                       annotation_text=f"limit {lim:.4g}")
-    fig.update_layout(barmode="group", template="plotly_white", height=400, margin=dict(l=60, r=20, t=60, b=50),
+    fig.update_layout(barmode="group", template="plotly_white", height=400, margin={"l": 60, "r": 20, "t": 60, "b": 50},
                       title="Worst engine's peak per stage against the motor limits")
     return fig
 
@@ -102,13 +102,13 @@ def tradeoff_figure(tradeoff: list, limit: float):
     d = [r["duration_s"] for r in tradeoff]
     fig = go.Figure()
     fig.add_trace(go.Scatter(x=d, y=[r["planned_max_attitude_deg"] for r in tradeoff], mode="lines+markers",
-                             name="planned", line=dict(color=COLOURS["planned"])))
+                             name="planned", line={"color": COLOURS["planned"]}))
     fig.add_trace(go.Scatter(x=d, y=[r["trapezoid_max_attitude_deg"] for r in tradeoff], mode="lines+markers",
-                             name="trapezoids", line=dict(color=COLOURS["trapezoid"])))
-    fig.add_hline(y=limit, line=dict(color="#444", dash="dash", width=1), annotation_text=f"claim {limit:g} deg")
+                             name="trapezoids", line={"color": COLOURS["trapezoid"]}))
+    fig.add_hline(y=limit, line={"color": "#444", "dash": "dash", "width": 1}, annotation_text=f"claim {limit:g} deg")
     fig.update_layout(title="Max base attitude over the mission against the stage duration (R-W engine)",
                       xaxis_title="stage duration (s)", yaxis_title="deg", yaxis_type="log", template="plotly_white",
-                      height=400, margin=dict(l=60, r=20, t=60, b=50))
+                      height=400, margin={"l": 60, "r": 20, "t": 60, "b": 50})
     return fig
 
 
@@ -117,13 +117,13 @@ def render_plan(result, runs: dict, table, info: dict, tradeoff: list) -> str:
     lim = info["limits"]
     limit = s["limit_deg"]
     parts = [f"<h1>Planned joint paths: {_esc(info['name'])}</h1>",
-             f"<p>Source {_esc(info['scenario'])}; objective <b>{_esc(s['objective'])}</b>, attitude limit {limit:g} deg, "
+             (f"<p>Source {_esc(info['scenario'])}; objective <b>{_esc(s['objective'])}</b>, attitude limit {limit:g} deg, "
              f"{s['knots']} interior quintic knots per joint, up to {s['iterations']} SLSQP iterations per stage, "
              f"{'moving joints only' if s['moving_only'] else 'every free joint planned (the others return to their angle)'}. "
-             f"Planning took {info['planning']['cpu_s']:.1f} s CPU ({info['planning']['wall_s']:.1f} s wall).</p>",
-             f"<p>Joint limits ({_esc(lim['source'])}): rate {lim['rate_deg_s']:.4g} deg/s, acceleration "
+             f"Planning took {info['planning']['cpu_s']:.1f} s CPU ({info['planning']['wall_s']:.1f} s wall).</p>"),
+             (f"<p>Joint limits ({_esc(lim['source'])}): rate {lim['rate_deg_s']:.4g} deg/s, acceleration "
              f"{lim['accel_deg_s2']:.4g} deg/s&sup2; ({_esc(lim['accel_rule'])}), torque {lim['torque_Nm']:.4g} N m "
-             f"({_esc(lim['torque_rule'])}), power {lim['power_W']:.4g} W.</p>"]
+             f"({_esc(lim['torque_rule'])}), power {lim['power_W']:.4g} W.</p>")]
     whole = table[table["stage"] == "all"]
     engines = list(dict.fromkeys(whole["engine"]))
     parts.append("<h2>Max base attitude over the mission (deg)</h2>")
@@ -167,8 +167,8 @@ def render_plan(result, runs: dict, table, info: dict, tradeoff: list) -> str:
                      f"<td>{_esc(' '.join(st['sequential_order']))}</td>", _cell(st["planned_model_max_attitude_deg"]),
                      _cell(st["planned_model_final_attitude_deg"]), _cell(st["planned_closest_approach_cells"], None, 3),
                      _cell(st["closest_approach_bound_cells"], None, 3), f"<td>{'yes' if st['planned_constraints_met'] else 'no'}</td>",
-                     f"<td>{st['optimiser']['iterations']} it, {st['optimiser']['model_runs']} runs, "
-                     f"{st['optimiser']['cpu_s']:.1f} s CPU</td>"])
+                     (f"<td>{st['optimiser']['iterations']} it, {st['optimiser']['model_runs']} runs, "
+                     f"{st['optimiser']['cpu_s']:.1f} s CPU</td>")])
     parts.append(_table(["stage", "moves (deg)", "straight line", "sequential", "order", "planned", "planned final",
                          "closest approach (edges)", "bound (edges)", "constraints met", "optimiser"], rows))
     parts.append("<h2>Claims</h2>")

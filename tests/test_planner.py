@@ -114,11 +114,13 @@ def test_planned_motion_reaches_the_end_angles_exactly(planned):
     assert np.all(path.velocities[:, [0, -1]] == 0) and np.all(path.accelerations[:, [0, -1]] == 0)
 
 
-def test_planned_attitude_is_lower_than_the_trapezoids_on_the_reference(planned):
-    trap = run_engine(planned.plan, "reference").frame()["base_attitude_deg"].max()
-    ours = run_engine(planned.planned_plan, "reference").frame()["base_attitude_deg"].max()
+@pytest.mark.parametrize("engine", ["rw", "reference"])
+def test_planned_attitude_is_lower_than_the_trapezoids(planned, engine):
+    """On the planner's own model (the R-W engine) and on the momentum-map reference."""
+    trap = run_engine(planned.plan, engine).frame()["base_attitude_deg"].max()
+    ours = run_engine(planned.planned_plan, engine).frame()["base_attitude_deg"].max()
     assert ours < 0.8 * trap
-    assert planned.stages[0].optimum.feasible
+    assert planned.stages[0].optimum.feasible and not planned.stages[0].fallback
 
 
 def test_planned_scenario_compiles_and_round_trips(planned, stage1_file, tmp_path):
@@ -174,7 +176,7 @@ def test_sequential_schedule_moves_one_joint_at_a_time(stage1_file):
     pr = StageProblem(plan, plan.stages[0], JointLimits.from_claims(plan.claims), knots=1, moving_only=True)
     seq = best_sequential(pr)
     assert seq.orders_tried == 24
-    q, qd, _ = seq.path.sample(np.linspace(0, 5, 501))
+    _q, qd, _ = seq.path.sample(np.linspace(0, 5, 501))
     assert np.all(np.sum(np.abs(qd) > 1e-12, axis=0) <= 1)
     assert seq.path.displacements == pytest.approx(plan.stages[0].moving, abs=1e-15)
     p = sequential_path(seq.order, plan.stages[0].moving, 5.0)

@@ -26,9 +26,14 @@ import time
 from pathlib import Path
 
 from harness.errors import UsageError
-from harness.outputs import check_output_dir
-from harness.ops.planner.mission import PlanSettings, duration_tradeoff, load_source, plan_mission
+from harness.ops.planner.mission import (
+    PlanSettings,
+    duration_tradeoff,
+    load_source,
+    plan_mission,
+)
 from harness.ops.planner.optimise import OBJECTIVES
+from harness.outputs import check_output_dir
 
 VARIANTS = ("trapezoid", "sequential", "planned")
 
@@ -51,10 +56,10 @@ def parse_durations(text: str | None) -> list[float]:
 def cmd_plan(args) -> int:
     from adapters.registry import parse_engine_list
     from harness.api import run_scenario
+    from harness.ops.planner.report_data import plan_info, plan_table
     from harness.ops.rundir import run_files
     from harness.results.claims import evaluate_claims
     from harness.results.run_result import csv_bytes, write_files_atomically
-    from harness.ops.planner.report_data import plan_table, plan_info
     from reports.plan_html import render_plan
 
     settings = PlanSettings(args.objective, args.limit_deg, args.knots, args.iterations, args.moving_only, args.stages,

@@ -36,7 +36,7 @@ class JointLimits:
     source: str = ""
 
     @classmethod
-    def from_claims(cls, claims) -> "JointLimits":
+    def from_claims(cls, claims) -> JointLimits:
         power = claims.max_joint_power_W if claims.max_joint_power_W is not None else DEFAULT_POWER_W
         rate_deg = claims.max_joint_rate_deg_s if claims.max_joint_rate_deg_s is not None else DEFAULT_RATE_DEG_S
         source = ("the mission's motor claims" if claims.max_joint_power_W is not None

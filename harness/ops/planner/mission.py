@@ -22,9 +22,18 @@ import numpy as np
 from harness.errors import ScenarioError, UsageError
 from harness.mission.plan import compile_mission
 from harness.mission.scenario import Scenario, parse_scenario_bytes
-from harness.ops.planner.baselines import SequentialSchedule, best_sequential, slot_description
+from harness.ops.planner.baselines import (
+    SequentialSchedule,
+    best_sequential,
+    slot_description,
+)
 from harness.ops.planner.limits import JointLimits
-from harness.ops.planner.optimise import OBJECTIVES, StageOptimum, default_workers, optimise_stage
+from harness.ops.planner.optimise import (
+    OBJECTIVES,
+    StageOptimum,
+    default_workers,
+    optimise_stage,
+)
 from harness.ops.planner.problem import StageProblem
 from harness.ops.planner.scenario_writer import planned_toml, shortened_toml
 

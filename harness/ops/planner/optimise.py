@@ -137,8 +137,8 @@ def project(ev: _Evaluator, x: np.ndarray, bounds, iterations: int = PROJECTION_
         return ev.jacobian(v)[S + 2:]
 
     res = minimize(lambda v: 0.5 * float(np.sum((v - x) ** 2)), x, jac=lambda v: v - x, method="SLSQP",
-                   bounds=bounds, constraints=[dict(type="ineq", fun=cons, jac=cons_jac)],
-                   options=dict(maxiter=int(iterations), ftol=1e-14))
+                   bounds=bounds, constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+                   options={"maxiter": int(iterations), "ftol": 1e-14})
     return np.asarray(res.x, dtype=float)
 
 
@@ -158,7 +158,7 @@ def optimise_stage(problem: StageProblem, objective: str = "max-attitude", limit
     wall0, cpu0 = time.perf_counter(), time.process_time()
     ev = _Evaluator(problem, workers)
     x0 = np.zeros(problem.param.size) if x0 is None else np.asarray(x0, dtype=float)
-    f0, m0 = ev.vector(x0)
+    _f0, m0 = ev.vector(x0)
     S = m0["attitude_deg"].size
     history = []
     if objective == "effort":
@@ -254,8 +254,8 @@ def optimise_stage(problem: StageProblem, objective: str = "max-attitude", limit
     bounds = problem.param.bounds(problem.limits.rate) + ([] if objective == "effort" else [(0.0, None)])
     v0 = np.clip(v0, [b[0] for b in bounds], [np.inf if b[1] is None else b[1] for b in bounds])
     res = minimize(fun, v0, jac=grad, method="SLSQP", bounds=bounds,
-                   constraints=[dict(type="ineq", fun=cons, jac=cons_jac)],
-                   options=dict(maxiter=int(iterations), ftol=1e-10), callback=track)
+                   constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+                   options={"maxiter": int(iterations), "ftol": 1e-10}, callback=track)
     try:
         track(res.x)
     except StopIteration:

@@ -78,7 +78,7 @@ class Parametrisation:
 
     def encode(self, path: KnotPath) -> np.ndarray:
         """The variables of a path on this parametrisation's knots (with zero interior accelerations)."""
-        J, T = len(self.joints), self.duration
+        _J, T = len(self.joints), self.duration
         t = self.times
         idx = [path.joints.index(j) for j in self.joints]
         P, V = path.positions[idx], path.velocities[idx]
