@@ -30,6 +30,11 @@ from harness.ops.planner.limits import JointLimits
 from harness.ops.planner.model import StageModel
 from harness.ops.planner.paths import KnotPath
 
+#: RK4 steps of the model per stage, and the instants at which it records attitude, torque and power: dense
+#: enough that the peaks of the quintic paths between the instants stay within the model margin (with 40
+#: instants the optimiser finds paths whose torque peaks between them)
+MODEL_STEPS = 400
+MODEL_SAMPLES = 200
 #: geometry samples per stage (the joint path is cheap to sample; the lattice check samples fewer)
 GEOMETRY_SAMPLES = 120
 #: the model samples peaks at a finite number of instants: its limits are this fraction of the true ones
@@ -91,7 +96,7 @@ class StageProblem:
     """Stage ``stage`` of a compiled lattice plan, planned with ``knots`` interior knots."""
 
     def __init__(self, plan, stage, limits: JointLimits, knots: int = 5, moving_only: bool = False,
-                 clearance_cells: float | None = None, steps: int = 120, samples: int = 40):
+                 clearance_cells: float | None = None, steps: int = MODEL_STEPS, samples: int = MODEL_SAMPLES):
         self.plan, self.stage, self.limits = plan, stage, limits
         self.model = StageModel(stage, steps, samples)
         scenario = plan.source
