@@ -14,11 +14,23 @@ the module motor's rate, acceleration, torque and power, and sweeping clear of t
 * :mod:`.problem` -- one stage's variables and measures; :mod:`.optimise` -- SLSQP on them;
 * :mod:`.baselines` -- the sequential schedule; :mod:`.scenario_writer` -- the planned scenario text;
 * :mod:`.mission` -- every stage of a mission, the trade-off against stage duration;
-* :mod:`.command` -- the command line (``register``); :mod:`.report_data` -- plan.csv / plan.json.
+* :mod:`.command` -- the command line (``register``); :mod:`.report_data` -- plan.csv / plan.json;
+* :mod:`.objectives` -- the objective names (light: the command line imports only it and :mod:`.command`).
 
 docs/planning.md describes the method and the measured results.
 """
-from harness.ops.planner.limits import JointLimits  # noqa: F401
-from harness.ops.planner.mission import PlanSettings, duration_tradeoff, plan_mission  # noqa: F401
-from harness.ops.planner.optimise import OBJECTIVES, optimise_stage  # noqa: F401
-from harness.ops.planner.paths import KnotPath  # noqa: F401
+from __future__ import annotations
+
+import importlib
+
+#: public names -> their module (imported on first use: the command line registers ``plan`` without
+#: loading the optimiser, the model kernels or scipy)
+_PUBLIC = {"JointLimits": "limits", "PlanSettings": "mission", "duration_tradeoff": "mission",
+           "plan_mission": "mission", "OBJECTIVES": "objectives", "optimise_stage": "optimise",
+           "KnotPath": "paths"}
+
+
+def __getattr__(name: str):
+    if name in _PUBLIC:
+        return getattr(importlib.import_module(f"harness.ops.planner.{_PUBLIC[name]}"), name)
+    raise AttributeError(f"module 'harness.ops.planner' has no attribute {name!r}")

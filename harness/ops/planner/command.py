@@ -26,13 +26,7 @@ import time
 from pathlib import Path
 
 from harness.errors import UsageError
-from harness.ops.planner.mission import (
-    PlanSettings,
-    duration_tradeoff,
-    load_source,
-    plan_mission,
-)
-from harness.ops.planner.optimise import OBJECTIVES
+from harness.ops.planner.objectives import OBJECTIVES
 from harness.outputs import check_output_dir
 
 VARIANTS = ("trapezoid", "sequential", "planned")
@@ -56,6 +50,12 @@ def parse_durations(text: str | None) -> list[float]:
 def cmd_plan(args) -> int:
     from adapters.registry import parse_engine_list
     from harness.api import run_scenario
+    from harness.ops.planner.mission import (
+        PlanSettings,
+        duration_tradeoff,
+        load_source,
+        plan_mission,
+    )
     from harness.ops.planner.report_data import plan_info, plan_table
     from harness.ops.rundir import run_files
     from harness.results.claims import evaluate_claims

@@ -31,10 +31,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize
 
+from harness.ops.planner.objectives import OBJECTIVES
 from harness.ops.planner.paths import KnotPath
 from harness.ops.planner.problem import StageProblem
 
-OBJECTIVES = ("max-attitude", "final-attitude", "effort")
 #: the final attitude of a stage is held below this fraction of the bound on its excursion
 FINAL_FRACTION = 0.1
 #: the effort objective keeps the max attitude below this fraction of the limit (the model's samples
