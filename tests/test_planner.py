@@ -195,8 +195,8 @@ def test_optimiser_improves_the_model_and_keeps_the_constraints(stage1_file):
 
 def test_plan_command_writes_the_planned_scenario_and_the_report(stage1_file, tmp_path, capsys):
     out = tmp_path / "out"
-    code = main(["plan", str(stage1_file), "--knots", "1", "--iterations", "6", "--moving-only", "--engines",
-                 "reference,rw", "--in-process", "--out", str(out)])
+    code = main(["plan", str(stage1_file), "--knots", "1", "--iterations", "6", "--moving-only", "--engines", "rw",
+                 "--in-process", "--out", str(out)])
     assert code in (0, 1)
     for name in ("planned.toml", "sequential.toml", "trapezoid.toml", "plan.csv", "plan.json", "index.html"):
         assert (out / name).is_file()
@@ -204,8 +204,9 @@ def test_plan_command_writes_the_planned_scenario_and_the_report(stage1_file, tm
 
     table = pd.read_csv(out / "plan.csv")
     whole = table[table["stage"].astype(str) == "all"].set_index(["variant", "engine"])
-    assert whole.loc[("planned", "reference"), "max_base_attitude_deg"] < whole.loc[("trapezoid", "reference"),
-                                                                                     "max_base_attitude_deg"]
+    assert whole.loc[("planned", "rw"), "max_base_attitude_deg"] < whole.loc[("trapezoid", "rw"), "max_base_attitude_deg"]
+    # the planned motion keeps the motor's rate, torque and power on the engine, not only on the model
+    assert whole.loc[("planned", "rw"), ["rate_ok", "torque_ok", "power_ok"]].all()
     assert compile_mission(out / "planned.toml").stages[0].motion.profiles
     assert main(["check", str(out / "runs" / "planned")]) in (0, 1)
     assert "Planned joint paths" in (out / "index.html").read_text()
