@@ -217,6 +217,8 @@ def test_plan_command_writes_the_planned_scenario_and_the_report(stage1_file, tm
     (["--limit-deg", "-1"], "--limit-deg"),
     (["--stages", "4"], "--stages"),
     (["--knots", "0"], "--knots"),
+    (["--budget-s", "0"], "--budget-s"),
+    (["--dt", "-0.001"], "--dt"),
     (["--durations", "4,x"], "--durations"),
     (["--engines", "nosuch"], "nosuch"),
 ])

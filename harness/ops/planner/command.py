@@ -63,7 +63,7 @@ def cmd_plan(args) -> int:
     from reports.plan_html import render_plan
 
     settings = PlanSettings(args.objective, args.limit_deg, args.knots, args.iterations, args.moving_only, args.stages,
-                            args.budget_s, args.workers)
+                            args.budget_s, args.workers, args.dt)
     settings.check()
     durations = parse_durations(args.durations)
     out = Path(args.out) if args.out else None
@@ -144,6 +144,9 @@ def register(subparsers) -> None:
     p.add_argument("--moving-only", action="store_true",
                    help="plan only the joints the stage moves (default: every free joint; the others return to "
                         "their angle)")
+    p.add_argument("--dt", type=float, default=None,
+                   help="engine time step (s) written into the planned and sequential scenarios (default: the "
+                        "source's); the first-order engines' error grows with the motion's accelerations")
     p.add_argument("--durations", default=None, metavar="S1,S2,...",
                    help="also plan the mission with every stage lasting each of these durations (s) and report the "
                         "max attitude against the duration")

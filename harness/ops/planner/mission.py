@@ -48,6 +48,7 @@ class PlanSettings:
     stages: int | None = None  # plan only the first N stages
     budget_s: float | None = 480.0  # wall time (s) of the optimisation of all stages together
     workers: int = 0  # threads of the optimiser's Jacobian (0: the CPUs this process may use)
+    dt: float | None = None  # engine time step (s) of the planned and sequential scenarios (None: the source's)
 
     def check(self, where: str = "plan") -> None:
         if self.objective not in OBJECTIVES:
@@ -65,6 +66,8 @@ class PlanSettings:
             raise UsageError(f"--stages: must be at least 1, got {self.stages}")
         if self.budget_s is not None and not (math.isfinite(self.budget_s) and self.budget_s > 0):
             raise UsageError(f"--budget-s: must be a positive number of seconds, got {self.budget_s:g}")
+        if self.dt is not None and not (math.isfinite(self.dt) and 0 < self.dt <= 0.1):
+            raise UsageError(f"--dt: must be a time step in (0, 0.1] s, got {self.dt:g}")
         if self.workers < 0:
             raise UsageError(f"--workers: must be at least 0, got {self.workers}")
 
@@ -160,7 +163,7 @@ def plan_mission(path, settings: PlanSettings = PlanSettings(), log=None, stage_
     seq_note = "sequential baseline (one joint at a time, best order, rest-to-rest quintics in equal slots)"
     seq_notes = {o.index: f"sequential: {slot_description(o.sequential)}" for o in outcomes}
     sequential_text = planned_toml(path, plan, {o.index: o.sequential.path for o in outcomes}, "_sequential", seq_note,
-                                   seq_notes, n, durations)
+                                   seq_notes, n, durations, settings.dt)
     trapezoid_text = shortened_toml(path, n, stage_duration)
     sequential_plan = _compile_text(sequential_text, path, "sequential", tolerate=True)
     return MissionPlanResult(path, settings, limits, plan, outcomes, planned_text, sequential_text, trapezoid_text,
@@ -186,7 +189,7 @@ def _planned_scenario(path, plan, outcomes, settings, durations, notes_out, log)
         notes = {o.index: f"planned: max base attitude on the planner's model {o.optimum.max_attitude_deg:.4f} deg, "
                           f"final {o.optimum.measures['final_deg']:.4f} deg" for o in outcomes}
         text = planned_toml(path, plan, {o.index: o.optimum.path for o in outcomes}, "_planned", note, notes, n,
-                            durations)
+                            durations, settings.dt)
         try:
             return text, compile_mission(parse_scenario_bytes(text.encode(), path))
         except ScenarioError as exc:

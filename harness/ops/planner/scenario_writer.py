@@ -38,15 +38,18 @@ def stage_block(source_stage: dict, path: KnotPath | None, angles: dict, comment
 
 
 def planned_toml(source_path, plan, paths: dict, name_suffix: str, note: str, stage_notes: dict | None = None,
-                 n_stages: int | None = None, durations: dict | None = None) -> str:
+                 n_stages: int | None = None, durations: dict | None = None, dt: float | None = None) -> str:
     """TOML text of the source scenario with stage k's motion replaced by ``paths[k]`` (KnotPath, joints
     by name; stages without a path keep their source motion); only the first ``n_stages`` stages;
-    ``durations``: stage index -> duration (s) to write instead of the source's."""
+    ``durations``: stage index -> duration (s) to write instead of the source's; ``dt``: the engine time
+    step (s) to write instead of the source's."""
     data = read_toml(source_path)
     stages = data.pop("stages")
     n = len(stages) if n_stages is None else n_stages
     meta = data.setdefault("scenario", {})
     meta["name"] = f"{meta.get('name', plan.name)}{name_suffix}"
+    if dt is not None:
+        meta["dt"] = float(dt)
     meta.setdefault("assumptions", {})["planned_motion"] = note
     text = [f"# {plan.name} with planned joint paths (msr-harness plan); {note}", dumps_toml(data)]
     for k in range(n):
