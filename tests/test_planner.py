@@ -237,3 +237,13 @@ def test_output_under_a_file_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "is a file" in err[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_a_spent_budget_keeps_the_best_point_visited(stage1_file):
+    """With no time left the optimiser still returns a path meeting the constraints, no worse than its
+    start (the straight line)."""
+    plan = compile_mission(stage1_file)
+    pr = StageProblem(plan, plan.stages[0], JointLimits.from_claims(plan.claims), knots=1, moving_only=True)
+    r = optimise_stage(pr, "max-attitude", 0.32, 50, budget_s=0.0)
+    assert r.iterations <= 2 and r.feasible
+    assert r.max_attitude_deg <= np.max(r.start_measures["attitude_deg"]) + 1e-12

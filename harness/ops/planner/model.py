@@ -8,8 +8,8 @@ joint rates and the joint torques of the mixed dynamics (:func:`adapters.rw.kern
 
 With no external force and the system at rest at the stage start the momenta stay zero, so the base
 attitude along a path depends only on the path in joint space, not on its timing (the base angular
-velocity is linear in the joint rates); the time step only sets the integration error, which is
-checked against the full-resolution run of the planned scenario (:mod:`harness.ops.planner.evaluate`).
+velocity is linear in the joint rates); the time step only sets the integration error, which the
+engine runs of the planned scenario (``msr-harness plan``'s ``runs/planned``) measure.
 """
 from __future__ import annotations
 

@@ -247,19 +247,19 @@ def optimise_stage(problem: StageProblem, objective: str = "max-attitude", limit
         elif g.min() >= -NEAR_VIOLATION and score < near["score"]:
             near["v"], near["score"] = v.copy(), score
         history.append((ev.count, float(f[:S].max())))
+
+    def callback(v):
+        track(v)
         if budget_s is not None and time.perf_counter() - wall0 > budget_s:
-            raise StopIteration
+            raise StopIteration  # SLSQP ends at this iteration
 
     track(v0)
     bounds = problem.param.bounds(problem.limits.rate) + ([] if objective == "effort" else [(0.0, None)])
     v0 = np.clip(v0, [b[0] for b in bounds], [np.inf if b[1] is None else b[1] for b in bounds])
     res = minimize(fun, v0, jac=grad, method="SLSQP", bounds=bounds,
                    constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
-                   options={"maxiter": int(iterations), "ftol": 1e-10}, callback=track)
-    try:
-        track(res.x)
-    except StopIteration:
-        pass
+                   options={"maxiter": int(iterations), "ftol": 1e-10}, callback=callback)
+    track(res.x)
     if near["v"] is not None and near["score"] < best["score"]:
         # the best iterate that misses the constraints by a little, projected onto them
         xn = near["v"] if objective == "effort" else near["v"][:-1]
