@@ -86,6 +86,9 @@ def cmd_plan(args) -> int:
     if durations:
         log(f"plan: trade-off against the stage duration ({', '.join(f'{d:g}' for d in durations)} s)")
         tradeoff = duration_tradeoff(args.scenario, durations, settings, log=log)
+        ok = [r["duration_s"] for r in tradeoff if r["meets_limit"] and r["constraints_met"]]
+        log(f"plan: shortest stage duration meeting {settings.limit_deg:g} deg on the R-W engine: "
+            + (f"{min(ok):g} s" if ok else "none of those tried"))
     trade_cpu = time.process_time() - t_trade
     texts = {"trapezoid": result.trapezoid_text, "sequential": result.sequential_text, "planned": result.planned_text}
     plans = {"trapezoid": result.plan, "sequential": result.sequential_plan, "planned": result.planned_plan}
