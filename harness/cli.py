@@ -1,4 +1,4 @@
-"""Command-line interface: ``msr-harness validate|export|view|run|report|check|bench|nightly|history|sweep|fuzz``.
+"""Command-line interface: ``msr-harness validate|export|view|run|report|check|bench|nightly|history|sweep|fuzz|plan``.
 
 Bad input ends in one line ``error: FILE: field: what is wrong`` and exit code 2, with no traceback
 and no output file written.  Set MSR_DEBUG=1 to see tracebacks of internal errors.
