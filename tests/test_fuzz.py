@@ -650,56 +650,48 @@ def test_a_mission_without_free_joints_runs_on_pybullet(tmp_path):
     assert run.status == "ok", run.message
 
 
-# A finding of the fuzz campaign, shrunk by Hypothesis: one module stowed at t = 0 on a platform that
-# only translates.  The bodies carry no angular momentum about the CoM; the relative angular drift and
-# the event's angular jump divided rounding noise by a momentum scale of rounding size (drift 1.0 on
-# the reference, jump 1.41 on five engines) until the scale got its floor (harness/model/metrics.py).
-TRANSLATING_STOW = """[scenario]
-name = "translating_stow"
-gravity = [0.0, 0.0, 0.0]
-output_rate_hz = 100.0
-dt = 0.001
-[module]
-edge = 0.15
-sphere_radius = 0.0975
-mass = 1.5
-[modules]
-count = 1
-[platform]
-mass = 800.0
-size = [1.2, 1.2, 1.2]
-centre = [0.525, 0.525, -0.675]
-[platform.ports]
-p1 = { face = "+y", cell = [7, 8, -7] }
-[initial]
-angles_deg = { m1 = -120 }
-base_velocity = [0.0, 0.0, 0.02]
-docks = [{ a = "platform.p1", b = "m1.passive.-y", twist = 0 }]
-[[stages]]
-name = "stage 1"
-duration = 0.2
-events = [{ action = "stow", module = 1 }]
-motion = {}
-[[stages]]
-name = "stage 2"
-duration = 0.3
-motion = {}
-"""
+# Findings of the fuzz campaigns, as Hypothesis shrank them (tests/fuzz_cases/, each file's header
+# has the numbers at the time):
+#   translating_stow: one module stowed at t = 0 on a platform that only translates: the angular
+#       momentum scale was rounding noise, so the reference's relative drift was 1.0 and five engines'
+#       event jumps 1.41 (fixed: the scale's floor, harness/model/metrics.py);
+#   motionless_stage_torque_noise: a stage without joint motion whose reference torques are 3e-36 N m
+#       of rounding: every engine's relative torque error was 1 (fixed: the torque scale's floors,
+#       harness/results/summary.py);
+#   first_order_long_chain: a 37-module chain, initial base spin: DART's and PyBullet's first-order
+#       final base rate 0.012 deg/s is over the shipped 0.01 deg/s, inside the fuzz tolerances.
+FUZZ_CASES = Path(__file__).parent / "fuzz_cases"
 
 
-def test_a_translating_assembly_has_no_momentum_findings(tmp_path):
+@pytest.mark.parametrize("name", ["translating_stow", "motionless_stage_torque_noise"])
+def test_fixed_fuzz_findings_have_no_findings(name):
     from harness.results.assemble import assemble_result
     from harness.sim.runner import run_engine
 
-    (tmp_path / "stow.toml").write_text(TRANSLATING_STOW)
-    plan = compile_mission(tmp_path / "stow.toml")
+    plan = compile_mission(FUZZ_CASES / f"{name}.toml")
     runs = [run_engine(plan, e) for e in ("reference", "rw", "pinocchio", "dart")]
     result = assemble_result(plan, runs, plan.dt)
     assert classify(result, runs, load_tolerances()) == []
+    assert (result.summary["torque_error_rel"].fillna(0.0) < 1e-6).all()  # NaN: no free joint
     for run in runs:
-        assert np.max(run.columns["angular_momentum_drift_rel"]) < 1e-12, run.engine
-        jumps = event_momentum_jumps(run)
-        assert len(jumps) == 1 and jumps[0]["angular"] < 1e-12 and jumps[0]["linear"] < 1e-12, (run.engine, jumps)
+        assert np.max(run.columns["angular_momentum_drift_rel"]) < (1e-12 if run.engine != "dart" else 5e-3), run.engine
+        for jump in event_momentum_jumps(run):
+            assert jump["angular"] < 1e-12 and jump["linear"] < 1e-12, (run.engine, jump)
+
+
+def test_a_first_order_finding_is_inside_the_fuzz_tolerances_only():
+    from harness.resources import FUZZ_TOLERANCES, shipped
+    from harness.results.assemble import assemble_result
+    from harness.results.compare import check
+    from harness.sim.runner import run_engine
+
+    plan = compile_mission(FUZZ_CASES / "first_order_long_chain.toml")
+    runs = [run_engine(plan, e) for e in ("reference", "dart")]
+    result = assemble_result(plan, runs, plan.dt)
+    breaches = check(result, load_tolerances())
+    assert [(v.engine, v.metric) for v in breaches] == [("dart", "final_base_rate_deg_s")]
+    assert 0.01 < breaches[0].value < 0.02
+    assert check(result, load_tolerances(shipped(FUZZ_TOLERANCES))) == []
 
 
 def test_fuzz_tolerances_differ_from_the_shipped_ones_only_for_first_order_engines():

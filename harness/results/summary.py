@@ -29,16 +29,22 @@ def _peak(values: np.ndarray) -> float:
     return float(finite.max()) if finite.size else math.nan
 
 
+#: torques below this (N m) are rounding, not a scale to divide by: far below any motor's resolution
+TORQUE_FLOOR_NM = 1e-9
+#: a stage's torques below this fraction of the mission's peak are rounding of the mission's scale
+TORQUE_FLOOR_REL = 1e-6
+
+
 def _relative(err: float, peak: float, scale: float) -> float:
-    """``err`` relative to the reference's peak |torque| ``peak``.  A stage whose reference torques are
-    all zero (no joint motion) has no scale of its own: the mission's reference peak ``scale`` is
-    used; with none at all, a zero error is 0 and any other infinite."""
+    """``err`` relative to the reference's peak |torque| ``peak`` in the stage, or to
+    TORQUE_FLOOR_REL times the mission's reference peak ``scale``, or to TORQUE_FLOOR_NM, whichever
+    is largest: a stage without joint motion (its torques zero, or rounding noise) has no scale of its
+    own."""
     if not math.isfinite(err):
         return math.nan
-    for s in (peak, scale):
-        if math.isfinite(s) and s > 0:
-            return err / s
-    return 0.0 if err == 0 else math.inf
+    floor = max(peak if math.isfinite(peak) else 0.0, TORQUE_FLOOR_REL * scale if math.isfinite(scale) else 0.0,
+                TORQUE_FLOOR_NM)
+    return err / floor
 
 
 def _errors_vs_reference(ts: pd.DataFrame, ref: pd.DataFrame | None, scale: float = math.nan):
