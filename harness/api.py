@@ -5,9 +5,8 @@ from pathlib import Path
 
 from adapters.registry import parse_engine_list, with_options
 from harness.mission.plan import compile_mission
-from harness.results.assemble import assemble_result
+from harness.ops.run_engines import run_plan
 from harness.results.run_result import RunResult
-from harness.sim.runner import run_engine
 
 
 def run_scenario(source, engines=None, dt: float | None = None, out_dir=None, output_rate_hz: float | None = None,
@@ -32,21 +31,8 @@ def run_scenario(source, engines=None, dt: float | None = None, out_dir=None, ou
     plan = compile_mission(source)
     specs, notes = parse_engine_list(engines)
     specs = with_options(specs, engine_options)
-    dt = float(dt or plan.dt)
-    if isolate:
-        from harness.ops.isolation import run_plan_isolated
-
-        runs = run_plan_isolated(plan, specs, dt=dt, timeouts={"default": timeout}, output_rate_hz=output_rate_hz,
-                                 jobs=jobs, on_engine_done=on_engine_done, progress=progress)
-        settings = {"isolation": "one child process per engine", "timeout_s": timeout, "jobs": jobs}
-    else:
-        runs = []
-        for s in specs:
-            runs.append(run_engine(plan, s, dt=dt, output_rate_hz=output_rate_hz, progress=progress))
-            if on_engine_done is not None:
-                on_engine_done(runs[-1])
-        settings = {}
-    result = assemble_result(plan, runs, dt, output_rate_hz, notes, settings)
+    result = run_plan(plan, specs, dt=dt, output_rate_hz=output_rate_hz, notes=notes, progress=progress,
+                      isolate=isolate, timeout=timeout, jobs=jobs, on_engine_done=on_engine_done)
     if out_dir is not None:
         from harness.ops.rundir import write_run_directory
 

@@ -49,7 +49,7 @@ def parse_durations(text: str | None) -> list[float]:
 
 def cmd_plan(args) -> int:
     from adapters.registry import parse_engine_list
-    from harness.api import run_scenario
+    from harness.ops.run_engines import run_plan
     from harness.ops.planner.mission import (
         PlanSettings,
         duration_tradeoff,
@@ -69,7 +69,7 @@ def cmd_plan(args) -> int:
     out = Path(args.out) if args.out else None
     if out is not None:
         check_output_dir(out, "--out")
-    specs, _ = parse_engine_list(args.engines)
+    specs, engine_notes = parse_engine_list(args.engines)
     source = load_source(args.scenario, args.stages)  # bad scenario / --stages end here
     out = out or Path(f"plan_{source.name}")
     check_output_dir(out, "--out")
@@ -99,7 +99,7 @@ def cmd_plan(args) -> int:
             log(f"plan: {result.notes[-1]}")
             continue
         log(f"plan: running the {variant} scenario on {', '.join(s.label for s in specs)}")
-        res = run_scenario(plans[variant], engines=args.engines, isolate=not args.in_process, jobs=args.jobs)
+        res = run_plan(plans[variant], specs, notes=engine_notes, isolate=not args.in_process, jobs=args.jobs)
         runs[variant] = res
         claims[variant] = evaluate_claims(res)
     table = plan_table(result, runs)

@@ -1,0 +1,31 @@
+"""Run a compiled mission plan on a list of engines, in this process or each engine isolated in its
+own child process, and assemble the result: the one engine-running step of ``msr-harness run``
+(:func:`harness.api.run_scenario`) and of the commands built on it (``msr-harness plan``)."""
+from __future__ import annotations
+
+from adapters.registry import EngineSpec
+from harness.mission.plan import MissionPlan
+from harness.results.assemble import assemble_result
+from harness.results.run_result import RunResult
+from harness.sim.runner import run_engine
+
+
+def run_plan(plan: MissionPlan, specs: list[EngineSpec], dt: float | None = None, output_rate_hz: float | None = None,
+             notes=(), progress=None, isolate: bool = False, timeout: float | None = None, jobs: int = 1,
+             on_engine_done=None) -> RunResult:
+    """Every engine of ``specs`` on ``plan`` (arguments as in :func:`harness.api.run_scenario`)."""
+    dt = float(dt or plan.dt)
+    if isolate:
+        from harness.ops.isolation import run_plan_isolated
+
+        runs = run_plan_isolated(plan, specs, dt=dt, timeouts={"default": timeout}, output_rate_hz=output_rate_hz,
+                                 jobs=jobs, on_engine_done=on_engine_done, progress=progress)
+        settings = {"isolation": "one child process per engine", "timeout_s": timeout, "jobs": jobs}
+    else:
+        runs = []
+        for s in specs:
+            runs.append(run_engine(plan, s, dt=dt, output_rate_hz=output_rate_hz, progress=progress))
+            if on_engine_done is not None:
+                on_engine_done(runs[-1])
+        settings = {}
+    return assemble_result(plan, runs, dt, output_rate_hz, list(notes), settings)
