@@ -16,15 +16,10 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
+from reports.page_css import BASE_CSS
 from reports.plotlyjs import PLOT_CONFIG, figure_div, plotly_script
 
-CSS = """
-body { font-family: system-ui, sans-serif; margin: 1.5em auto; max-width: 1300px; color: #222; }
-h1 { font-size: 1.5em; } h2 { font-size: 1.25em; margin-top: 1.6em; border-bottom: 1px solid #ccc; }
-table { border-collapse: collapse; font-size: 0.85em; margin: 0.5em 0; }
-th, td { border: 1px solid #ccc; padding: 3px 6px; text-align: left; }
-th { background: #f3f3f3; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
-td.fail { background: #fde8e8; } td.pass { background: #e8f6e8; }
+CSS = BASE_CSS + """td.fail { background: #fde8e8; } td.pass { background: #e8f6e8; }
 p.note { color: #555; font-size: 0.9em; }
 """
 COLOURS = {"trapezoid": "#d62728", "sequential": "#ff7f0e", "planned": "#2ca02c"}
