@@ -52,8 +52,9 @@ import bisect
 import numpy as np
 
 from adapters.base import Engine, EngineError
+from adapters.stepping import piecewise_constant
 from harness.model.conventions import matrix_to_quat
-from harness.model.motion import JointMotion, Trapezoid
+from harness.model.motion import JointMotion
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 try:  # the adapter module imports without dartpy; the engine then reports it
@@ -61,11 +62,6 @@ try:  # the adapter module imports without dartpy; the engine then reports it
 except ImportError:  # pragma: no cover - depends on the environment
     _dart = None
 
-
-def _piecewise_constant(motion: JointMotion) -> bool:
-    """True if the motion's acceleration is constant on each piece between breakpoints: JointMotion's
-    own trapezoids (a subclass with its own ``evaluate`` is evaluated at every step instead)."""
-    return type(motion).evaluate is JointMotion.evaluate and all(isinstance(p, Trapezoid) for p in motion.profiles.values())
 
 
 def _iso(R: np.ndarray, p: np.ndarray):
@@ -255,7 +251,7 @@ class DartEngine(Engine):
         by ``world.step(False)``, so a step is ``world.step`` alone (plus a time-step check); the
         finiteness check and the torques of the last step follow the loop.  Same calls and values as
         :meth:`step` per step, so the same numbers bit for bit."""
-        if self.tracking != "velocity" or not _piecewise_constant(motion):
+        if self.tracking != "velocity" or not piecewise_constant(motion):
             return super().advance(t0, ends, motion)
         world, skel = self.world, self.skel
         breakpoints = list(motion.breakpoints)

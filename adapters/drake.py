@@ -58,8 +58,9 @@ import bisect
 import numpy as np
 
 from adapters.base import Engine, EngineError
+from adapters.stepping import piecewise_constant
 from adapters.mixed_dynamics import mixed_torques
-from harness.model.motion import JointMotion, Trapezoid
+from harness.model.motion import JointMotion
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 try:  # the adapter module imports without drake; the engine then reports it
@@ -113,11 +114,6 @@ def build_plant(tree: MultibodyTree, time_step: float = 0.0):
     plant.Finalize()
     return plant, bodies, joints
 
-
-def _piecewise_constant(motion: JointMotion) -> bool:
-    """True if the motion's acceleration is constant on each piece: JointMotion's own trapezoids (a
-    subclass with its own ``evaluate`` is evaluated at every integrator stage instead)."""
-    return type(motion).evaluate is JointMotion.evaluate and all(isinstance(p, Trapezoid) for p in motion.profiles.values())
 
 
 class _Layout:
@@ -197,7 +193,7 @@ class _MixedDynamics(LeafSystem):
             qdd = self._qdd  # constant on this piece (trapezoid profiles)
         else:
             qdd = self.motion.evaluate(t, piece_time=piece_time)[2]
-            if _piecewise_constant(self.motion):
+            if piecewise_constant(self.motion):
                 self._qdd_motion, self._qdd_piece, self._qdd = self.motion, piece_time, qdd
         if out is None:
             out, out_index = np.empty(len(L.jv)), self._tree_index

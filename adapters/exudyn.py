@@ -88,7 +88,6 @@ momentum-map solution at rtol 1e-12; CPU time per step on the shared 2-core mach
 """
 from __future__ import annotations
 
-import bisect
 
 import numpy as np
 
@@ -96,15 +95,15 @@ import exudyn as exu
 import exudyn.itemInterface as eii
 
 from adapters.base import Engine, EngineError, one_line
+from adapters.stepping import piecewise_constant, step_runs
 from adapters.mixed_dynamics import mixed_torques
 from harness.model.conventions import axis_angle_matrix, matrix_to_quat
-from harness.model.motion import JointMotion, Trapezoid
+from harness.model.motion import JointMotion
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 _NB = 6  # base coordinates: 3 translations + 3 Cardan angles
 #: steps of a time grid whose lengths differ by less than this (relative) are one step length: the
 #: grid's times t0 + i dt carry the rounding of t (ulp(30 s) = 3.6e-15 s, 3.6e-12 of a 1 ms step)
-SAME_STEP_RTOL = 1e-9
 LINEAR_SOLVERS = ("auto", "dense", "sparse")
 #: joints from which ``linear_solver="auto"`` takes Exudyn's sparse solver (measured crossover between
 #: 35 and 50 joints, see the module docstring)
@@ -113,11 +112,6 @@ _EX, _EY, _EZ = np.eye(3)
 #: tree joint kind -> the kinematic tree's joint type (about / along the link frame's z = the joint axis)
 _TREE_JOINT_TYPES = {"revolute": "RevoluteZ", "prismatic": "PrismaticZ"}
 
-
-def _piecewise_constant(motion: JointMotion) -> bool:
-    """True if the motion's acceleration is constant on each piece between breakpoints: JointMotion's
-    own trapezoids (a subclass with its own ``evaluate`` is evaluated at every stage instead)."""
-    return type(motion).evaluate is JointMotion.evaluate and all(isinstance(p, Trapezoid) for p in motion.profiles.values())
 
 
 def _joint_frame(axis: np.ndarray) -> np.ndarray:
@@ -313,7 +307,7 @@ class ExudynEngine(Engine):
         self.advance(t0, (t1,), motion)
 
     def advance(self, t0: float, ends, motion: JointMotion) -> None:
-        """Steps through ``ends``: consecutive steps of one length (to :data:`SAME_STEP_RTOL`: the grid's
+        """Steps through ``ends``: consecutive steps of one length (to :data:`adapters.stepping.SAME_STEP_RTOL`: the grid's
         steps differ by rounding) on one profile piece go to one ``SolveSteps`` call (Exudyn's own
         RK44 loop, current time and step size set from the arguments; 4 force user function calls
         per step, checked).  The base is re-anchored before a run whose Cardan angle b is past
@@ -322,25 +316,9 @@ class ExudynEngine(Engine):
             raise EngineError("exudyn: step() before load()")
         if len(motion.joint_names) != self.tree.n_joints:
             raise EngineError(f"exudyn: motion has {len(motion.joint_names)} joints, the tree {self.tree.n_joints}")
-        constant = _piecewise_constant(motion)
-        breakpoints = list(motion.breakpoints)
-        ends = [float(t) for t in ends]
-        t0 = float(t0)
-        i, n = 0, len(ends)
-        while i < n:
-            h = ends[i] - t0
-            if not h > 0:
-                raise EngineError(f"exudyn: step needs t1 > t0 (got {t0}, {ends[i]})")
-            piece_time = motion.piece_time(t0, ends[i])
-            piece = bisect.bisect_right(breakpoints, piece_time)
-            j, a = i + 1, ends[i]
-            while j < n:
-                if abs(ends[j] - a - h) > SAME_STEP_RTOL * h or bisect.bisect_right(breakpoints, motion.piece_time(a, ends[j])) != piece:
-                    break
-                a = ends[j]
-                j += 1
-            self._solve(t0, a, h, j - i, motion, piece_time, constant)
-            t0, i = a, j
+        constant = piecewise_constant(motion)
+        for a, b, h, steps, piece_time in step_runs("exudyn", t0, ends, motion):
+            self._solve(a, b, h, steps, motion, piece_time, constant)
 
     def _solve(self, t0: float, t1: float, h: float, steps: int, motion: JointMotion, piece_time: float,
                constant: bool) -> None:

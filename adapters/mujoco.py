@@ -51,14 +51,14 @@ Python calls per step, each ``mj_fullM`` and the kernel.
 """
 from __future__ import annotations
 
-import bisect
 
 import numpy as np
 
 from adapters.base import Engine, EngineError
+from adapters.stepping import piecewise_constant, step_runs
 from adapters.mixed_dynamics import mixed_torques
 from harness.model.conventions import quat_to_matrix
-from harness.model.motion import JointMotion, Trapezoid
+from harness.model.motion import JointMotion
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 try:  # the adapter module imports without mujoco; the engine then reports it
@@ -68,7 +68,6 @@ except ImportError:  # pragma: no cover - depends on the environment
 
 #: steps of a time grid whose lengths differ by less than this (relative) are one step length: the
 #: grid's times t0 + i dt carry the rounding of t (ulp(30 s) = 3.6e-15 s, 3.6e-12 of a 1 ms step)
-SAME_STEP_RTOL = 1e-9
 #: MuJoCo's warnings of a bad state (name, index)
 _BAD_STATE_WARNINGS = tuple((w, int(getattr(_mj.mjtWarning, w))) for w in ("mjWARN_BADQACC", "mjWARN_BADQVEL", "mjWARN_BADQPOS")) \
     if _mj is not None else ()
@@ -126,11 +125,6 @@ def build_spec(tree: MultibodyTree, state: TreeState | None = None, dt: float = 
         bodies.append(b)
     return spec, bodies, free, joints
 
-
-def _piecewise_constant(motion: JointMotion) -> bool:
-    """True if the motion's acceleration is constant on each piece: JointMotion's own trapezoids (a
-    subclass with its own ``evaluate`` is evaluated at every integrator stage instead)."""
-    return type(motion).evaluate is JointMotion.evaluate and all(isinstance(p, Trapezoid) for p in motion.profiles.values())
 
 
 class MujocoEngine(Engine):
@@ -298,46 +292,31 @@ class MujocoEngine(Engine):
 
     def advance(self, t0: float, ends, motion: JointMotion) -> None:
         """Steps through ``ends`` with the control callback installed once: consecutive steps of one
-        length (to :data:`SAME_STEP_RTOL`: the grid's steps differ by rounding) on one profile piece go to
+        length (to :data:`adapters.stepping.SAME_STEP_RTOL`: the grid's steps differ by rounding) on one profile piece go to
         one ``mj_step(model, data, nstep)`` call; the time is set from the arguments at the start of
         each such run (MuJoCo adds ``timestep`` to ``data.time`` inside it) and at the end.  The
         callback count, MuJoCo's warnings and finiteness are checked after each run."""
         m, d = self.model, self.data
         per_step = 4 if self.integrator == "rk4" else 1
-        constant = _piecewise_constant(motion)
-        breakpoints = list(motion.breakpoints)
-        ends = [float(t) for t in ends]
+        constant = piecewise_constant(motion)
         t0 = float(t0)
-        i, n = 0, len(ends)
         self._motion = motion
         self._applied[:] = 0.0
         try:
             _mj.set_mjcb_control(self._control)
-            while i < n:
-                h = ends[i] - t0
-                if not h > 0:
-                    raise EngineError(f"mujoco: non-positive step [{t0}, {ends[i]}]")
-                piece_time = motion.piece_time(t0, ends[i])
-                piece = bisect.bisect_right(breakpoints, piece_time)
-                j, a = i + 1, ends[i]
-                while j < n:
-                    hj = ends[j] - a
-                    if abs(hj - h) > SAME_STEP_RTOL * h or bisect.bisect_right(breakpoints, motion.piece_time(a, ends[j])) != piece:
-                        break
-                    a = ends[j]
-                    j += 1
+            for t0, t1, h, steps, piece_time in step_runs("mujoco", t0, ends, motion):
                 m.opt.timestep = h
                 d.time = t0  # time from the arguments, never MuJoCo's accumulated d.time
                 self._piece_time = piece_time
                 # trapezoid pieces have constant accelerations: evaluate them once, not per stage
                 self._qdd = motion.evaluate(piece_time, piece_time=piece_time)[2] if constant else None
                 self._stages = 0
-                _mj.mj_step(m, d, j - i)
-                if self._stages != per_step * (j - i):
-                    raise EngineError(f"mujoco: control callback ran {self._stages} times in {j - i} step(s) "
-                                      f"(expected {per_step * (j - i)})")
+                _mj.mj_step(m, d, steps)
+                if self._stages != per_step * steps:
+                    raise EngineError(f"mujoco: control callback ran {self._stages} times in {steps} step(s) "
+                                      f"(expected {per_step * steps})")
                 self._check_state(t0)
-                t0, i = ends[j - 1], j
+                t0 = t1
         except EngineError:
             raise
         except Exception as exc:

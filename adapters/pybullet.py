@@ -113,8 +113,9 @@ from typing import ClassVar
 import numpy as np
 
 from adapters.base import Engine, EngineError, one_line
+from adapters.stepping import piecewise_constant, SAME_STEP_RTOL
 from harness.model.conventions import cross3, quat_multiply, quat_to_matrix, quat_wxyz, quat_xyzw, quats_to_matrices, skew
-from harness.model.motion import JointMotion, Trapezoid
+from harness.model.motion import JointMotion
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
 from harness.model.urdf import tree_to_urdf
 
@@ -151,18 +152,12 @@ except ImportError as exc:  # pragma: no cover - reported through the registry
 
 #: steps of a time grid whose lengths differ by less than this (relative) are one step length: the
 #: grid's times t0 + i dt carry the rounding of t (ulp(30 s) = 3.6e-15 s, 3.6e-12 of a 1 ms step)
-SAME_STEP_RTOL = 1e-9
 CONTROLS = ("velocity", "torque")
 TRACKING = ("velocity", "position")
 #: tree joint kind -> the PyBullet joint type its URDF joint must load as
 JOINT_TYPES = {"revolute": p.JOINT_REVOLUTE, "prismatic": p.JOINT_PRISMATIC}
 MAX_LINKS = 121  # PyBullet keeps 128 positions per multibody, 7 of them for a free base (see load)
 
-
-def _piecewise_constant(motion: JointMotion) -> bool:
-    """True if the motion's acceleration is constant on each piece between breakpoints: JointMotion's
-    own trapezoids (a subclass with its own ``evaluate`` is evaluated at every step instead)."""
-    return type(motion).evaluate is JointMotion.evaluate and all(isinstance(p, Trapezoid) for p in motion.profiles.values())
 
 
 def _conj(q_wxyz) -> np.ndarray:
@@ -556,10 +551,10 @@ class PyBulletEngine(Engine):
         acceleration (cruise, rest) sets the motors' target once: a step is then ``stepSimulation``
         alone."""
         self._require()
-        if self.tracking == "velocity" and self.control == "velocity" and _piecewise_constant(motion) and self._n:
+        if self.tracking == "velocity" and self.control == "velocity" and piecewise_constant(motion) and self._n:
             return self._advance_velocity_pieces(float(t0), ends, motion)
         cid = self._cid
-        fast = _piecewise_constant(motion)
+        fast = piecewise_constant(motion)
         breakpoints = list(motion.breakpoints)
         piece, base, t_base = None, None, 0.0
         every_step = self.tracking == "position"

@@ -1,0 +1,42 @@
+"""What the adapters share about the steps they are given: which motions have a constant
+acceleration on each piece, and the runs of equal steps on one piece that an engine can take in one
+call of its own multi-step loop."""
+from __future__ import annotations
+
+import bisect
+
+from adapters.base import EngineError
+from harness.model.motion import JointMotion, Trapezoid
+
+#: steps of the grid differ from each other (and from dt) by rounding only: this close is the same step
+SAME_STEP_RTOL = 1e-9
+
+
+def piecewise_constant(motion: JointMotion) -> bool:
+    """True if the motion's acceleration is constant on each piece between breakpoints: JointMotion's
+    own trapezoids (a subclass with its own ``evaluate`` is evaluated at every step instead)."""
+    return type(motion).evaluate is JointMotion.evaluate and all(isinstance(p, Trapezoid) for p in motion.profiles.values())
+
+
+def step_runs(engine: str, t0: float, ends, motion: JointMotion):
+    """Yield ``(t0, t1, h, steps, piece_time)`` for the consecutive steps from ``t0`` through ``ends``
+    of one length h (to SAME_STEP_RTOL) on one profile piece; an EngineError names ``engine`` for a
+    step that does not go forward."""
+    breakpoints = list(motion.breakpoints)
+    ends = [float(t) for t in ends]
+    t0 = float(t0)
+    i, n = 0, len(ends)
+    while i < n:
+        h = ends[i] - t0
+        if not h > 0:
+            raise EngineError(f"{engine}: step needs t1 > t0 (got {t0}, {ends[i]})")
+        piece_time = motion.piece_time(t0, ends[i])
+        piece = bisect.bisect_right(breakpoints, piece_time)
+        j, a = i + 1, ends[i]
+        while j < n:
+            if abs(ends[j] - a - h) > SAME_STEP_RTOL * h or bisect.bisect_right(breakpoints, motion.piece_time(a, ends[j])) != piece:
+                break
+            a = ends[j]
+            j += 1
+        yield t0, a, h, j - i, piece_time
+        t0, i = a, j
