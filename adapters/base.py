@@ -19,10 +19,17 @@ Semantics (prescribed motion of a free-floating tree):
 
 A topology event is handled by the harness: it reads ``body_states()``, builds the new tree, transfers
 the state and calls ``load`` again.
+
+Blocks of samples: an engine that can advance through many samples and record them in one call of
+its own (a compiled loop) says so with ``records_blocks(motion)`` and implements
+``record_block(t0, block, motion)``, which fills a :class:`SampleBlock` exactly as the run loop's
+per-sample calls would (``advance`` to each sample, then ``body_states``, ``state`` and
+``joint_torques`` at its output rows).
 """
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -58,6 +65,38 @@ def close_quietly(engine: "Engine | None") -> None:
             engine.close()
         except Exception:
             pass
+
+
+@dataclass
+class SampleBlock:
+    """Consecutive samples of one stage for :meth:`Engine.record_block`: the steps to take, where the
+    samples fall among them, and the run's record arrays (views) to fill.
+
+    Sample ``s`` is recorded after the first ``sample_steps[s]`` of ``step_ends`` (0: before any
+    step); its output rows are ``row_bounds[s]:row_bounds[s + 1]``, each with its piece time
+    ``row_piece_time[row]`` for the torques at ``sample_t[s]``.  ``q`` gets the tree's joint values
+    (without the joints' offsets).  The engine sets ``filled`` to the samples it recorded and
+    ``steps`` to the steps it took (both as far as it got when it raises)."""
+
+    step_ends: np.ndarray  # (steps,)
+    sample_steps: np.ndarray  # (S,) int64, non-decreasing
+    sample_t: np.ndarray  # (S,)
+    row_bounds: np.ndarray  # (S + 1,) int64
+    row_piece_time: np.ndarray  # (rows,)
+    R: np.ndarray  # (S, N, 3, 3)
+    origin: np.ndarray  # (S, N, 3)
+    com: np.ndarray  # (S, N, 3)
+    v: np.ndarray  # (S, N, 3)
+    w: np.ndarray  # (S, N, 3)
+    q: np.ndarray  # (S, n)
+    qd: np.ndarray  # (S, n)
+    tau: np.ndarray  # (rows, n)
+    filled: int = 0
+    steps: int = 0
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.sample_t)
 
 
 class Engine(ABC):
@@ -97,6 +136,16 @@ class Engine(ABC):
 
     @abstractmethod
     def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray: ...
+
+    def records_blocks(self, motion: JointMotion) -> bool:
+        """Whether :meth:`record_block` can record blocks of samples of ``motion`` (default: no; the run
+        loop then calls ``advance``, ``body_states``, ``state`` and ``joint_torques`` per sample)."""
+        return False
+
+    def record_block(self, t0: float, block: SampleBlock, motion: JointMotion) -> None:
+        """Advance from ``t0`` through ``block.step_ends``, recording every sample of ``block`` (see
+        :class:`SampleBlock`) in one call; only called when :meth:`records_blocks` is true."""
+        raise NotImplementedError(f"{self.name}: no block recording")
 
     def native_step(self, t0: float, t1: float, motion: JointMotion):
         """A zero-argument callable that makes exactly the engine library's own calls of one

@@ -1,6 +1,7 @@
 """Test-only engines for the isolation, nightly, history and bench tests: a real engine (Pinocchio)
 that segfaults, hangs, produces NaN, or runs a slightly different model, from a given simulated time
-on; and Pinocchio with or without a ``native_step`` (the bench's native measure).
+on; Pinocchio with or without a ``native_step`` (the bench's native measure); and the R-W engine
+recording blocks of samples that turn NaN.
 
 Used through engine specs such as ``crash=fake_engines:CrashEngine`` (see harness.ops.isolation); the
 child process imports this module through the parent's ``sys.path``.
@@ -16,6 +17,7 @@ import time
 import numpy as np
 
 from adapters.pinocchio import PinocchioEngine
+from adapters.rw.adapter import RWEngine
 
 
 class CrashEngine(PinocchioEngine):
@@ -127,3 +129,19 @@ class NativeNotImplementedEngine(PinocchioEngine):
 
     def native_step(self, t0, t1, motion):
         raise NotImplementedError("no native step for this engine")
+
+
+class BlockNaNEngine(RWEngine):
+    """The R-W engine recording blocks of samples (``record_block``), with every sample at or after
+    ``at`` given a NaN base angular velocity."""
+
+    name = "block-nan"
+
+    def __init__(self, dt: float = 1e-3, at: float = 0.3, **options):
+        super().__init__(dt, **options)
+        self.at = float(at)
+
+    def record_block(self, t0, block, motion):
+        super().record_block(t0, block, motion)
+        late = block.sample_t[:block.filled] >= self.at - 1e-12
+        block.w[:block.filled][late, 0] = np.nan

@@ -94,16 +94,54 @@ def test_engine_failure_is_a_status_row(tiny):
     assert run.status == "failed" and "unknown engine" in run.message
 
 
+@pytest.mark.parametrize("engine", ["nan=fake_engines:NaNEngine", "block-nan=fake_engines:BlockNaNEngine"])
 @pytest.mark.parametrize("at", [0.0005, 0.237, 0.9995])
-def test_divergence_is_caught_at_its_first_sample_and_the_record_ends_before_it(tiny, at):
-    """Samples are checked in blocks: the message names the first non-finite sample wherever it falls
-    in a block, and the time series stops just before it."""
+def test_divergence_is_caught_at_its_first_sample_and_the_record_ends_before_it(tiny, at, engine):
+    """Samples are checked in blocks (of the check, or of an engine's record_block calls): the message
+    names the first non-finite sample wherever it falls in a block, and the time series stops just
+    before it."""
     from adapters.registry import parse_spec
 
-    run = run_engine(tiny, parse_spec(f"nan=fake_engines:NaNEngine:at={at}"))
+    run = run_engine(tiny, parse_spec(f"{engine}:at={at}"))
     first = np.ceil(at * 100 - 1e-9) / 100  # the first 100 Hz sample at or after ``at``
     assert run.status == "diverged"
     assert run.message == f"non-finite body state at t = {first:.4f} s (stage 1)"
     t = np.asarray(run.columns["t"])
     assert len(t) and t.max() < first - 1e-12
     assert np.isfinite(np.asarray(run.columns["base_wx_deg_s"], dtype=float)).all()
+
+
+def test_block_recording_engine_gives_the_per_sample_loop_s_records(tiny):
+    """The R-W engine records blocks of samples in one compiled call; the run loop's per-sample calls
+    (advance, body_states, state, joint_torques) on the same engine give the same time series, bit for
+    bit, through the docking events."""
+    from adapters.rw.adapter import RWEngine
+
+    class PerSample(RWEngine):
+        def records_blocks(self, motion):
+            return False
+
+    assert RWEngine(dt=tiny.dt).records_blocks is not None
+    blocks, samples = run_engine(tiny, "rw"), run_engine(tiny, PerSample(dt=tiny.dt))
+    assert blocks.status == samples.status == "ok" and blocks.steps == samples.steps > 0
+    assert len(blocks.events) == len(samples.events) == 2
+    assert list(blocks.columns) == list(samples.columns)
+    for name, a in blocks.columns.items():
+        b = samples.columns[name]
+        if a.dtype == object:
+            assert list(a) == list(b), name
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=name)
+    for pa, pb in zip(blocks.poses, samples.poses):
+        np.testing.assert_array_equal(pa["quat"], pb["quat"])
+
+
+def test_budget_stops_a_block_recording_engine_after_a_block(tiny):
+    """Stages of 101 samples are one block each: the run stops at the first stage's end."""
+    from harness.sim.runner import BLOCK_SAMPLES
+
+    assert BLOCK_SAMPLES > 101
+    run = run_engine(tiny, "rw", budget_s=1e-9)
+    assert run.status == "ok" and not run.completed
+    assert run.message == f"stopped at t = {tiny.stages[1].start:.3f} s of {tiny.duration:g} s: over the 1e-09 s budget"
+    assert set(run.columns["stage"]) == {1} and len(run.columns["t"]) > 101

@@ -8,7 +8,8 @@
 * ``body_states`` comes from the formulation's own kinematics (eq. 1, 4, 14, 16), not the harness's.
 
 Option ``kernel``: "compiled" (default) runs the Numba kernel of :mod:`adapters.rw.kernel` -- every
-step between two samples in one call, and the torques and body states by its recursions; "numpy"
+step between two samples in one call, and the torques and body states by its recursions, with whole
+blocks of samples recorded in one call (``record_block``, :func:`adapters.rw.kernel.record_samples`); "numpy"
 forms the configurations, torques and body states in the vectorised matrix form of
 :mod:`adapters.rw.dynamics` (same equations, same results to round-off; the RK4 stages are the
 kernel's in both).  A motion whose profiles have no array form (:mod:`adapters.compiled_motion`)
@@ -20,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from adapters.base import Engine, EngineError
+from adapters.base import Engine, EngineError, SampleBlock
 from adapters.rw import kernel as compiled
 from adapters.rw.dynamics import com_velocities, kinematics, mixed_dynamics
 from adapters.rw.integrator import Stepper, quat_to_rotation
@@ -120,6 +121,39 @@ class RWEngine(Engine):
             self.t = float(ends[done - 1])
         if done < ends.size:
             raise EngineError(f"rw: non-finite base state after the step to t = {ends[done]:.6g} s")
+
+    def records_blocks(self, motion: JointMotion) -> bool:
+        """Compiled kernel, a motion with an array form, and this class's own stepping and sampling."""
+        cls = type(self)
+        return (self.kernel == "compiled" and self._stepper is not None
+                and all(getattr(cls, m) is getattr(RWEngine, m) for m in ("step", "body_states", "joint_torques", "state"))
+                and self._stepper.motion_arrays(motion) is not None)
+
+    def record_block(self, t0: float, block: SampleBlock, motion: JointMotion) -> None:
+        """Every step and sample of ``block`` in one compiled call (:func:`adapters.rw.kernel.record_samples`):
+        the same steps, body states and torques as ``advance``, ``body_states`` and ``joint_torques``."""
+        self._check(motion)
+        stepper = self._stepper
+        arrays = stepper.motion_arrays(motion)
+        ends = np.ascontiguousarray(block.step_ends, dtype=float)
+        if ends.size and not (ends[0] > t0 and np.all(ends[1:] > ends[:-1])):
+            raise EngineError(f"rw: step ends {ends[:3]} ... are not increasing after their start {t0}")
+        joints = stepper._joints  # rows 0, 1: the current joint values (the kernel's start), then the last step's
+        joints[0], joints[1] = self._q, self._qd
+        counts = np.zeros(2, dtype=np.int64)
+        try:
+            compiled.record_samples(self._y, float(t0), ends, block.sample_steps, block.sample_t, block.row_bounds,
+                                    block.row_piece_time, *arrays.args, arrays.breakpoints, *stepper._args,
+                                    stepper._gravity, stepper._has_gravity, stepper._cache, stepper._key, joints,
+                                    block.R, block.origin, block.com, block.v, block.w, block.q, block.qd, block.tau,
+                                    counts)
+        finally:
+            block.filled, block.steps = int(counts[0]), int(counts[1])
+            self._q, self._qd = joints[0], joints[1]
+            if block.steps:
+                self.t = float(ends[block.steps - 1])
+        if block.filled < block.n_samples:
+            raise EngineError(f"rw: non-finite base state after the step to t = {ends[block.steps]:.6g} s")
 
     def native_step(self, t0: float, t1: float, motion: JointMotion):
         """A callable that does the compiled kernel's work of one RK4 step [t0, t1] from the loaded state:

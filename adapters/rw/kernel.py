@@ -356,11 +356,11 @@ def base_acceleration(cfg, R0, w0, total_mass, gravity, has_gravity, out):
 
 
 @njit(error_model="numpy")
-def _rates(y, cfg, total_mass, gravity, has_gravity, out):
-    """dy/dt of the packed base state [r0, quat (w,x,y,z), v0, w0] (world) for one configuration."""
+def _quat_rotation(y, R0):
+    """Rotation matrix of the packed state's quaternion y[3:7] (w, x, y, z; normalised here), as
+    :func:`adapters.rw.integrator.quat_to_rotation`."""
     qw, qx, qy, qz = y[3], y[4], y[5], y[6]
     s = 1.0 / (qw * qw + qx * qx + qy * qy + qz * qz)
-    R0 = np.empty((3, 3))
     R0[0, 0] = 1 - 2 * s * (qy * qy + qz * qz)
     R0[0, 1] = 2 * s * (qx * qy - qw * qz)
     R0[0, 2] = 2 * s * (qx * qz + qw * qy)
@@ -370,6 +370,14 @@ def _rates(y, cfg, total_mass, gravity, has_gravity, out):
     R0[2, 0] = 2 * s * (qx * qz - qw * qy)
     R0[2, 1] = 2 * s * (qy * qz + qw * qx)
     R0[2, 2] = 1 - 2 * s * (qx * qx + qy * qy)
+
+
+@njit(error_model="numpy")
+def _rates(y, cfg, total_mass, gravity, has_gravity, out):
+    """dy/dt of the packed base state [r0, quat (w,x,y,z), v0, w0] (world) for one configuration."""
+    qw, qx, qy, qz = y[3], y[4], y[5], y[6]
+    R0 = np.empty((3, 3))
+    _quat_rotation(y, R0)
     wx, wy, wz = y[10], y[11], y[12]
     base_acceleration(cfg, R0, y[10:13], total_mass, gravity, has_gravity, out[7:13])
     out[0] = y[7]
@@ -636,3 +644,60 @@ def mixed_dynamics(parents, axes, origin, com, inertia, mass, prismatic, total_m
                           + t1[0] * W[i, 3] + t1[1] * W[i, 4] + t1[2] * W[i, 5])
         for a in range(6):
             W[par, a] += W[i, a]
+
+
+@njit(error_model="numpy", depends=(compiled_motion,))
+def record_samples(y, t0, ends, sample_steps, sample_t, row_bounds, row_piece_time, q0, trapezoids, deltas, knots,
+                   knot_ptr, orders, coefficients, coef_ptr, breakpoints, parents, axes, origin, com, inertia, mass,
+                   moments, prismatic, subtree_mass, total_mass, gravity, has_gravity, cache, key, joints, R, body_origin,
+                   body_com, v, w, q, qd, tau, counts):
+    """A block of samples in one call: for each sample s, the RK4 steps of :func:`advance` up to
+    ``ends[sample_steps[s] - 1]``, then the body states of :func:`forward_kinematics` into ``R``,
+    ``body_origin``, ``body_com`` (world), ``v``, ``w`` [s], the joint values q, q' (``joints`` rows 0
+    and 1: on entry the engine's current ones) into ``q``, ``qd`` [s], and the torques of
+    :func:`mixed_dynamics` at each of its output rows (``row_bounds[s]:row_bounds[s + 1]``, the motion
+    at ``sample_t[s]`` on the piece of ``row_piece_time``) into ``tau``.  ``counts`` receives [samples
+    recorded, steps done]; a step with a non-finite state stops the block before its sample."""
+    N = parents.shape[0]
+    n = q0.shape[0]
+    arm = np.empty((N, 3))
+    rho = np.empty((N, 3))
+    p = np.empty((N, 3))
+    R0 = np.empty((3, 3))
+    v0 = np.empty(3)
+    w0 = np.empty(3)
+    jt = np.empty((3, n))
+    acc = np.empty(6)
+    done = 0
+    counts[0] = 0
+    counts[1] = 0
+    for s in range(sample_t.shape[0]):
+        target = sample_steps[s]
+        if target > done:
+            k = advance(y, t0, ends[done:target], q0, trapezoids, deltas, knots, knot_ptr, orders, coefficients,
+                        coef_ptr, breakpoints, parents, axes, origin, com, inertia, mass, moments, prismatic,
+                        subtree_mass, total_mass, gravity, has_gravity, cache, key, joints)
+            counts[1] = done + k
+            if k < target - done:
+                return
+            done = target
+            t0 = ends[done - 1]
+        _quat_rotation(y, R0)
+        for a in range(3):
+            v0[a] = y[7 + a]
+            w0[a] = y[10 + a]
+        forward_kinematics(parents, axes, origin, com, prismatic, R0, v0, w0, joints[0], joints[1], R[s], arm, rho, p,
+                           w[s], v[s])
+        for i in range(N):
+            for a in range(3):
+                body_origin[s, i, a] = arm[i, a] + y[a]
+                body_com[s, i, a] = rho[i, a] + y[a]
+        for j in range(n):
+            q[s, j] = joints[0, j]
+            qd[s, j] = joints[1, j]
+        for r in range(row_bounds[s], row_bounds[s + 1]):
+            compiled_motion.evaluate_into(q0, trapezoids, deltas, knots, knot_ptr, orders, coefficients, coef_ptr,
+                                          sample_t[s], row_piece_time[r], jt)
+            mixed_dynamics(parents, axes, origin, com, inertia, mass, prismatic, total_mass, R0, w0, jt[0], jt[1],
+                           jt[2], gravity, has_gravity, acc, tau[r])
+        counts[0] = s + 1

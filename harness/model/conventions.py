@@ -42,14 +42,18 @@ def skew(v: np.ndarray) -> np.ndarray:
     return out
 
 
-_LEVI_CIVITA = np.zeros((3, 3, 3))
-_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
-_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
-
-
 def cross(a, b) -> np.ndarray:
-    """Cross product over the last axis with broadcasting (one einsum; cheaper than np.cross)."""
-    return np.einsum("ijk,...j,...k->...i", _LEVI_CIVITA, a, b)
+    """Cross product over the last axis with broadcasting, component by component (an order of
+    magnitude cheaper than np.cross or an einsum with the Levi-Civita symbol on (S, N, 3) arrays)."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
 
 
 def cross3(a, b) -> np.ndarray:

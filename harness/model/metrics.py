@@ -42,28 +42,36 @@ def system_quantities(tree: MultibodyTree, bs: BodyStates) -> dict:
     return {k: v[0] for k, v in cols.items()}
 
 
+def _squares(x: np.ndarray) -> np.ndarray:
+    """|x|^2 over the last axis (of length 3), from its components (cheaper than a reduction)."""
+    return x[..., 0] * x[..., 0] + x[..., 1] * x[..., 1] + x[..., 2] * x[..., 2]
+
+
 def _system(tree: MultibodyTree, R, com, v, w) -> dict:
-    """Vectorised over samples: R (S,N,3,3), com/v/w (S,N,3)."""
+    """Vectorised over samples: R (S,N,3,3), com/v/w (S,N,3); written as sums of products of (S, N, 3)
+    components (no batched 3x3 products, which cost more per body than the arithmetic)."""
     m = np.array([b.mass for b in tree.bodies])
     inertia = np.array([b.inertia for b in tree.bodies])
     M = m.sum()
-    c = np.einsum("n,sna->sa", m, com) / M
-    P = np.einsum("n,sna->sa", m, v)
+    c = (m @ com) / M
+    P = m @ v
     vc = P / M
     r = com - c[:, None, :]
-    # J w = R I R^T w, as three matrix-vector products per body (no 3x3 triple product)
-    w_body = (np.swapaxes(R, -1, -2) @ w[..., None])
-    Jw = (R @ (inertia[None] @ w_body))[..., 0]
+    # J w = R I R^T w, one column of R at a time
+    wb = R[..., 0, :] * w[..., 0:1] + R[..., 1, :] * w[..., 1:2] + R[..., 2, :] * w[..., 2:3]
+    Iwb = inertia[:, :, 0] * wb[..., 0:1] + inertia[:, :, 1] * wb[..., 1:2] + inertia[:, :, 2] * wb[..., 2:3]
+    Jw = R[..., :, 0] * Iwb[..., 0:1] + R[..., :, 1] * Iwb[..., 1:2] + R[..., :, 2] * Iwb[..., 2:3]
     rxv = cross(r, v)
-    L = (Jw + m[None, :, None] * rxv).sum(1)
-    lin_scale = np.sum(m * np.linalg.norm(v, axis=-1), axis=1)
-    ang_scale = np.sum(np.linalg.norm(Jw, axis=-1) + m * np.linalg.norm(rxv, axis=-1), axis=1)
+    L = Jw.sum(1) + m @ rxv
+    v2 = _squares(v)
+    lin_scale = np.sqrt(v2) @ m
+    ang_scale = np.sqrt(_squares(Jw)).sum(1) + np.sqrt(_squares(rxv)) @ m
     # floor: the linear momentum's at the system's radius of gyration about its CoM.  Bodies that only
     # translate carry no angular momentum about the CoM, and a relative drift would divide rounding
     # noise by rounding noise.
-    rho = np.sqrt((0.5 * np.trace(inertia, axis1=1, axis2=2).sum() + np.einsum("n,sna,sna->s", m, r, r)) / M)
+    rho = np.sqrt((0.5 * np.trace(inertia, axis1=1, axis2=2).sum() + _squares(r) @ m) / M)
     ang_scale = np.maximum(ang_scale, rho * lin_scale)
-    ke = 0.5 * np.einsum("n,sna,sna->s", m, v, v) + 0.5 * np.einsum("sna,sna->s", w, Jw)
+    ke = 0.5 * (v2 @ m) + 0.5 * (w[..., 0] * Jw[..., 0] + w[..., 1] * Jw[..., 1] + w[..., 2] * Jw[..., 2]).sum(-1)
     return dict(mass=np.full(len(R), M), com=c, com_velocity=vc, P=P, L=L, lin_scale=lin_scale, ang_scale=ang_scale,
                 kinetic_energy=ke)
 
@@ -86,27 +94,46 @@ def roll_pitch_yaw_many(R: np.ndarray) -> np.ndarray:
 
 def matrices_to_quats(R: np.ndarray) -> np.ndarray:
     """Unit quaternions (...,4), (w, x, y, z) with w >= 0, of rotation matrices (...,3,3) (Shepperd's
-    method, the branch chosen per matrix as :func:`harness.model.conventions.matrix_to_quat` does)."""
+    method, the branch chosen per matrix as :func:`harness.model.conventions.matrix_to_quat` does;
+    each branch is computed on its own matrices only)."""
     R = np.asarray(R, dtype=float)
-    r00, r11, r22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    shape = R.shape[:-2]
+    F = R.reshape(-1, 9)
+    r00, r11, r22 = F[:, 0], F[:, 4], F[:, 8]
     tr = r00 + r11 + r22
-    d21, d02, d10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]
-    s01, s02, s12 = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1]
+    first = tr > 0
+    second = ~first & (r00 > r11) & (r00 > r22)
+    third = ~first & ~second & (r11 > r22)
+    fourth = ~(first | second | third)
+    q = np.empty((F.shape[0], 4))
+    for branch, chosen in enumerate((first, second, third, fourth)):
+        if not chosen.any():
+            continue
+        f = F if chosen.all() else F[chosen]
+        a00, a01, a02, a10, a11, a12, a20, a21, a22 = f.T
+        d21, d02, d10 = a21 - a12, a02 - a20, a10 - a01
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if branch == 0:
+                s = 2.0 * np.sqrt(np.maximum(a00 + a11 + a22 + 1.0, 0.0))
+                parts = (0.25 * s, d21 / s, d02 / s, d10 / s)
+            elif branch == 1:
+                s = 2.0 * np.sqrt(np.maximum(1.0 + a00 - a11 - a22, 0.0))
+                parts = (d21 / s, 0.25 * s, (a01 + a10) / s, (a02 + a20) / s)
+            elif branch == 2:
+                s = 2.0 * np.sqrt(np.maximum(1.0 + a11 - a00 - a22, 0.0))
+                parts = (d02 / s, (a01 + a10) / s, 0.25 * s, (a12 + a21) / s)
+            else:
+                s = 2.0 * np.sqrt(np.maximum(1.0 + a22 - a00 - a11, 0.0))
+                parts = (d10 / s, (a02 + a20) / s, (a12 + a21) / s, 0.25 * s)
+        block = np.stack(parts, axis=-1)
+        if f is F:
+            q = block
+        else:
+            q[chosen] = block
     with np.errstate(divide="ignore", invalid="ignore"):
-        s0 = 2.0 * np.sqrt(np.maximum(tr + 1.0, 0.0))
-        q0 = np.stack([0.25 * s0, d21 / s0, d02 / s0, d10 / s0], axis=-1)
-        s1 = 2.0 * np.sqrt(np.maximum(1.0 + r00 - r11 - r22, 0.0))
-        q1 = np.stack([d21 / s1, 0.25 * s1, s01 / s1, s02 / s1], axis=-1)
-        s2 = 2.0 * np.sqrt(np.maximum(1.0 + r11 - r00 - r22, 0.0))
-        q2 = np.stack([d02 / s2, s01 / s2, 0.25 * s2, s12 / s2], axis=-1)
-        s3 = 2.0 * np.sqrt(np.maximum(1.0 + r22 - r00 - r11, 0.0))
-        q3 = np.stack([d10 / s3, s02 / s3, s12 / s3, 0.25 * s3], axis=-1)
-    b0 = (tr > 0)[..., None]
-    b1 = ((r00 > r11) & (r00 > r22))[..., None]
-    b2 = (r11 > r22)[..., None]
-    q = np.where(b0, q0, np.where(b1, q1, np.where(b2, q2, q3)))
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    return np.where(q[..., :1] >= 0, q, -q)
+        q /= np.sqrt((q * q).sum(-1))[:, None]
+    q[q[:, 0] < 0] *= -1.0
+    return q.reshape(shape + (4,))
 
 
 def stage_metrics(tree: MultibodyTree, R, com, v, w, R0: np.ndarray) -> dict[str, np.ndarray]:

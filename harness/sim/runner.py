@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from adapters.base import Engine, EngineError, close_quietly, failure_message
+from adapters.base import Engine, EngineError, SampleBlock, close_quietly, failure_message
 from adapters.registry import EngineSpec, parse_spec
 from harness.mission.plan import MissionPlan
 from harness.model.metrics import SAMPLE_COLUMNS, add_drift_columns, matrices_to_quats, stage_metrics
@@ -29,6 +29,7 @@ from harness.sim.grid import stage_grid
 
 DIVERGENCE_RATE = 1e3  # rad/s: any body spinning faster than this has diverged
 CHECK_EVERY = 50  # samples recorded between two divergence checks (and at a stage's end, a failure, the budget)
+BLOCK_SAMPLES = 250  # samples per record_block call of an engine that records blocks (checked block by block)
 
 
 class Diverged(RuntimeError):
@@ -152,6 +153,9 @@ def _run_stages(plan: MissionPlan, engine: Engine, run: EngineRun, dt: float, ou
     for stage in plan.stages:
         stage_t0 = time.perf_counter()
         k = stage.number
+        if budget_s is not None and k > 1 and stage_t0 - t_wall0 > budget_s:
+            run.message = f"stopped at t = {stage.start:.3f} s of {plan.duration:g} s: over the {budget_s:g} s budget"
+            return
         if stage.transition is not None:
             bs = engine.body_states()
             for j, qi in zip(tree.joints, engine.state().q):
@@ -169,41 +173,92 @@ def _run_stages(plan: MissionPlan, engine: Engine, run: EngineRun, dt: float, ou
         rec.locked = {j: a for j, a in angles.items() if j not in in_tree}
         records.append(rec)
         offsets = np.array([j.offset for j in tree.joints])
-        ends = grid.step_ends
-        row = 0
-        done = 0
-        t_prev = stage.start
-        checked, checked_row = 0, 0  # samples and output rows checked for divergence
-        last = grid.n_samples - 1
-        row_bounds = np.searchsorted(grid.row_sample, np.arange(grid.n_samples + 1)).tolist()  # rows of sample s
-        piece_times = [float(x) for x in grid.row_piece_time]
-        for s, (t, n_done) in enumerate(zip(grid.sample_t.tolist(), grid.sample_steps.tolist())):
-            try:
-                if n_done > done:
-                    engine.advance(t_prev, ends[done:n_done], motion)
-                    run.steps += n_done - done
-                    done = n_done
-                    t_prev = float(ends[done - 1])
-                row = row_bounds[s + 1]
-                _record(engine, rec, s, t, motion, range(row_bounds[s], row), piece_times, offsets)
-            except Exception:
-                _check_samples(rec, checked, checked_row, k)  # a divergence before the failure is what happened
-                raise
-            if s - checked >= CHECK_EVERY - 1 or s == last:
-                _check_samples(rec, checked, checked_row, k)
-                checked, checked_row = s + 1, row
-            if progress is not None and (s % 100 == 0 or s == last):
-                progress(run.engine, k, n_stages, (s + 1) / grid.n_samples)
-            if budget_s is not None and time.perf_counter() - t_wall0 > budget_s and s < last:
-                _check_samples(rec, checked, checked_row, k)
-                run.message = f"stopped at t = {t:.3f} s of {plan.duration:g} s: over the {budget_s:g} s budget"
-                return
+        sample = _sample_blocks if engine.records_blocks(motion) else _sample_one_by_one
+        if not sample(engine, run, rec, grid, stage, motion, offsets, progress, n_stages, t_wall0, budget_s,
+                      plan.duration):
+            return
         run.stage_steps.append(grid.n_steps)
         run.stage_wall_s.append(time.perf_counter() - stage_t0)
         run.stage_status.append("ok")
         for j, qi in zip(tree.joints, engine.state().q):
             angles[j.name] = j.offset + float(qi)
     run.completed = True
+
+
+def _sample_one_by_one(engine: Engine, run: EngineRun, rec: StageRecord, grid, stage, motion, offsets, progress,
+                       n_stages: int, t_wall0: float, budget_s: float | None, duration: float) -> bool:
+    """Advance through the stage's samples, recording each with the engine's per-sample calls; False
+    when the budget stopped the run."""
+    k = stage.number
+    ends = grid.step_ends
+    row = 0
+    done = 0
+    t_prev = stage.start
+    checked, checked_row = 0, 0  # samples and output rows checked for divergence
+    last = grid.n_samples - 1
+    row_bounds = np.searchsorted(grid.row_sample, np.arange(grid.n_samples + 1)).tolist()  # rows of sample s
+    piece_times = [float(x) for x in grid.row_piece_time]
+    for s, (t, n_done) in enumerate(zip(grid.sample_t.tolist(), grid.sample_steps.tolist())):
+        try:
+            if n_done > done:
+                engine.advance(t_prev, ends[done:n_done], motion)
+                run.steps += n_done - done
+                done = n_done
+                t_prev = float(ends[done - 1])
+            row = row_bounds[s + 1]
+            _record(engine, rec, s, t, motion, range(row_bounds[s], row), piece_times, offsets)
+        except Exception:
+            _check_samples(rec, checked, checked_row, k)  # a divergence before the failure is what happened
+            raise
+        if s - checked >= CHECK_EVERY - 1 or s == last:
+            _check_samples(rec, checked, checked_row, k)
+            checked, checked_row = s + 1, row
+        if progress is not None and (s % 100 == 0 or s == last):
+            progress(run.engine, k, n_stages, (s + 1) / grid.n_samples)
+        if budget_s is not None and time.perf_counter() - t_wall0 > budget_s and s < last:
+            _check_samples(rec, checked, checked_row, k)
+            run.message = f"stopped at t = {t:.3f} s of {duration:g} s: over the {budget_s:g} s budget"
+            return False
+    return True
+
+
+def _sample_blocks(engine: Engine, run: EngineRun, rec: StageRecord, grid, stage, motion, offsets, progress,
+                   n_stages: int, t_wall0: float, budget_s: float | None, duration: float) -> bool:
+    """The stage's samples in blocks of :data:`BLOCK_SAMPLES`, each advanced and recorded by one
+    ``engine.record_block`` call (the same steps and records as :func:`_sample_one_by_one`), checked
+    for divergence block by block; False when the budget stopped the run."""
+    k = stage.number
+    S = grid.n_samples
+    row_bounds = np.searchsorted(grid.row_sample, np.arange(S + 1))
+    steps_at = np.asarray(grid.sample_steps, dtype=np.int64)
+    piece_times = np.asarray(grid.row_piece_time, dtype=float)
+    t_prev = stage.start
+    done = 0
+    for s0 in range(0, S, BLOCK_SAMPLES):
+        s1 = min(s0 + BLOCK_SAMPLES, S)
+        r0, r1 = int(row_bounds[s0]), int(row_bounds[s1])
+        n1 = int(steps_at[s1 - 1])
+        block = SampleBlock(grid.step_ends[done:n1], steps_at[s0:s1] - done, grid.sample_t[s0:s1],
+                            row_bounds[s0:s1 + 1] - r0, piece_times[r0:r1], rec.R[s0:s1], rec.origin[s0:s1],
+                            rec.com[s0:s1], rec.v[s0:s1], rec.w[s0:s1], rec.q[s0:s1], rec.qd[s0:s1], rec.tau[r0:r1])
+        try:
+            engine.record_block(t_prev, block, motion)
+        finally:
+            filled = block.filled
+            rec.q[s0:s0 + filled] += offsets
+            rec.n_samples, rec.n_rows = s0 + filled, int(row_bounds[s0 + filled])
+            run.steps += block.steps
+            _check_samples(rec, s0, r0, k)  # after a failure too: a divergence before it is what happened
+        done = n1
+        if done:
+            t_prev = float(grid.step_ends[done - 1])
+        if progress is not None:
+            progress(run.engine, k, n_stages, s1 / S)
+        if budget_s is not None and time.perf_counter() - t_wall0 > budget_s and s1 < S:
+            run.message = (f"stopped at t = {float(grid.sample_t[s1 - 1]):.3f} s of {duration:g} s: over the "
+                           f"{budget_s:g} s budget")
+            return False
+    return True
 
 
 def _new_record(k: int, tree, grid) -> StageRecord:

@@ -3,7 +3,9 @@
 * :func:`timed_run`: :func:`harness.sim.runner.run_engine` on the engine wrapped in a
   :class:`TimedEngine` (every measurement with the harness around it goes through the one run loop);
   the wrapper's times split the run into the engine's stepping (``step`` and ``advance`` calls), its
-  sampling calls (``state``, ``body_states``, ``joint_torques``), its ``load`` and the rest.
+  sampling calls (``state``, ``body_states``, ``joint_torques``), its ``load`` and the rest.  An
+  engine that records whole blocks of samples in one call (``record_block``) does its stepping and
+  sampling together there: those calls are counted as stepping (their steps too).
 * :func:`native_run`: the engine's own calls of one step with no harness around them: the case is
   loaded and advanced a few steps through the adapter's ``advance``; then, for consecutive steps of
   the case's step grid, ``native_step(t0, t1, motion)`` gives a callable making exactly the engine's
@@ -24,7 +26,7 @@ from adapters.registry import EngineSpec
 from harness.sim.grid import stage_grid
 
 SAMPLING_METHODS = ("state", "body_states", "joint_torques")
-TIMED_METHODS = ("load", "step") + SAMPLING_METHODS
+TIMED_METHODS = ("load", "step", "record_block") + SAMPLING_METHODS
 
 
 class TimedEngine(Engine):
@@ -55,6 +57,17 @@ class TimedEngine(Engine):
 
     def advance(self, t0, ends, motion):
         return self._timed("step", len(ends), self.inner.advance, t0, ends, motion)
+
+    def records_blocks(self, motion):
+        return self.inner.records_blocks(motion)
+
+    def record_block(self, t0, block, motion):
+        t = time.perf_counter()
+        try:
+            return self.inner.record_block(t0, block, motion)
+        finally:
+            self.times["record_block"][0] += time.perf_counter() - t
+            self.times["record_block"][1] += block.steps
 
     def state(self):
         return self._timed("state", 1, self.inner.state)
@@ -100,12 +113,13 @@ class TimedRun:
 
     @property
     def step_s(self) -> float:
-        """The timed stepping: ``step`` and ``advance`` calls."""
-        return self.times["step"][0]
+        """The timed stepping: ``step``, ``advance`` and ``record_block`` calls (the last with their
+        samples' body states and torques)."""
+        return self.times["step"][0] + self.times["record_block"][0]
 
     @property
     def steps(self) -> int:
-        return self.times["step"][1]
+        return self.times["step"][1] + self.times["record_block"][1]
 
     @property
     def load_s(self) -> float:
