@@ -22,7 +22,8 @@ import numpy as np
 #: kernel groups -> what they compile
 GROUPS = {
     "rw-steps": "R-W stepping: adapters.rw.kernel.advance (configurations, RK4, motion evaluation)",
-    "rw-samples": "R-W samples: adapters.rw.kernel.forward_kinematics, mixed_dynamics, the motion at a sample",
+    "rw-samples": "R-W samples: adapters.rw.kernel.record_samples (blocks of samples), forward_kinematics, "
+                  "mixed_dynamics, the motion at a sample",
     "pinocchio": "Pinocchio adapter: the stage arithmetic and the batched stage joint values",
 }
 
@@ -59,10 +60,17 @@ def compile_group(name: str) -> float:
     elif name == "rw-samples":
         from adapters.rw.adapter import RWEngine
 
+        from adapters.base import SampleBlock
+
         eng = RWEngine(dt=0.01)
         eng.load(tree, state)
         eng.body_states()
         eng.joint_torques(0.0, motion, 0.005)
+        N, n = tree.n_bodies, tree.n_joints
+        block = SampleBlock(ends, np.array([0, 2]), np.array([0.0, 0.02]), np.array([0, 1, 2]), np.array([0.0, 0.015]),
+                            np.empty((2, N, 3, 3)), *(np.empty((2, N, 3)) for _ in range(4)), np.empty((2, n)),
+                            np.empty((2, n)), np.empty((2, n)))
+        eng.record_block(0.0, block, motion)
     else:
         from adapters.pinocchio import PinocchioEngine
 

@@ -291,3 +291,53 @@ def test_a_subclass_step_is_called_for_every_step(name, cls):
     b = _run(cls(), tree, TreeState.at_rest(tree.n_joints), motion, ends, 10)
     assert Counting.steps == 20
     assert np.array_equal(a.base_quat, b.base_quat)
+
+
+def test_rw_record_block_matches_its_per_sample_calls():
+    """``record_block`` on a tree with turning and sliding joints and every profile kind (breakpoints
+    inside the block, two torque rows at a breakpoint sample, a first sample before any step) gives
+    what advance, body_states, state and joint_torques give sample by sample; a motion with no array
+    form is not recorded in blocks."""
+    from adapters.base import SampleBlock
+
+    tree = mixed_tree()
+    motion = mixed_motion(tree)
+    state = TreeState.at_rest(tree.n_joints)
+    state.base_angular_velocity[:] = (0.1, -0.2, 0.05)
+    ends = np.round(np.arange(1, 101) * 0.01, 12)
+    sample_steps = np.array([0, 5, 10, 20, 25, 30, 60, 100], dtype=np.int64)
+    sample_t = np.array([0.0] + [float(ends[k - 1]) for k in sample_steps[1:]])
+    # two rows at t = 0.3 (a breakpoint of 'slide' / 'elbow'): left and right pieces
+    rows_per_sample = [1, 1, 1, 1, 1, 2, 1, 1]
+    row_bounds = np.concatenate([[0], np.cumsum(rows_per_sample)]).astype(np.int64)
+    piece_times = []
+    for t, k in zip(sample_t, rows_per_sample):
+        piece_times += [motion.side_time(t, "left"), motion.side_time(t, "right")] if k == 2 else [t]
+    piece_times = np.array(piece_times)
+    S, N, n, rows = len(sample_t), tree.n_bodies, tree.n_joints, int(row_bounds[-1])
+    block = SampleBlock(ends, sample_steps, sample_t, row_bounds, piece_times, np.empty((S, N, 3, 3)),
+                        *(np.empty((S, N, 3)) for _ in range(4)), np.empty((S, n)), np.empty((S, n)),
+                        np.empty((rows, n)))
+    eng = RWEngine()
+    eng.load(tree, state.copy(), 0.0)
+    assert eng.records_blocks(motion)
+    eng.record_block(0.0, block, motion)
+    assert block.filled == S and block.steps == 100
+
+    ref = RWEngine()
+    ref.load(tree, state.copy(), 0.0)
+    done, t0 = 0, 0.0
+    for s, k in enumerate(sample_steps):
+        if k > done:
+            ref.advance(t0, ends[done:k], motion)
+            done, t0 = k, float(ends[k - 1])
+        bs, st = ref.body_states(), ref.state()
+        for name in ("R", "origin", "com", "v", "w"):
+            np.testing.assert_array_equal(getattr(block, name)[s], getattr(bs, name), err_msg=f"{name} at {s}")
+        np.testing.assert_array_equal(block.q[s], st.q)
+        np.testing.assert_array_equal(block.qd[s], st.qd)
+        for r in range(row_bounds[s], row_bounds[s + 1]):
+            np.testing.assert_array_equal(block.tau[r], ref.joint_torques(sample_t[s], motion, piece_times[r]))
+    assert np.array_equal(eng.state().base_quat, ref.state().base_quat)
+    custom = JointMotion(tuple(tree.joint_names), np.zeros(4), {"elbow": CustomProfile()}, 0.0, 1.0)
+    assert not eng.records_blocks(custom)
