@@ -25,6 +25,8 @@ GROUPS = {
     "rw-samples": "R-W samples: adapters.rw.kernel.record_samples (blocks of samples), forward_kinematics, "
                   "mixed_dynamics, the motion at a sample",
     "pinocchio": "Pinocchio adapter: the stage arithmetic and the batched stage joint values",
+    "reference": "reference samples: adapters.reference_kernels.sample_states (momentum map, body states, "
+                 "Newton-Euler torques of a block of samples)",
 }
 
 
@@ -51,6 +53,15 @@ def compile_group(name: str) -> float:
     start = time.process_time()
     tree, state, motion = _small_case()
     ends = np.array([0.01, 0.02])
+    N, n = tree.n_bodies, tree.n_joints
+
+    def block():
+        from adapters.base import SampleBlock
+
+        return SampleBlock(ends, np.array([0, 2]), np.array([0.0, 0.02]), np.array([0, 1, 2]), np.array([0.0, 0.015]),
+                           np.empty((2, N, 3, 3)), *(np.empty((2, N, 3)) for _ in range(4)), np.empty((2, n)),
+                           np.empty((2, n)), np.empty((2, n)))
+
     if name == "rw-steps":
         from adapters.rw.adapter import RWEngine
 
@@ -60,17 +71,17 @@ def compile_group(name: str) -> float:
     elif name == "rw-samples":
         from adapters.rw.adapter import RWEngine
 
-        from adapters.base import SampleBlock
-
         eng = RWEngine(dt=0.01)
         eng.load(tree, state)
         eng.body_states()
         eng.joint_torques(0.0, motion, 0.005)
-        N, n = tree.n_bodies, tree.n_joints
-        block = SampleBlock(ends, np.array([0, 2]), np.array([0.0, 0.02]), np.array([0, 1, 2]), np.array([0.0, 0.015]),
-                            np.empty((2, N, 3, 3)), *(np.empty((2, N, 3)) for _ in range(4)), np.empty((2, n)),
-                            np.empty((2, n)), np.empty((2, n)))
-        eng.record_block(0.0, block, motion)
+        eng.record_block(0.0, block(), motion)
+    elif name == "reference":
+        from adapters.reference import ReferenceEngine
+
+        eng = ReferenceEngine(dt=0.01)
+        eng.load(tree, state)
+        eng.record_block(0.0, block(), motion)
     else:
         from adapters.pinocchio import PinocchioEngine
 

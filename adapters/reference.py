@@ -9,14 +9,18 @@ accelerations jump, and through the docking events (handled by the harness like 
 Torques come from the harness's own recursive Newton-Euler mixed dynamics
 (:mod:`harness.model.inverse_dynamics`) on the reference trajectory: not the R-W solver (under test) and
 not any engine.  The per-sample recursions (the momentum map's base twist, the body states, the
-Newton-Euler passes) run compiled (:mod:`harness.model.compiled_recursions`).
+Newton-Euler passes) run compiled (:mod:`harness.model.compiled_recursions`); for a block of samples
+(``record_block``) they run in one compiled call for all of them (:mod:`adapters.reference_kernels`),
+with the dense output evaluated at all of a smooth piece's sample times at once.
 """
 from __future__ import annotations
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from adapters.base import Engine, EngineError
+from adapters import reference_kernels
+from adapters.base import Engine, EngineError, SampleBlock
+from adapters.compiled_motion import motion_arrays
 from harness.model import compiled_recursions as compiled
 from harness.model.conventions import quat_multiply
 from harness.model.kinematics import body_poses, momentum_matrix
@@ -76,37 +80,123 @@ class ReferenceEngine(Engine):
         dq = 0.5 * quat_multiply(np.array([0.0, *w]), quat)
         return np.concatenate([v, dq])
 
+    def _covers(self, t0: float, t1: float, motion, piece: float) -> bool:
+        sol = self._solution
+        return sol is not None and sol.t0 <= t0 + 1e-15 and t1 <= sol.t1 + 1e-15 and sol.piece == motion.piece(piece)
+
+    def _integrate_piece(self, t0: float, motion, piece: float, y0: np.ndarray):
+        """Integrate the whole smooth piece that contains ``piece`` from the base pose ``y0`` at ``t0``,
+        once, with dense output."""
+        end = motion.segment_end(piece)
+        res = solve_ivp(
+            self._rhs,
+            (t0, end),
+            y0,
+            method="DOP853",
+            rtol=self.rtol,
+            atol=self.atol,
+            dense_output=True,
+            args=(motion, piece),
+        )
+        if not res.success:
+            raise EngineError(f"reference integration failed at t = {t0:.6f} s: {res.message}")
+        res.t0, res.t1, res.piece = t0, end, motion.piece(piece)
+        res.y_end = res.y[:, -1]
+        self._solution = res
+        self.nfev = getattr(self, "nfev", 0) + res.nfev
+        return res
+
+    @staticmethod
+    def _pose_at(sol, t: float) -> np.ndarray:
+        """[position, unit quaternion] of the base at t on the dense solution ``sol``."""
+        y = sol.y_end if abs(t - sol.t1) < 1e-15 else sol.sol(t)
+        return np.concatenate([y[:3], y[3:7] / np.linalg.norm(y[3:7])])
+
     def step(self, t0: float, t1: float, motion) -> None:
         if t1 <= t0:
             return
         piece = motion.piece_time(t0, t1)
-        sol = self._solution
-        if sol is None or not (sol.t0 <= t0 + 1e-15 and t1 <= sol.t1 + 1e-15 and sol.piece == motion.piece(piece)):
-            # integrate the whole smooth piece that contains this step, once, with dense output
-            end = motion.segment_end(piece)
-            y0 = np.concatenate([self._state.base_position, self._state.base_quat])
-            res = solve_ivp(
-                self._rhs,
-                (t0, end),
-                y0,
-                method="DOP853",
-                rtol=self.rtol,
-                atol=self.atol,
-                dense_output=True,
-                args=(motion, piece),
-            )
-            if not res.success:
-                raise EngineError(f"reference integration failed at t = {t0:.6f} s: {res.message}")
-            res.t0, res.t1, res.piece = t0, end, motion.piece(piece)
-            res.y_end = res.y[:, -1]
-            self._solution = sol = res
-            self.nfev = getattr(self, "nfev", 0) + res.nfev
-        y = sol.y_end if abs(t1 - sol.t1) < 1e-15 else sol.sol(t1)
-        quat = y[3:7] / np.linalg.norm(y[3:7])
+        if not self._covers(t0, t1, motion, piece):
+            self._integrate_piece(t0, motion, piece, np.concatenate([self._state.base_position, self._state.base_quat]))
+        pose = self._pose_at(self._solution, t1)
+        quat = pose[3:]
         q, qd, _ = motion.evaluate(t1, piece)
-        nu_b = self._base_velocity(t1, y[:3], quat, q, qd)
-        self._state = TreeState(y[:3].copy(), quat, nu_b[:3], nu_b[3:], q, qd)
+        nu_b = self._base_velocity(t1, pose[:3], quat, q, qd)
+        self._state = TreeState(pose[:3].copy(), quat, nu_b[:3], nu_b[3:], q, qd)
         self._t = t1
+
+    def records_blocks(self, motion) -> bool:
+        """This class's own stepping and sampling, and a motion with an array form."""
+        cls = type(self)
+        return (all(getattr(cls, m) is getattr(ReferenceEngine, m) for m in ("step", "state", "body_states", "joint_torques"))
+                and motion_arrays(motion) is not None)
+
+    def record_block(self, t0: float, block: SampleBlock, motion) -> None:
+        """The steps of ``block`` (the smooth pieces integrated as ``step`` does, each piece's dense output
+        evaluated at all its sample times in one call), then every sample's base twist, body states and
+        torques in one compiled call (:func:`adapters.reference_kernels.sample_states`)."""
+        arrays = motion_arrays(motion)
+        S, n, ends = block.n_samples, self.tree.n_joints, block.step_ends
+        st = self._state
+        state_t, state_pt = np.full(S, self._t), np.zeros(S)
+        stepped = np.zeros(S, dtype=np.bool_)
+        pos, quat, h = np.empty((S, 3)), np.empty((S, 4)), np.empty((S, 6))
+        q, qd, nu = np.empty((S, n)), np.empty((S, n)), np.empty((S, 6))
+        pos[:], quat[:], q[:], qd[:] = st.base_position, st.base_quat, st.q, st.qd  # samples before any step
+        nu[:, :3], nu[:, 3:] = st.base_linear_velocity, st.base_angular_velocity
+        by_solution: dict = {}  # id -> (solution, samples, times) whose poses come from its dense output
+        done, t_prev, piece = 0, float(t0), 0.0
+        pose_known = True  # the pose at t_prev is st's (no step taken yet)
+        for s in range(S):
+            k = int(block.sample_steps[s])
+            for i in range(done, k):
+                t1 = float(ends[i])
+                if not t1 > t_prev:
+                    raise EngineError(f"reference: step ends are not increasing after {t_prev}")
+                piece = motion.piece_time(t_prev, t1)
+                if not self._covers(t_prev, t1, motion, piece):
+                    y0 = (np.concatenate([st.base_position, st.base_quat]) if pose_known
+                          else self._pose_at(self._solution, t_prev))
+                    self._integrate_piece(t_prev, motion, piece, y0)
+                t_prev, pose_known = t1, False
+            if k > done:
+                sol = self._solution
+                by_solution.setdefault(id(sol), (sol, [], []))
+                by_solution[id(sol)][1].append(s)
+                by_solution[id(sol)][2].append(t_prev)
+                state_t[s], state_pt[s], stepped[s] = t_prev, piece, True
+            elif s > 0:  # no step since the previous sample: its state
+                state_t[s], state_pt[s], stepped[s] = state_t[s - 1], state_pt[s - 1], stepped[s - 1]
+            done = k
+        for sol, samples, times in by_solution.values():
+            times = np.array(times)
+            ys = np.atleast_2d(sol.sol(times).T)
+            at_end = np.abs(times - sol.t1) < 1e-15
+            ys[at_end] = sol.y_end
+            pos[samples] = ys[:, :3]
+            quat[samples] = ys[:, 3:7] / np.linalg.norm(ys[:, 3:7], axis=1)[:, None]
+        for s in range(1, S):
+            if int(block.sample_steps[s]) == int(block.sample_steps[s - 1]):
+                pos[s], quat[s] = pos[s - 1], quat[s - 1]
+        for s in range(S):
+            h[s] = self._momentum(float(state_t[s]))
+        a = compiled.tree_arrays(self.tree)
+        row_sample = np.repeat(np.arange(S, dtype=np.int64), np.diff(block.row_bounds))
+        try:
+            reference_kernels.sample_states(*a.joints, *a.mass, a.support, a.gravity, *arrays.args, state_t, state_pt,
+                                            stepped, pos, quat, h, q, qd, nu, row_sample,
+                                            np.ascontiguousarray(block.sample_t, dtype=float)[row_sample],
+                                            np.ascontiguousarray(block.row_piece_time, dtype=float), block.R,
+                                            block.origin, block.com, block.v, block.w, block.tau)
+        except np.linalg.LinAlgError as exc:
+            raise EngineError(f"reference: singular momentum map in the samples from t = {block.sample_t[0]:.6f} s: "
+                              f"{exc}") from None
+        block.q[:], block.qd[:] = q, qd
+        block.steps, block.filled = done, S
+        if done:
+            self._state = TreeState(pos[-1].copy(), quat[-1].copy(), nu[-1, :3].copy(), nu[-1, 3:].copy(), q[-1].copy(),
+                                    qd[-1].copy())
+            self._t = t_prev
 
     def state(self) -> TreeState:
         return self._state.copy()

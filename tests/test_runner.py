@@ -111,27 +111,37 @@ def test_divergence_is_caught_at_its_first_sample_and_the_record_ends_before_it(
     assert np.isfinite(np.asarray(run.columns["base_wx_deg_s"], dtype=float)).all()
 
 
-def test_block_recording_engine_gives_the_per_sample_loop_s_records(tiny):
-    """The R-W engine records blocks of samples in one compiled call; the run loop's per-sample calls
-    (advance, body_states, state, joint_torques) on the same engine give the same time series, bit for
-    bit, through the docking events."""
-    from adapters.rw.adapter import RWEngine
+@pytest.mark.parametrize("name", ["rw", "reference"])
+def test_block_recording_engine_gives_the_per_sample_loop_s_records(tiny, name):
+    """The R-W engine and the reference record blocks of samples in one call each; the run loop's
+    per-sample calls (advance, body_states, state, joint_torques) on the same engine give the same time
+    series, bit for bit, through the docking events."""
+    from adapters.registry import parse_spec
 
-    class PerSample(RWEngine):
+    cls = parse_spec(name).engine_class()
+
+    class PerSample(cls):
         def records_blocks(self, motion):
             return False
 
-    assert RWEngine(dt=tiny.dt).records_blocks is not None
-    blocks, samples = run_engine(tiny, "rw"), run_engine(tiny, PerSample(dt=tiny.dt))
+    class Counting(cls):
+        blocks = 0
+
+        def record_block(self, t0, block, motion):
+            type(self).blocks += 1
+            super().record_block(t0, block, motion)
+
+    blocks, samples = run_engine(tiny, Counting(dt=tiny.dt)), run_engine(tiny, PerSample(dt=tiny.dt))
+    assert Counting.blocks == len(tiny.stages)  # stages of 101 samples: one block each
     assert blocks.status == samples.status == "ok" and blocks.steps == samples.steps > 0
     assert len(blocks.events) == len(samples.events) == 2
     assert list(blocks.columns) == list(samples.columns)
-    for name, a in blocks.columns.items():
-        b = samples.columns[name]
+    for col, a in blocks.columns.items():
+        b = samples.columns[col]
         if a.dtype == object:
-            assert list(a) == list(b), name
+            assert list(a) == list(b), col
         else:
-            np.testing.assert_array_equal(a, b, err_msg=name)
+            np.testing.assert_array_equal(a, b, err_msg=col)
     for pa, pb in zip(blocks.poses, samples.poses):
         np.testing.assert_array_equal(pa["quat"], pb["quat"])
 
