@@ -45,10 +45,19 @@ LIBRARIES = {"reference": "scipy", "rw": "numba", "pinocchio": "pinocchio", "dar
 #: run at a time; an engine not listed counts as 1 s
 COST_HINTS = {"reference": 1.0, "rw": 0.6, "pinocchio": 1.8, "dart": 2.3, "pybullet": 5.0, "exudyn": 8.2,
               "mujoco": 3.6, "drake": 36.0}
+#: each registered engine's ``nominal_order`` with its default options (known without importing its
+#: library; tests/test_engine_specs.py checks it against the classes)
+NOMINAL_ORDERS = {"reference": 8, "rw": 4, "pinocchio": 4, "dart": 1, "pybullet": 1, "exudyn": 4, "mujoco": 4,
+                  "drake": 3}
 CORE_ENGINES = ("reference", "rw", "pinocchio", "dart", "pybullet", "exudyn")
 EXTRA_ENGINES = ("mujoco", "drake")
 INSTALL_EXTRA = "pip install 'msr-harness[extra-engines]'"
 REFERENCE = "reference"
+
+
+def first_order_engines() -> tuple[str, ...]:
+    """The registered engines whose integrator is first order (:data:`NOMINAL_ORDERS`)."""
+    return tuple(name for name in ENGINES if NOMINAL_ORDERS.get(name) == 1)
 
 
 def _value(text: str):

@@ -67,3 +67,58 @@ def test_run_takes_engine_options(tmp_path):
     assert res.engines == ["reference", "rw", "rw:kernel=numpy"] and res.out_dir is None
     a = res.summary.set_index(["engine", "stage"])["max_base_attitude_deg"]
     assert abs(a[("rw", "all")] - a[("rw:kernel=numpy", "all")]) < 1e-12
+
+
+def test_registry_integrator_orders_are_the_classes_own():
+    """NOMINAL_ORDERS (read without importing the engines' libraries) matches every installed class."""
+    from adapters.base import EngineError
+    from adapters.registry import ENGINES, NOMINAL_ORDERS, first_order_engines
+
+    assert set(NOMINAL_ORDERS) == set(ENGINES)
+    for name in ENGINES:
+        try:
+            cls = parse_spec(name).engine_class()
+        except EngineError:  # not installed here
+            continue
+        assert cls.nominal_order == NOMINAL_ORDERS[name], name
+    assert set(first_order_engines()) == {n for n, k in NOMINAL_ORDERS.items() if k == 1} == {"dart", "pybullet"}
+
+
+def _with_engine_dt(text: str, entry: str) -> str:
+    return text.replace("[scenario]\n", f"[scenario]\nengine_dt = {{ {entry} }}\n", 1)
+
+
+def test_scenario_engine_dt_sets_one_engine_s_step(tmp_path):
+    """``scenario.engine_dt`` gives the named engine its own step (the others step at dt); ``--dt``
+    sets every engine's."""
+    from conftest import shortened_mission_text
+    from harness.api import run_scenario
+
+    p = tmp_path / "edt.toml"
+    p.write_text(_with_engine_dt(shortened_mission_text(0.5, 0.125), "rw = 2.5e-4"))
+    res = run_scenario(p, "reference,rw,pinocchio")
+    runs = {r.engine: r for r in res.runs}
+    assert runs["rw"].dt == 2.5e-4 and runs["pinocchio"].dt == 1e-3
+    assert runs["rw"].steps == 4 * runs["pinocchio"].steps
+    assert res.info["settings"]["dt"] == 1e-3 and res.info["settings"]["engine_dt"] == {"rw": 2.5e-4}
+    forced = run_scenario(p, "rw,pinocchio", dt=5e-4)
+    assert {r.engine: r.dt for r in forced.runs} == {"rw": 5e-4, "pinocchio": 5e-4}
+    assert "engine_dt" not in forced.info["settings"]
+
+
+@pytest.mark.parametrize("entry,words", [
+    ("dartt = 1e-4", "scenario.engine_dt.dartt: unknown engine 'dartt'"),
+    ("dart = -1", "scenario.engine_dt.dart: must be a positive finite number of seconds"),
+    ("dart = 0.05", "scenario.engine_dt.dart: 0.05 s is longer than the output interval"),
+    ("dart = 'fast'", "scenario.engine_dt.dart: expected a number of seconds"),
+])
+def test_bad_engine_dt_is_one_line_naming_the_field(tmp_path, entry, words):
+    from conftest import shortened_mission_text
+
+    p = tmp_path / "bad.toml"
+    p.write_text(_with_engine_dt(shortened_mission_text(0.5, 0.125), entry))
+    out = subprocess.run([sys.executable, "-m", "harness", "run", str(p), "--engines", "rw", "--out",
+                          str(tmp_path / "out")], capture_output=True, text=True)
+    assert out.returncode == 2
+    assert out.stderr.count("\n") == 1 and words in out.stderr and "Traceback" not in out.stderr
+    assert not (tmp_path / "out").exists()

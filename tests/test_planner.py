@@ -207,7 +207,12 @@ def test_plan_command_writes_the_planned_scenario_and_the_report(stage1_file, tm
     assert whole.loc[("planned", "rw"), "max_base_attitude_deg"] < whole.loc[("trapezoid", "rw"), "max_base_attitude_deg"]
     # the planned motion keeps the motor's rate, torque and power on the engine, not only on the model
     assert whole.loc[("planned", "rw"), ["rate_ok", "torque_ok", "power_ok"]].all()
-    assert compile_mission(out / "planned.toml").stages[0].motion.profiles
+    planned_plan = compile_mission(out / "planned.toml")
+    assert planned_plan.stages[0].motion.profiles
+    # the first-order engines get a tenth of the step in the written scenarios (scenario.engine_dt)
+    assert planned_plan.engine_dt == {"dart": planned_plan.dt / 10, "pybullet": planned_plan.dt / 10}
+    assert compile_mission(out / "sequential.toml").engine_dt == planned_plan.engine_dt
+    assert compile_mission(out / "trapezoid.toml").engine_dt == {}
     assert main(["check", str(out / "runs" / "planned")]) in (0, 1)
     assert "Planned joint paths" in (out / "index.html").read_text()
 
@@ -219,6 +224,7 @@ def test_plan_command_writes_the_planned_scenario_and_the_report(stage1_file, tm
     (["--knots", "0"], "--knots"),
     (["--budget-s", "0"], "--budget-s"),
     (["--dt", "-0.001"], "--dt"),
+    (["--first-order-dt", "-0.0001"], "--first-order-dt"),
     (["--durations", "4,x"], "--durations"),
     (["--engines", "nosuch"], "nosuch"),
 ])

@@ -75,6 +75,7 @@ def every_field_scenario(tmp_path: Path) -> dict:
     """The paper mission with every optional field of the format set (parsed TOML)."""
     d = read_toml(PAPER)
     d["scenario"]["gravity"] = [0.0, 0.0, 0.0]
+    d["scenario"]["engine_dt"] = {"dart": 1e-4}
     d["module"]["active"] = {"mass": 0.8, "com": [0.01, 0.01, 0.01], "inertia": [[1e-3, 0, 0], [0, 1e-3, 0], [0, 0, 1e-3]]}
     d["module"]["passive"] = {"mass": 0.7}
     d["modules"]["m10"] = {"edge": 0.15, "sphere_radius": 0.0975, "mass": 2.0, "active": {"mass": 1.0},
@@ -136,6 +137,7 @@ def test_a_scenario_with_every_documented_field_compiles(tmp_path):
     assert sc.stages[1].form(6) == sc.stages[1].form(7) == "polynomial" and sc.stages[2].form(10) == "trajectory"
     assert [s.lattice.steps_end for s in plan.stages] == [s.lattice.steps_end for s in compile_mission(PAPER).stages]
     assert sc.claims.columns[1].min == 0.0 and sc.claims.columns[1].max == 1e-9
+    assert plan.engine_dt == {"dart": 1e-4} and plan.step_for("dart") == 1e-4 and plan.step_for("rw") == plan.dt
 
 
 # where each table sits in the every-field scenario, and its dotted name in messages

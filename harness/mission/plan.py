@@ -85,6 +85,19 @@ class MissionPlan:
     warnings: tuple = ()  # what the source noted without refusing it (e.g. URDF joint limits left)
 
     @property
+    def engine_dt(self) -> dict[str, float]:
+        """Engine name -> the source's time step for that engine (``scenario.engine_dt``; the others
+        step at :attr:`dt`)."""
+        return dict(getattr(self.source, "engine_dt", None) or {})
+
+    def step_for(self, engine_name: str, dt: float | None = None) -> float:
+        """The time step an engine runs this plan at: ``dt`` when given (one step for every engine),
+        else the source's for that engine, else the source's ``dt``."""
+        if dt:
+            return float(dt)
+        return float(self.engine_dt.get(engine_name, self.dt))
+
+    @property
     def duration(self) -> float:
         return self.stages[-1].end if self.stages else 0.0
 

@@ -18,10 +18,10 @@ import numpy as np
 
 from harness.errors import ScenarioError
 from harness.mission.claims import Claims
-from harness.mission.limits import MAX_MISSION_SAMPLES, dt_problem, mission_samples
+from harness.mission.limits import MAX_MISSION_SAMPLES, mission_samples
 from harness.mission.tables import ROBOT_TOP_FIELDS
 from harness.mission.tables.claims import read_claims
-from harness.mission.tables.meta import read_meta
+from harness.mission.tables.meta import check_step_sizes, read_meta
 from harness.mission.tables.robot import RobotSpec, read_robot
 from harness.mission.tables.robot_stages import (JointNames, RobotInitial, RobotStage, read_robot_initial,
                                                  read_robot_stages)
@@ -46,6 +46,7 @@ class RobotScenario:
     raw_hash: str = ""
     claims: Claims = field(default_factory=Claims)
     warnings: tuple[str, ...] = ()
+    engine_dt: dict = field(default_factory=dict)  # engine name -> its own time step (s)
 
     @property
     def total_mass(self) -> float:
@@ -112,9 +113,7 @@ def parse_robot_scenario(top: TomlReader, raw_bytes: bytes, path: Path) -> Robot
     stages = read_robot_stages(top, joints, path.parent)
     claims = read_claims(top)
     durations = [s.duration for s in stages]
-    problem = dt_problem(durations, meta.output_rate_hz, meta.dt)
-    if problem:
-        raise ScenarioError(path, "scenario.dt", problem)
+    check_step_sizes(path, meta, durations)
     n = mission_samples(durations, meta.output_rate_hz)
     if n > MAX_MISSION_SAMPLES:
         raise ScenarioError(path, "scenario.output_rate_hz", f"{sum(durations):g} s of mission at "
@@ -131,4 +130,4 @@ def parse_robot_scenario(top: TomlReader, raw_bytes: bytes, path: Path) -> Robot
 
     motions = stage_motions(sc, fail)
     warnings = robot.warnings + limit_warnings(sc, motions)
-    return replace(sc, warnings=warnings)
+    return replace(sc, warnings=warnings, engine_dt=dict(meta.engine_dt))

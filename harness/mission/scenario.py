@@ -22,14 +22,13 @@ from harness.mission.limits import (
     MAX_MISSION_SAMPLES,
     MAX_MODULE_STAGES,
     MAX_SCENARIO_BYTES,
-    dt_problem,
     mission_samples,
 )
 from harness.mission.tables import TOP_FIELDS
 from harness.mission.tables.claims import read_claims
 from harness.mission.tables.events import Event
 from harness.mission.tables.initial import read_initial
-from harness.mission.tables.meta import read_meta
+from harness.mission.tables.meta import check_step_sizes, read_meta
 from harness.mission.tables.modules import read_modules
 from harness.mission.tables.motions import PathMotion
 from harness.mission.tables.platform import PlatformSpec, read_platform
@@ -60,6 +59,7 @@ class Scenario:
     assumptions: dict = field(default_factory=dict)
     raw_hash: str = ""
     claims: Claims = field(default_factory=Claims)
+    engine_dt: dict = field(default_factory=dict)  # engine name -> its own time step (s)
 
     @property
     def module_ids(self) -> tuple[int, ...]:
@@ -124,9 +124,7 @@ def _check_mission_size(path, meta, modules, stages):
         raise ScenarioError(path, "stages", f"{len(stages)} stages of {len(modules)} modules; at most "
                                             f"{MAX_MODULE_STAGES} modules x stages are allowed")
     durations = [s.duration for s in stages]
-    problem = dt_problem(durations, meta.output_rate_hz, meta.dt)
-    if problem:
-        raise ScenarioError(path, "scenario.dt", problem)
+    check_step_sizes(path, meta, durations)
     n = mission_samples(durations, meta.output_rate_hz, sum(_stage_breakpoints(s) for s in stages))
     if n > MAX_MISSION_SAMPLES:
         raise ScenarioError(path, "scenario.output_rate_hz",
@@ -170,4 +168,5 @@ def parse_scenario_bytes(raw_bytes: bytes, path):
         assumptions=dict(meta.assumptions),
         raw_hash=_digest(raw_bytes, stages),
         claims=claims,
+        engine_dt=dict(meta.engine_dt),
     )

@@ -195,8 +195,9 @@ def run_plan_isolated(plan, specs, dt: float | None = None, timeouts: dict | Non
     """Every engine of ``specs`` (EngineSpec objects) on ``plan``, each in its own child process,
     ``jobs`` at a time, the slowest first (:attr:`~adapters.registry.EngineSpec.cost_hint`); the runs
     come back in the order given.  ``timeouts`` maps an engine's label, its name or
-    ``"default"`` to seconds.  The plan is pickled once for all children."""
-    dt = float(dt or plan.dt)
+    ``"default"`` to seconds.  ``dt`` given: every engine steps at it, else each at the plan's step
+    for it (:meth:`~harness.mission.plan.MissionPlan.step_for`).  The plan is pickled once for all
+    children."""
     timeouts = dict(timeouts or {})
     work = Path(tempfile.mkdtemp(prefix="msr-plan-"))
     try:
@@ -205,7 +206,8 @@ def run_plan_isolated(plan, specs, dt: float | None = None, timeouts: dict | Non
 
         def one(spec):
             limit = timeouts.get(spec.label, timeouts.get(spec.name, timeouts.get("default")))
-            run = run_isolated(plan_file, spec, dt, timeout=limit, output_rate_hz=output_rate_hz, progress=progress)
+            run = run_isolated(plan_file, spec, plan.step_for(spec.name, dt), timeout=limit, output_rate_hz=output_rate_hz,
+                               progress=progress)
             if on_engine_done is not None:
                 on_engine_done(run)
             return run

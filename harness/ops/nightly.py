@@ -275,9 +275,11 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
                 log(f"  {_name} / {run.engine:<10s} {status} ({run.wall_time_s:.1f} s)")
 
             specs = _with_config_options(config)
-            dt = float(config.dt or plan.dt)
-            runs = run_plan_isolated(plan, specs, dt=dt, timeouts=config.timeouts, on_engine_done=done)
+            dt = plan.step_for("", config.dt)
+            runs = run_plan_isolated(plan, specs, dt=config.dt, timeouts=config.timeouts, on_engine_done=done)
             settings = {"isolation": "one child process per engine", "timeouts_s": config.timeouts}
+            if not config.dt and plan.engine_dt:
+                settings["engine_dt"] = {s.label: plan.step_for(s.name) for s in specs if s.name in plan.engine_dt}
             result = assemble_result(plan, runs, dt, None, (), settings)
             checksums = {r.engine: timeseries_checksum(r.frame()) for r in runs}
             result.info["nightly"] = {"run_id": run_id, "label": config.label, "checksums": checksums,

@@ -13,8 +13,10 @@ from harness.sim.runner import run_engine
 def run_plan(plan: MissionPlan, specs: list[EngineSpec], dt: float | None = None, output_rate_hz: float | None = None,
              notes=(), progress=None, isolate: bool = False, timeout: float | None = None, jobs: int = 1,
              on_engine_done=None) -> RunResult:
-    """Every engine of ``specs`` on ``plan`` (arguments as in :func:`harness.api.run_scenario`)."""
-    dt = float(dt or plan.dt)
+    """Every engine of ``specs`` on ``plan`` (arguments as in :func:`harness.api.run_scenario`).  ``dt``
+    given: every engine steps at it; else each engine at the plan's step for it
+    (:meth:`~harness.mission.plan.MissionPlan.step_for`: the scenario's ``engine_dt`` or ``dt``)."""
+    steps = {s.label: plan.step_for(s.name, dt) for s in specs}
     if isolate:
         from harness.ops.isolation import run_plan_isolated
 
@@ -24,8 +26,10 @@ def run_plan(plan: MissionPlan, specs: list[EngineSpec], dt: float | None = None
     else:
         runs = []
         for s in specs:
-            runs.append(run_engine(plan, s, dt=dt, output_rate_hz=output_rate_hz, progress=progress))
+            runs.append(run_engine(plan, s, dt=steps[s.label], output_rate_hz=output_rate_hz, progress=progress))
             if on_engine_done is not None:
                 on_engine_done(runs[-1])
         settings = {}
-    return assemble_result(plan, runs, dt, output_rate_hz, list(notes), settings)
+    if any(v != plan.step_for("", dt) for v in steps.values()):
+        settings["engine_dt"] = {k: v for k, v in steps.items() if v != plan.step_for("", dt)}
+    return assemble_result(plan, runs, plan.step_for("", dt), output_rate_hz, list(notes), settings)

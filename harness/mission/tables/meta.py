@@ -1,4 +1,5 @@
-"""The ``[scenario]`` table: name, description, gravity, output rate, engine time step, assumptions."""
+"""The ``[scenario]`` table: name, description, gravity, output rate, engine time step (one for every
+engine, ``engine_dt`` for some engines by name), assumptions."""
 from __future__ import annotations
 
 import re
@@ -14,9 +15,10 @@ from harness.mission.limits import (
     OUTPUT_RATE_HZ,
     dt_problem,
 )
+from harness.errors import ScenarioError
 from harness.mission.toml_reader import TomlReader, show
 
-SCENARIO_FIELDS = ("name", "description", "gravity", "output_rate_hz", "dt", "assumptions")
+SCENARIO_FIELDS = ("name", "description", "gravity", "output_rate_hz", "dt", "engine_dt", "assumptions")
 
 DEFAULT_OUTPUT_RATE_HZ = 100.0
 DEFAULT_DT_S = 1e-3
@@ -32,6 +34,7 @@ class ScenarioMeta:
     output_rate_hz: float
     dt: float  # s
     assumptions: dict = field(default_factory=dict)  # label -> text
+    engine_dt: dict = field(default_factory=dict)  # engine name -> its own time step (s), instead of dt
 
 
 def name_problem(name: str) -> str | None:
@@ -67,6 +70,7 @@ def read_meta(top: TomlReader, default_name: str) -> ScenarioMeta:
     if problem:
         meta.fail("dt", problem)
     dt = float(dt)
+    engine_dt = read_engine_dt(meta, rate)
     notes = meta.sub("assumptions")
     assumptions = {}
     for key, text in notes.table.items():
@@ -75,4 +79,31 @@ def read_meta(top: TomlReader, default_name: str) -> ScenarioMeta:
         if len(key) > MAX_LABEL_CHARS:
             notes.fail(key, f"a label longer than {MAX_LABEL_CHARS} characters")
         assumptions[key] = text
-    return ScenarioMeta(name, description, gravity, rate, dt, assumptions)
+    return ScenarioMeta(name, description, gravity, rate, dt, assumptions, engine_dt)
+
+
+def read_engine_dt(meta: TomlReader, rate: float) -> dict:
+    """``engine_dt = { dart = 1e-4, ... }``: engine name (as in ``--engines``) -> that engine's time step
+    (s), each under the limits of ``dt``; an engine not named steps at ``dt``."""
+    from adapters.registry import ENGINES
+    from harness.errors import did_you_mean
+
+    table = meta.sub("engine_dt")
+    out = {}
+    for name, value in table.table.items():
+        if name not in ENGINES:
+            table.fail(name, f"unknown engine {show(name)} (known: {', '.join(ENGINES)}){did_you_mean(name, ENGINES)}")
+        problem = dt_problem([], rate, value)
+        if problem:
+            table.fail(name, problem)
+        out[name] = float(value)
+    return out
+
+
+def check_step_sizes(path, meta: ScenarioMeta, durations) -> None:
+    """``scenario.dt`` and every ``scenario.engine_dt`` entry against the stage durations (s)."""
+    steps = [("scenario.dt", meta.dt)] + [(f"scenario.engine_dt.{k}", v) for k, v in meta.engine_dt.items()]
+    for field_name, dt in steps:
+        problem = dt_problem(durations, meta.output_rate_hz, dt)
+        if problem:
+            raise ScenarioError(path, field_name, problem)

@@ -14,7 +14,9 @@ Measurements (one row each in ``bench.csv``; ``measure`` says which):
   (sampling at 100 Hz, metrics, torques, docking events with state transfer): ``load_s`` (every
   ``load``, the reloads at events too), ``step_s``, ``engine_sampling_s`` (the engine's state, body
   states and torques the harness asks for at every sample), ``harness_s`` (the rest: metrics,
-  sampling logic, state transfer) and ``harness_share = harness_s / wall_s``; the plan's compile
+  sampling logic, state transfer) and ``harness_share = harness_s / wall_s``.  An engine that records
+  blocks of samples in one call (``record_block``: the R-W engine, the reference) does its steps and
+  its samples' states and torques there: that time is in ``step_s``; the plan's compile
   time is in ``bench.json`` (``mission.compile_s``).  ``mission_stepping``: the step calls of that
   run alone (the engine's cost per step on the paper mission);
 * ``scaling``: generated serial chains and branched trees of N modules (every joint turning 120 deg)

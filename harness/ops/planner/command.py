@@ -63,7 +63,7 @@ def cmd_plan(args) -> int:
     from reports.plan_html import render_plan
 
     settings = PlanSettings(args.objective, args.limit_deg, args.knots, args.iterations, args.moving_only, args.stages,
-                            args.budget_s, args.workers, args.dt)
+                            args.budget_s, args.workers, args.dt, args.first_order_dt)
     settings.check()
     durations = parse_durations(args.durations)
     out = Path(args.out) if args.out else None
@@ -150,6 +150,9 @@ def register(subparsers) -> None:
     p.add_argument("--dt", type=float, default=None,
                    help="engine time step (s) written into the planned and sequential scenarios (default: the "
                         "source's); the first-order engines' error grows with the motion's accelerations")
+    p.add_argument("--first-order-dt", type=float, default=None, metavar="S",
+                   help="time step (s) of the first-order engines (DART, PyBullet) in those scenarios, written as "
+                        "scenario.engine_dt (default: a tenth of their dt; 0: their dt)")
     p.add_argument("--durations", default=None, metavar="S1,S2,...",
                    help="also plan the mission with every stage lasting each of these durations (s) and report the "
                         "max attitude against the duration")

@@ -49,6 +49,9 @@ class PlanSettings:
     budget_s: float | None = 480.0  # wall time (s) of the optimisation of all stages together
     workers: int = 0  # threads of the optimiser's Jacobian (0: the CPUs this process may use)
     dt: float | None = None  # engine time step (s) of the planned and sequential scenarios (None: the source's)
+    #: time step (s) of the first-order engines in those scenarios (scenario.engine_dt; None: a tenth of
+    #: their dt; 0: none of their own)
+    first_order_dt: float | None = None
 
     def check(self, where: str = "plan") -> None:
         if self.objective not in OBJECTIVES:
@@ -70,6 +73,20 @@ class PlanSettings:
             raise UsageError(f"--dt: must be a time step in (0, 0.1] s, got {self.dt:g}")
         if self.workers < 0:
             raise UsageError(f"--workers: must be at least 0, got {self.workers}")
+        if self.first_order_dt is not None and not (math.isfinite(self.first_order_dt) and 0 <= self.first_order_dt <= 0.1):
+            raise UsageError(f"--first-order-dt: must be a time step in (0, 0.1] s, or 0 for none, got "
+                             f"{self.first_order_dt:g}")
+
+    def engine_steps(self, source_dt: float) -> dict:
+        """``scenario.engine_dt`` of the written scenarios: the first-order engines (their integrators'
+        error grows with dt and with the planned motions' accelerations) at ``first_order_dt``."""
+        from adapters.registry import first_order_engines
+
+        dt = self.dt or source_dt
+        step = dt / 10.0 if self.first_order_dt is None else self.first_order_dt
+        if not step or step >= dt:
+            return {}
+        return {name: step for name in first_order_engines()}
 
 
 @dataclass
@@ -163,7 +180,8 @@ def plan_mission(path, settings: PlanSettings = PlanSettings(), log=None, stage_
     seq_note = "sequential baseline (one joint at a time, best order, rest-to-rest quintics in equal slots)"
     seq_notes = {o.index: f"sequential: {slot_description(o.sequential)}" for o in outcomes}
     sequential_text = planned_toml(path, plan, {o.index: o.sequential.path for o in outcomes}, "_sequential", seq_note,
-                                   seq_notes, n, durations, settings.dt)
+                                   seq_notes, n, durations, settings.dt,
+                                   settings.engine_steps(plan.dt))
     trapezoid_text = shortened_toml(path, n, stage_duration)
     sequential_plan = _compile_text(sequential_text, path, "sequential", tolerate=True)
     return MissionPlanResult(path, settings, limits, plan, outcomes, planned_text, sequential_text, trapezoid_text,
@@ -189,7 +207,7 @@ def _planned_scenario(path, plan, outcomes, settings, durations, notes_out, log)
         notes = {o.index: f"planned: max base attitude on the planner's model {o.optimum.max_attitude_deg:.4f} deg, "
                           f"final {o.optimum.measures['final_deg']:.4f} deg" for o in outcomes}
         text = planned_toml(path, plan, {o.index: o.optimum.path for o in outcomes}, "_planned", note, notes, n,
-                            durations, settings.dt)
+                            durations, settings.dt, settings.engine_steps(plan.dt))
         try:
             return text, compile_mission(parse_scenario_bytes(text.encode(), path))
         except ScenarioError as exc:

@@ -38,11 +38,13 @@ def stage_block(source_stage: dict, path: KnotPath | None, angles: dict, comment
 
 
 def planned_toml(source_path, plan, paths: dict, name_suffix: str, note: str, stage_notes: dict | None = None,
-                 n_stages: int | None = None, durations: dict | None = None, dt: float | None = None) -> str:
+                 n_stages: int | None = None, durations: dict | None = None, dt: float | None = None,
+                 engine_dt: dict | None = None) -> str:
     """TOML text of the source scenario with stage k's motion replaced by ``paths[k]`` (KnotPath, joints
     by name; stages without a path keep their source motion); only the first ``n_stages`` stages;
     ``durations``: stage index -> duration (s) to write instead of the source's; ``dt``: the engine time
-    step (s) to write instead of the source's."""
+    step (s) to write instead of the source's; ``engine_dt``: engine name -> its own step (s), written
+    as ``scenario.engine_dt`` over the source's entries."""
     data = read_toml(source_path)
     stages = data.pop("stages")
     n = len(stages) if n_stages is None else n_stages
@@ -50,6 +52,8 @@ def planned_toml(source_path, plan, paths: dict, name_suffix: str, note: str, st
     meta["name"] = f"{meta.get('name', plan.name)}{name_suffix}"
     if dt is not None:
         meta["dt"] = float(dt)
+    if engine_dt:
+        meta["engine_dt"] = {**meta.get("engine_dt", {}), **{k: float(v) for k, v in engine_dt.items()}}
     meta.setdefault("assumptions", {})["planned_motion"] = note
     text = [f"# {plan.name} with planned joint paths (msr-harness plan); {note}", dumps_toml(data)]
     for k in range(n):
