@@ -178,12 +178,19 @@ def render_plan(result, runs: dict, table, info: dict, tradeoff: list) -> str:
         parts.append("<h2>Max attitude against stage duration</h2>")
         keys = [k for k in tradeoff[0] if k.startswith("stage")]
         parts.append(_table(["duration (s)", "planned (deg)", "trapezoids (deg)"] + keys + ["constraints met", "meets limit",
+                                                                                           "paths time-scaled: shortest "
+                                                                                           "duration (s)",
                                                                                            "planning CPU (s)"],
                             [[_cell(r["duration_s"], None, 2), _cell(r["planned_max_attitude_deg"]),
                               _cell(r["trapezoid_max_attitude_deg"])] + [_cell(r.get(k)) for k in keys]
                              + [f"<td>{'yes' if r['constraints_met'] else 'no'}</td>",
-                                f"<td>{'yes' if r['meets_limit'] else 'no'}</td>", _cell(r["planning_cpu_s"], None, 1)]
+                                f"<td>{'yes' if r['meets_limit'] else 'no'}</td>",
+                                _cell(r.get("path_min_duration_s"), None, 2), _cell(r["planning_cpu_s"], None, 1)]
                              for r in tradeoff]))
+        parts.append("<p class=\"note\">Time-scaled: with zero momentum the base attitude depends only on the joint "
+                     "path, so each row's paths run uniformly faster or slower keep their attitude; the shortest "
+                     "duration is the one at which the binding motor limit (rate, acceleration, torque, power) is "
+                     "reached.</p>")
         ok = [r["duration_s"] for r in tradeoff if r["meets_limit"] and r["constraints_met"]]
         parts.append(f"<p>Shortest stage duration tried that meets {limit:g} deg: "
                      f"{(f'{min(ok):g} s' if ok else 'none of those tried')}.</p>")

@@ -253,3 +253,44 @@ def test_a_spent_budget_keeps_the_best_point_visited(stage1_file):
     r = optimise_stage(pr, "max-attitude", 0.32, 50, budget_s=0.0)
     assert r.iterations <= 2 and r.feasible
     assert r.max_attitude_deg <= np.max(r.start_measures["attitude_deg"]) + 1e-12
+
+
+def test_a_time_scaled_path_keeps_its_attitude_and_scales_its_peaks(stage1_file):
+    """Run twice as slowly, the same joint path turns the base the same (zero momentum: the attitude
+    depends on the path only) with rates halved, accelerations and torques quartered and power an
+    eighth; time_scaled_duration gives the duration that puts the binding peak at its limit."""
+    from harness.ops.planner.mission import time_scaled_duration
+    from harness.ops.planner.paths import KnotPath
+
+    plan = compile_mission(stage1_file)
+    limits = JointLimits.from_claims(plan.claims)
+    fast = StageProblem(plan, plan.stages[0], limits, knots=2)
+    rng = np.random.default_rng(3)
+    x = rng.normal(scale=0.3, size=fast.param.size)
+    p = fast.param.path(x)
+    m1 = fast.measures(p)
+    slow_plan = compile_mission(parse_scenario_bytes(shortened_toml(PAPER, 1, 10.0).encode(), stage1_file))
+    slow = StageProblem(slow_plan, slow_plan.stages[0], limits, knots=2)
+    assert slow.stage.duration == 2 * fast.stage.duration
+    p2 = KnotPath(p.joints, 2 * p.knots, p.positions, p.velocities / 2, p.accelerations / 4)
+    m2 = slow.measures(p2)
+    np.testing.assert_allclose(m2["attitude_deg"].max(), m1["attitude_deg"].max(), rtol=2e-3)
+    np.testing.assert_allclose(m2["rate"], m1["rate"] / 2, rtol=1e-9)
+    np.testing.assert_allclose(m2["accel"], m1["accel"] / 4, rtol=1e-9)
+    np.testing.assert_allclose(m2["torque"], m1["torque"] / 4, rtol=2e-3)
+    np.testing.assert_allclose(m2["power"], m1["power"] / 8, rtol=2e-3)
+    T = time_scaled_duration(m1, fast.stage.duration)
+    k = fast.stage.duration / T
+    peaks = [m1["rate"].max() * k, m1["accel"].max() * k ** 2, m1["torque"].max() * k ** 2, m1["power"].max() * k ** 3]
+    assert max(peaks) == pytest.approx(1.0)
+
+
+def test_tradeoff_rows_give_the_time_scaled_shortest_duration(stage1_file):
+    from harness.ops.planner.mission import duration_tradeoff, time_scaled_duration
+
+    rows = duration_tradeoff(stage1_file, [6.0], FAST)
+    assert len(rows) == 1 and rows[0]["duration_s"] == 6.0
+    res = plan_mission(stage1_file, FAST, stage_duration=6.0)
+    expected = time_scaled_duration(res.stages[0].optimum.measures, 6.0)
+    assert 0 < rows[0]["path_min_duration_s"] and np.isfinite(rows[0]["path_min_duration_s"])
+    assert rows[0]["path_min_duration_s"] == pytest.approx(expected, rel=1e-9)  # the optimiser is deterministic

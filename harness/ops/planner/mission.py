@@ -237,10 +237,22 @@ def rw_max_attitude(plan) -> tuple[float, list]:
     return float(df["base_attitude_deg"].max()), per
 
 
+def time_scaled_duration(measures: dict, duration: float) -> float:
+    """The shortest duration (s) at which the same joint path, run uniformly faster or slower, keeps
+    every motor limit.  With zero momentum and no gravity a path run in time T instead of T0 has its
+    rates scaled by T0 / T, its accelerations and torques (mixed dynamics: M(q) q'' plus terms
+    quadratic in the rates) by (T0 / T)^2 and its power by (T0 / T)^3, while its base attitude
+    stays the same (it depends on the joint path only); ``measures``: the model's peaks as ratios to
+    the limits at ``duration``."""
+    r = {k: float(np.max(measures[k])) for k in ("rate", "accel", "torque", "power")}
+    return duration * max(r["rate"], math.sqrt(r["accel"]), math.sqrt(r["torque"]), max(r["power"], 0.0) ** (1.0 / 3.0))
+
+
 def duration_tradeoff(path, durations, settings: PlanSettings, log=None) -> list[dict]:
     """For each stage duration (s): the mission with every stage lasting it, planned; rows of duration,
     the planned and trapezoid max attitude on the R-W engine (whole mission and per stage), whether the
-    model's constraints hold, planning CPU time."""
+    model's constraints hold, planning CPU time, and the shortest equal stage duration at which the
+    planned paths, time-scaled, keep the motor limits (:func:`time_scaled_duration`)."""
     rows = []
     for d in durations:
         cpu0 = time.process_time()
@@ -252,6 +264,8 @@ def duration_tradeoff(path, durations, settings: PlanSettings, log=None) -> list
                "meets_limit": bool(plan_max <= settings.limit_deg), "planning_cpu_s": time.process_time() - cpu0}
         for k, v in enumerate(plan_per, start=1):
             row[f"stage{k}_planned_max_attitude_deg"] = v
+        shortest = [time_scaled_duration(o.optimum.measures, float(d)) for o in res.stages]
+        row["path_min_duration_s"] = max(shortest) if shortest else math.nan
         rows.append(row)
         if log:
             log(f"  {d:g} s stages: planned {plan_max:.4f} deg, trapezoids {trap_max:.4f} deg"
