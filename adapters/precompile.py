@@ -22,11 +22,10 @@ import numpy as np
 #: kernel groups -> what they compile
 GROUPS = {
     "rw-steps": "R-W stepping: adapters.rw.kernel.advance (configurations, RK4, motion evaluation)",
-    "rw-samples": "R-W samples: adapters.rw.kernel.record_samples (blocks of samples), forward_kinematics, "
-                  "mixed_dynamics, the motion at a sample",
+    "rw-samples": "R-W samples: adapters.rw.kernel.forward_kinematics, mixed_dynamics, the motion at a sample",
     "pinocchio": "Pinocchio adapter: the stage arithmetic and the batched stage joint values",
-    "reference": "reference samples: adapters.reference_kernels.sample_states (momentum map, body states, "
-                 "Newton-Euler torques of a block of samples)",
+    "reference": "reference: the compiled recursions of harness.model.compiled_recursions (momentum map, body "
+                 "states, Newton-Euler torques) and the motion's array form",
 }
 
 

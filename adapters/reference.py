@@ -9,16 +9,15 @@ accelerations jump, and through the docking events (handled by the harness like 
 Torques come from the harness's own recursive Newton-Euler mixed dynamics
 (:mod:`harness.model.inverse_dynamics`) on the reference trajectory: not the R-W solver (under test) and
 not any engine.  The per-sample recursions (the momentum map's base twist, the body states, the
-Newton-Euler passes) run compiled (:mod:`harness.model.compiled_recursions`); for a block of samples
-(``record_block``) they run in one compiled call for all of them (:mod:`adapters.reference_kernels`),
-with the dense output evaluated at all of a smooth piece's sample times at once.
+Newton-Euler passes) run compiled (:mod:`harness.model.compiled_recursions`).  For a block of samples
+(``record_block``) the dense output is evaluated at all of a smooth piece's sample times at once and
+the joint values come from the motion's array form (:mod:`adapters.compiled_motion`).
 """
 from __future__ import annotations
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from adapters import reference_kernels
 from adapters.base import Engine, EngineError, SampleBlock
 from adapters.compiled_motion import motion_arrays
 from harness.model import compiled_recursions as compiled
@@ -134,7 +133,8 @@ class ReferenceEngine(Engine):
     def record_block(self, t0: float, block: SampleBlock, motion) -> None:
         """The steps of ``block`` (the smooth pieces integrated as ``step`` does, each piece's dense output
         evaluated at all its sample times in one call), then every sample's base twist, body states and
-        torques in one compiled call (:func:`adapters.reference_kernels.sample_states`)."""
+        torques by the compiled recursions of the per-sample calls, with the joint values of the motion's
+        array form (equal to ``motion.evaluate`` to round-off; trapezoids bit for bit)."""
         arrays = motion_arrays(motion)
         S, n, ends = block.n_samples, self.tree.n_joints, block.step_ends
         st = self._state
@@ -180,19 +180,24 @@ class ReferenceEngine(Engine):
                 pos[s], quat[s] = pos[s - 1], quat[s - 1]
         for s in range(S):
             h[s] = self._momentum(float(state_t[s]))
-        a = compiled.tree_arrays(self.tree)
-        row_sample = np.repeat(np.arange(S, dtype=np.int64), np.diff(block.row_bounds))
+        tree, bounds, pts = self.tree, block.row_bounds, block.row_piece_time
+        block.steps = done
         try:
-            reference_kernels.sample_states(*a.joints, *a.mass, a.support, a.gravity, *arrays.args, state_t, state_pt,
-                                            stepped, pos, quat, h, q, qd, nu, row_sample,
-                                            np.ascontiguousarray(block.sample_t, dtype=float)[row_sample],
-                                            np.ascontiguousarray(block.row_piece_time, dtype=float), block.R,
-                                            block.origin, block.com, block.v, block.w, block.tau)
+            for s in range(S):  # the per-sample recursions: the compiled calls of state, body_states, joint_torques
+                if stepped[s]:
+                    joints = arrays.evaluate(state_t[s], state_pt[s])
+                    q[s], qd[s] = joints[0], joints[1]
+                    nu[s] = compiled.base_twist(tree, pos[s], quat[s], q[s], qd[s], h[s])
+                R, p, block.com[s], block.v[s], block.w[s] = compiled.body_state_arrays(
+                    tree, pos[s], quat[s], nu[s, :3], nu[s, 3:], q[s], qd[s])
+                block.R[s], block.origin[s], block.q[s], block.qd[s] = R, p, q[s], qd[s]
+                for r in range(int(bounds[s]), int(bounds[s + 1])):
+                    qdd = arrays.evaluate(float(block.sample_t[s]), float(pts[r]))[2]
+                    block.tau[r] = compiled.mixed_at(tree, R, p, nu[s, 3:], nu[s, :3], qd[s], qdd)[2]
+                block.filled = s + 1
         except np.linalg.LinAlgError as exc:
-            raise EngineError(f"reference: singular momentum map in the samples from t = {block.sample_t[0]:.6f} s: "
+            raise EngineError(f"reference: singular momentum map or base inertia at t = {block.sample_t[block.filled]:.6f} s: "
                               f"{exc}") from None
-        block.q[:], block.qd[:] = q, qd
-        block.steps, block.filled = done, S
         if done:
             self._state = TreeState(pos[-1].copy(), quat[-1].copy(), nu[-1, :3].copy(), nu[-1, 3:].copy(), q[-1].copy(),
                                     qd[-1].copy())

@@ -8,8 +8,8 @@
 * ``body_states`` comes from the formulation's own kinematics (eq. 1, 4, 14, 16), not the harness's.
 
 Option ``kernel``: "compiled" (default) runs the Numba kernel of :mod:`adapters.rw.kernel` -- every
-step between two samples in one call, and the torques and body states by its recursions, with whole
-blocks of samples recorded in one call (``record_block``, :func:`adapters.rw.kernel.record_samples`); "numpy"
+step between two samples in one call, and the torques and body states by its recursions, written
+straight into the run's arrays for a block of samples (``record_block``); "numpy"
 forms the configurations, torques and body states in the vectorised matrix form of
 :mod:`adapters.rw.dynamics` (same equations, same results to round-off; the RK4 stages are the
 kernel's in both).  A motion whose profiles have no array form (:mod:`adapters.compiled_motion`)
@@ -130,30 +130,51 @@ class RWEngine(Engine):
                 and self._stepper.motion_arrays(motion) is not None)
 
     def record_block(self, t0: float, block: SampleBlock, motion: JointMotion) -> None:
-        """Every step and sample of ``block`` in one compiled call (:func:`adapters.rw.kernel.record_samples`):
-        the same steps, body states and torques as ``advance``, ``body_states`` and ``joint_torques``."""
+        """Every step and sample of ``block``: the compiled advance to each sample, then the compiled
+        body states and torques into the block's arrays (the calls of ``advance``, ``body_states`` and
+        ``joint_torques``, without their per-call objects)."""
         self._check(motion)
         stepper = self._stepper
         arrays = stepper.motion_arrays(motion)
         ends = np.ascontiguousarray(block.step_ends, dtype=float)
         if ends.size and not (ends[0] > t0 and np.all(ends[1:] > ends[:-1])):
             raise EngineError(f"rw: step ends {ends[:3]} ... are not increasing after their start {t0}")
-        joints = stepper._joints  # rows 0, 1: the current joint values (the kernel's start), then the last step's
-        joints[0], joints[1] = self._q, self._qd
-        counts = np.zeros(2, dtype=np.int64)
-        try:
-            compiled.record_samples(self._y, float(t0), ends, block.sample_steps, block.sample_t, block.row_bounds,
-                                    block.row_piece_time, *arrays.args, arrays.breakpoints, *stepper._args,
-                                    stepper._gravity, stepper._has_gravity, stepper._cache, stepper._key, joints,
-                                    block.R, block.origin, block.com, block.v, block.w, block.q, block.qd, block.tau,
-                                    counts)
-        finally:
-            block.filled, block.steps = int(counts[0]), int(counts[1])
-            self._q, self._qd = joints[0], joints[1]
-            if block.steps:
-                self.t = float(ends[block.steps - 1])
-        if block.filled < block.n_samples:
-            raise EngineError(f"rw: non-finite base state after the step to t = {ends[block.steps]:.6g} s")
+        parents, axes, origin, com, inertia, mass, _, prismatic, _, total_mass = stepper._args
+        gravity, has_gravity = stepper._gravity, stepper._has_gravity
+        N = self.model.n_bodies
+        arm, rho, p = np.empty((N, 3)), np.empty((N, 3)), np.empty((N, 3))
+        acc = np.empty(6)
+        y = self._y
+        fk, mixed, evaluate = compiled.forward_kinematics, compiled.mixed_dynamics, arrays.evaluate
+        bounds, piece_times, steps_at = block.row_bounds, block.row_piece_time, block.sample_steps
+        done, t_prev = 0, float(t0)
+        for s in range(block.n_samples):
+            k = int(steps_at[s])
+            if k > done:
+                try:
+                    n_done, joints = stepper.advance(y, t_prev, ends[done:k], motion)
+                except (FloatingPointError, ValueError, ZeroDivisionError) as exc:
+                    raise EngineError(f"rw: steps {t_prev:.6g}->{ends[k - 1]:.6g} s failed: {exc}") from None
+                if n_done:
+                    self._q, self._qd = joints[0], joints[1]
+                    self.t = float(ends[done + n_done - 1])
+                block.steps = done + n_done
+                if n_done < k - done:
+                    raise EngineError(f"rw: non-finite base state after the step to t = {ends[done + n_done]:.6g} s")
+                done, t_prev = k, float(ends[k - 1])
+            R0 = quat_to_rotation(y[3:7])
+            w0 = y[10:13]
+            fk(parents, axes, origin, com, prismatic, R0, y[7:10], w0, self._q, self._qd, block.R[s], arm, rho, p,
+               block.w[s], block.v[s])
+            np.add(arm, y[0:3], out=block.origin[s])
+            np.add(rho, y[0:3], out=block.com[s])
+            block.q[s], block.qd[s] = self._q, self._qd
+            t = float(block.sample_t[s])
+            for r in range(int(bounds[s]), int(bounds[s + 1])):
+                jq, jqd, jqdd = evaluate(t, float(piece_times[r]))
+                mixed(parents, axes, origin, com, inertia, mass, prismatic, total_mass, R0, w0, jq, jqd, jqdd, gravity,
+                      has_gravity, acc, block.tau[r])
+            block.filled = s + 1
 
     def native_step(self, t0: float, t1: float, motion: JointMotion):
         """A callable that does the compiled kernel's work of one RK4 step [t0, t1] from the loaded state:

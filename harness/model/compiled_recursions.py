@@ -106,11 +106,18 @@ def body_poses(tree: MultibodyTree, base_R: np.ndarray, base_p: np.ndarray, q: n
 
 def body_states(tree: MultibodyTree, state: TreeState) -> BodyStates:
     """World poses and velocities of every body (CoM velocity ``v``, angular velocity ``w``)."""
-    a = tree_arrays(tree)
-    R, p = kk.poses(*a.joints, kk.quat_matrix(_vec(state.base_quat)), _vec(state.base_position), _vec(state.q))
-    com, v, w = kk.velocities(a.parents, a.axes, a.prismatic, a.coms, R, p, _vec(state.base_linear_velocity),
-                              _vec(state.base_angular_velocity), _vec(state.qd))
+    R, p, com, v, w = body_state_arrays(tree, _vec(state.base_position), _vec(state.base_quat),
+                                        _vec(state.base_linear_velocity), _vec(state.base_angular_velocity),
+                                        _vec(state.q), _vec(state.qd))
     return BodyStates(R=R, origin=p, com=com, v=v, w=w)
+
+
+def body_state_arrays(tree: MultibodyTree, position, quat, v0, w0, q, qd) -> tuple:
+    """:func:`body_states` from contiguous float64 arrays of the state: (R, origin, com, v, w)."""
+    a = tree_arrays(tree)
+    R, p = kk.poses(*a.joints, kk.quat_matrix(quat), position, q)
+    com, v, w = kk.velocities(a.parents, a.axes, a.prismatic, a.coms, R, p, v0, w0, qd)
+    return R, p, com, v, w
 
 
 def base_twist(tree: MultibodyTree, position, quat, q, qd, momentum) -> np.ndarray:
@@ -135,8 +142,14 @@ def _mixed(tree: MultibodyTree, state: TreeState, qdd: np.ndarray):
     """a0, alpha0, tau and the residual base wrench (force, moment) of :func:`mixed_dynamics`."""
     a = tree_arrays(tree)
     R, p = kk.poses(*a.joints, kk.quat_matrix(_vec(state.base_quat)), _vec(state.base_position), _vec(state.q))
-    w0, v0 = _vec(state.base_angular_velocity), _vec(state.base_linear_velocity)
-    qd, qdd = _vec(state.qd), _vec(qdd)
+    return mixed_at(tree, R, p, _vec(state.base_angular_velocity), _vec(state.base_linear_velocity), _vec(state.qd),
+                    _vec(qdd))
+
+
+def mixed_at(tree: MultibodyTree, R, p, w0, v0, qd, qdd):
+    """:func:`_mixed` at given body poses ``R``, ``p`` (of :func:`body_state_arrays`), base velocities and
+    joint rates (contiguous float64 arrays)."""
+    a = tree_arrays(tree)
     zero = np.zeros(3)
     ne = (a.parents, a.axes, a.prismatic, *a.mass, R, p, w0, v0)
     F, Nm, _ = nk.newton_euler(*ne, zero, zero, qd, qdd, a.gravity)
