@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from harness.results.run_result import RunResult, csv_bytes, read_result, write_result
+from harness.results.run_result import RunResult, csv_bytes, read_result, write_result, timeseries_csv_bytes
 
 SPECIAL = [0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 1.7976931348623157e308, -1.7976931348623157e308,
            0.1, 1.0 / 3.0, 2.0 ** -1074 * 3, np.nextafter(1.0, 2.0), np.nextafter(1.0, 0.0), np.inf, -np.inf, np.nan]
@@ -37,4 +37,20 @@ def test_written_floats_are_read_back_bit_for_bit(tmp_path):
                           values["base_attitude_deg"][:2].view(np.int64))
     assert list(back.timeseries["side"]) == list(ts["side"]) and list(back.timeseries["engine"]) == list(ts["engine"])
     # reading and writing again gives the same bytes
-    assert csv_bytes(back.timeseries) == (tmp_path / "timeseries.csv").read_bytes()
+    assert timeseries_csv_bytes(back.timeseries) == (tmp_path / "timeseries.csv").read_bytes()
+
+
+def test_integral_floats_come_back_as_floats_and_text_needing_quotes_falls_back(tmp_path):
+    """timeseries.csv writes an integral float without '.0'; read_result gives float64 columns again.
+    An engine label that would need quotes is written by pandas' writer instead, quoted."""
+    ts = pd.DataFrame(dict(engine=["reference", "reference"], stage=[1, 1], t=[0.0, 1.0], side=["", "left"],
+                           q_m1_deg=[120.0, 120.0], tau_m1=[np.nan, -0.0]))
+    summary = pd.DataFrame(dict(engine=["reference"], stage="all", status="ok", message=""))
+    write_result(RunResult(summary, ts, tmp_path / "a", {"created": "now"}))
+    text = (tmp_path / "a" / "timeseries.csv").read_text()
+    assert text.splitlines()[1] == "reference,1,0,,120,"
+    back = read_result(tmp_path / "a").timeseries
+    assert back["q_m1_deg"].dtype == np.float64 and back["t"].dtype == np.float64 and back["stage"].dtype.kind == "i"
+    assert np.signbit(back["tau_m1"].to_numpy()[1]) and np.isnan(back["tau_m1"].to_numpy()[0])
+    odd = ts.assign(engine=["a,b", "a,b"])
+    assert timeseries_csv_bytes(odd) == csv_bytes(odd) and '"a,b"' in csv_bytes(odd).decode()

@@ -7,13 +7,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from harness.results.run_result import POSES_FILE, RunResult, csv_bytes, parquet_bytes, write_files_atomically
+from harness.results.run_result import (POSES_FILE, RunResult, csv_bytes, parquet_bytes, timeseries_csv_bytes,
+                                       write_files_atomically)
 
 
 def run_files(result: RunResult, report: bool = True, tolerances=None, notes: list | None = None) -> dict[str, bytes]:
     """The run directory's files as bytes.  A report that cannot be rendered never loses the data
     files: it is left out and a note says why (appended to ``notes`` and to run.json's notes)."""
-    files = {"summary.csv": csv_bytes(result.summary), "timeseries.csv": csv_bytes(result.timeseries)}
+    files = {"summary.csv": csv_bytes(result.summary), "timeseries.csv": timeseries_csv_bytes(result.timeseries)}
     poses = result.poses()
     if not poses.empty:  # runs made elsewhere (a run directory read back without poses) have none
         files[POSES_FILE] = parquet_bytes(poses)

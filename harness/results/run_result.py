@@ -188,10 +188,35 @@ def csv_bytes(df: pd.DataFrame) -> bytes:
     return df.to_csv(index=False).encode()
 
 
+#: timeseries.csv columns that are not floats
+TIMESERIES_TEXT_COLUMNS = ("engine", "side")
+TIMESERIES_INT_COLUMNS = ("stage",)
+
+
+def timeseries_csv_bytes(df: pd.DataFrame) -> bytes:
+    """timeseries.csv: every float in its shortest round-trip form, as :func:`csv_bytes`, written by
+    Arrow's CSV writer (about a tenth of pandas' time for the paper mission's 10^6 values).  A float
+    with an integral value is written without ``.0`` (``0``, ``120``); :func:`read_result` reads every
+    column but the text and stage columns back as float64.  A text value that would need quotes
+    falls back to :func:`csv_bytes`."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    if any(ch in str(c) for c in df.columns for ch in ',"\n\r'):
+        return csv_bytes(df)
+    try:
+        buf = pa.BufferOutputStream()
+        pacsv.write_csv(pa.Table.from_pandas(df, preserve_index=False), buf,
+                        pacsv.WriteOptions(include_header=False, quoting_style="none"))
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError, pa.ArrowTypeError):
+        return csv_bytes(df)
+    return (",".join(map(str, df.columns)) + "\n").encode() + buf.getvalue().to_pybytes()
+
+
 def write_result(result: RunResult, extra_files: dict[str, bytes] | None = None) -> None:
     files = {
         "summary.csv": csv_bytes(result.summary),
-        "timeseries.csv": csv_bytes(result.timeseries),
+        "timeseries.csv": timeseries_csv_bytes(result.timeseries),
         "run.json": json.dumps(result.info, indent=2, default=str).encode(),
     }
     if not result.poses().empty:
@@ -209,7 +234,11 @@ def read_result(out_dir) -> RunResult:
             raise FileNotFoundError(f"{out_dir / name}: missing (not a run directory)")
     summary = pd.read_csv(out_dir / "summary.csv", dtype={"stage": str, "message": str, "side": str}, keep_default_na=True)
     summary["message"] = summary["message"].astype(object).fillna("")
-    ts = pd.read_csv(out_dir / "timeseries.csv", dtype={"side": str})
+    with open(out_dir / "timeseries.csv", newline="") as f:
+        header = f.readline().rstrip("\r\n").split(",")
+    # every column but the text and stage ones is float64 (integral floats are written without ".0")
+    dtypes = {c: (str if c in TIMESERIES_TEXT_COLUMNS else "float64") for c in header if c not in TIMESERIES_INT_COLUMNS}
+    ts = pd.read_csv(out_dir / "timeseries.csv", dtype=dtypes)
     ts["side"] = ts["side"].astype(object).fillna("")
     info = json.loads((out_dir / "run.json").read_text())
     poses = read_poses(out_dir / POSES_FILE) if (out_dir / POSES_FILE).is_file() else None
