@@ -306,13 +306,14 @@ def agreement_matrix(result, tolerances: Tolerances | None = None, metrics=PAIR_
     summary = result.summary
     ok = [e for e in result.engines if engine_status(result, e)[0] == "ok"]
     ref = _stage_rows(summary, REFERENCE)
+    per_engine = {e: _stage_rows(summary, e) for e in ok}  # once per engine, not per metric and pair
     rows = []
     for metric in metrics:
         if metric not in summary.columns:
             continue
         drift = metric_kind(metric) == "drift"
         for a, b in itertools.combinations(ok, 2):
-            ra, rb = _stage_rows(summary, a), _stage_rows(summary, b)
+            ra, rb = per_engine[a], per_engine[b]
             best = None
             for stage in ra.index:
                 va, vb = _value(ra, stage, metric), _value(rb, stage, metric)
