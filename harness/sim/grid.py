@@ -52,21 +52,20 @@ class StageGrid:
 
 
 def step_ends(t0: float, t1: float, dt: float, out_dt: float, breakpoints, adaptive: bool) -> np.ndarray:
-    """Sorted step end points in (t0, t1] (see the module docstring)."""
+    """Sorted step end points in (t0, t1] (see the module docstring); in array arithmetic (the same
+    ``t0 + i * dt`` values as a Python loop).  Merging keeps the first point of every run of points
+    closer than MERGE_TOL to each other (runs are clusters of coinciding grid points: dt is at least
+    1e-7 s, far above MERGE_TOL)."""
     n_out = int(round((t1 - t0) / out_dt))
-    pts = [t0 + j * out_dt for j in range(1, n_out + 1)]
+    parts = [t0 + np.arange(1, n_out + 1) * out_dt]
     if not adaptive:
         n = int(math.floor((t1 - t0) / dt + 1e-9))
-        pts += [t0 + i * dt for i in range(1, n + 1)]
+        parts.append(t0 + np.arange(1, n + 1) * dt)
     inner = sorted(b for b in breakpoints if t0 < b < t1)
-    pts += inner
-    pts.append(t1)
-    pts = sorted(p for p in pts if t0 < p <= t1 + 1e-12)
-    keep = [pts[0]]
-    for p in pts[1:]:
-        if p - keep[-1] > MERGE_TOL:
-            keep.append(p)
-    out = np.array(keep)
+    parts += [np.array(inner, dtype=float), np.array([t1])]
+    pts = np.concatenate(parts)
+    pts = np.sort(pts[(pts > t0) & (pts <= t1 + 1e-12)])
+    out = pts[np.concatenate([[True], np.diff(pts) > MERGE_TOL])] if pts.size else pts
     exact = np.array(sorted(set(inner + [t1])))
     i = np.clip(np.searchsorted(exact, out), 1, len(exact) - 1) if len(exact) > 1 else np.zeros(len(out), int)
     for cand in (i - 1, i):
@@ -93,14 +92,29 @@ def samples(t0: float, t1: float, out_dt: float, breakpoints) -> dict:
     return dict(sorted(merged.items()))
 
 
+def _step_indices(ends: np.ndarray, times: list, start: float) -> list:
+    """For each sample instant: 1 + the index of the step end equal to it to 9 decimals (the last
+    such), 0 for the stage start, None for neither."""
+    start_key = round(start, 9)
+    t = np.array(times, dtype=float)
+    lo, hi = np.searchsorted(ends, t - 2e-9).tolist(), np.searchsorted(ends, t + 2e-9).tolist()
+    out = []
+    for ti, a, b in zip(times, lo, hi):
+        key = round(ti, 9)
+        k = 0 if key == start_key else None
+        if k is None:
+            for i in range(a, b):
+                if round(float(ends[i]), 9) == key:
+                    k = i + 1
+        out.append(k)
+    return out
+
+
 def build_grid(start: float, end: float, dt: float, out_dt: float, motion, adaptive: bool) -> StageGrid:
     ends = step_ends(start, end, dt, out_dt, motion.breakpoints, adaptive)
     marks = samples(start, end, out_dt, motion.breakpoints)
-    index = {round(float(t), 9): i + 1 for i, t in enumerate(ends)}
-    index[round(start, 9)] = 0
     sample_t, sample_steps, row_sample, row_side, row_piece = [], [], [], [], []
-    for t, sides in marks.items():
-        k = index.get(round(t, 9))
+    for (t, sides), k in zip(marks.items(), _step_indices(ends, list(marks), start)):
         if k is None:
             continue
         s = len(sample_t)
