@@ -137,7 +137,7 @@ def register(subparsers) -> None:
                    help="bound on the base attitude (deg): the effort objective's constraint, and the report's "
                         "target (default: 0.32, the paper's claim)")
     p.add_argument("--stages", type=int, default=None, help="plan only the first K stages (default: all)")
-    p.add_argument("--knots", type=int, default=5, help="interior quintic knots per joint and stage (default: 5)")
+    p.add_argument("--knots", type=int, default=8, help="interior quintic knots per joint and stage (default: 8)")
     p.add_argument("--iterations", type=int, default=2000, help="SLSQP iterations per stage at most (default: 2000)")
     p.add_argument("--budget-s", type=float, default=480.0,
                    help="wall time (s) of the optimisation of all stages, shared by their straight-line attitude "

@@ -42,7 +42,7 @@ from harness.ops.planner.scenario_writer import planned_toml, shortened_toml
 class PlanSettings:
     objective: str = "max-attitude"
     limit_deg: float = 0.32
-    knots: int = 5
+    knots: int = 8
     iterations: int = 2000
     moving_only: bool = False
     stages: int | None = None  # plan only the first N stages

@@ -95,7 +95,7 @@ class Parametrisation:
 class StageProblem:
     """Stage ``stage`` of a compiled lattice plan, planned with ``knots`` interior knots."""
 
-    def __init__(self, plan, stage, limits: JointLimits, knots: int = 5, moving_only: bool = False,
+    def __init__(self, plan, stage, limits: JointLimits, knots: int = 8, moving_only: bool = False,
                  clearance_cells: float | None = None, steps: int = MODEL_STEPS, samples: int = MODEL_SAMPLES):
         self.plan, self.stage, self.limits = plan, stage, limits
         self.model = StageModel(stage, steps, samples)
