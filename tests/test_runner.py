@@ -155,3 +155,26 @@ def test_budget_stops_a_block_recording_engine_after_a_block(tiny):
     assert run.status == "ok" and not run.completed
     assert run.message == f"stopped at t = {tiny.stages[1].start:.3f} s of {tiny.duration:g} s: over the 1e-09 s budget"
     assert set(run.columns["stage"]) == {1} and len(run.columns["t"]) > 101
+
+
+def test_prepared_grids_travel_with_the_plan_and_are_not_built_again(tiny, monkeypatch):
+    """prepare_grids makes each stage's grids once; a pickled plan (what an isolated engine receives)
+    carries them, and the run loop takes them instead of building its own."""
+    import pickle
+
+    import harness.sim.grid as grid
+
+    plan = pickle.loads(pickle.dumps(tiny))
+    grid.prepare_grids(plan, [plan.dt, plan.dt / 2])
+    assert all(len(st.grids) == 4 for st in plan.stages)  # two steps, fixed and adaptive
+    copy = pickle.loads(pickle.dumps(plan))
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("grid built again")
+
+    monkeypatch.setattr(grid, "build_grid", refuse)
+    for engine in ("rw", "reference"):
+        run = run_engine(copy, engine)
+        assert run.status == "ok", run.message
+    assert run_engine(copy, "rw", dt=plan.dt / 2).status == "ok"
+    assert run_engine(copy, "rw", dt=plan.dt / 4).status == "failed"  # not prepared: built, refused here

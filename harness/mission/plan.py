@@ -49,6 +49,9 @@ class StagePlan:
     motion: JointMotion  # in ``tree``'s joint order
     transition: LatticeEvents | None = None  # applies the events to an engine's state (None: no events)
     lattice: LatticeStage | None = None  # the lattice course of the stage (lattice sources)
+    #: the run loop's time grids of this stage, by (dt, output interval, adaptive), made once where the
+    #: plan is run (harness.sim.grid.prepare_grids) and carried with the plan to isolated engines
+    grids: dict = field(default_factory=dict, repr=False)
 
     @property
     def number(self) -> int:

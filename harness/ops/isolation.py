@@ -38,6 +38,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from adapters.registry import EngineSpec, parse_spec
+from harness.sim.grid import prepare_grids
 from harness.sim.runner import EngineRun, run_engine
 
 PROGRESS_TAG = "MSR-PROGRESS"
@@ -199,6 +200,7 @@ def run_plan_isolated(plan, specs, dt: float | None = None, timeouts: dict | Non
     for it (:meth:`~harness.mission.plan.MissionPlan.step_for`).  The plan is pickled once for all
     children."""
     timeouts = dict(timeouts or {})
+    prepare_grids(plan, {plan.step_for(s.name, dt) for s in specs}, output_rate_hz)  # once, pickled with the plan
     work = Path(tempfile.mkdtemp(prefix="msr-plan-"))
     try:
         plan_file = work / "plan.pkl"

@@ -7,6 +7,7 @@ from adapters.registry import EngineSpec
 from harness.mission.plan import MissionPlan
 from harness.results.assemble import assemble_result
 from harness.results.run_result import RunResult
+from harness.sim.grid import prepare_grids
 from harness.sim.runner import run_engine
 
 
@@ -17,6 +18,7 @@ def run_plan(plan: MissionPlan, specs: list[EngineSpec], dt: float | None = None
     given: every engine steps at it; else each engine at the plan's step for it
     (:meth:`~harness.mission.plan.MissionPlan.step_for`: the scenario's ``engine_dt`` or ``dt``)."""
     steps = {s.label: plan.step_for(s.name, dt) for s in specs}
+    prepare_grids(plan, steps.values(), output_rate_hz)  # once for every engine of the run
     if isolate:
         from harness.ops.isolation import run_plan_isolated
 

@@ -130,7 +130,28 @@ def build_grid(start: float, end: float, dt: float, out_dt: float, motion, adapt
                      np.array(row_piece), np.round(sample_t[row_sample], TIME_DECIMALS))
 
 
+def _key(dt: float, out_dt: float, adaptive: bool) -> tuple:
+    return float(dt), float(out_dt), bool(adaptive)
+
+
 @lru_cache(maxsize=256)
 def stage_grid(stage, dt: float, out_dt: float, adaptive: bool) -> StageGrid:
-    """The grid of a :class:`harness.mission.plan.StagePlan` (cached: one per stage and settings)."""
+    """The grid of a :class:`harness.mission.plan.StagePlan` (cached: one per stage and settings; one
+    made by :func:`prepare_grids` is taken from the stage)."""
+    made = getattr(stage, "grids", {}).get(_key(dt, out_dt, adaptive))
+    if made is not None:
+        return made
     return build_grid(stage.start, stage.end, float(dt), float(out_dt), stage.motion, bool(adaptive))
+
+
+def prepare_grids(plan, steps, output_rate_hz: float | None = None) -> None:
+    """Make the grids of every stage for each engine time step in ``steps`` (fixed-step and adaptive
+    stepping) once, kept with the plan's stages (a pickled plan carries them to isolated engines,
+    which then do not build them again)."""
+    out_dt = 1.0 / float(output_rate_hz or plan.output_rate_hz)
+    for stage in plan.stages:
+        for dt in sorted(set(float(d) for d in steps)):
+            for adaptive in (False, True):
+                key = _key(dt, out_dt, adaptive)
+                if key not in stage.grids:
+                    stage.grids[key] = stage_grid(stage, dt, out_dt, adaptive)

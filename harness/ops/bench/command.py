@@ -183,10 +183,15 @@ class Bench:
 
     def run_mission(self, case: BenchCase, compile_s: float) -> None:
         """The mission through run_engine on timed engines: its time split per engine."""
+        from harness.sim.grid import prepare_grids
+
         plan = case.plan
         dt = plan.dt
+        t = time.perf_counter()
+        prepare_grids(plan, [dt])  # as run_plan does once for all engines of a run
+        grids_s = time.perf_counter() - t
         self.log(f"mission {case.name}: {plan.duration:g} s at dt {dt * 1e3:g} ms (run_engine, engine calls timed "
-                 f"inside it; plan compiled once in {compile_s:.2f} s)")
+                 f"inside it; plan compiled once in {compile_s:.2f} s, its grids made in {grids_s:.3f} s)")
         for spec in self.specs:
             tr = self._reference(case, dt) if _is_reference(spec) else timed_run(plan, spec, dt)
             run = tr.run
@@ -205,7 +210,7 @@ class Bench:
             self._print_row(row)
             self._print_row(row_step)
         self.info["mission"] = {"scenario": str(self.settings.scenario), "name": case.name, "duration_s": plan.duration,
-                                "dt": dt, "compile_s": compile_s}
+                                "dt": dt, "compile_s": compile_s, "grids_s": grids_s}
 
     # -- driver -----------------------------------------------------------------------------
     def run(self) -> pd.DataFrame:

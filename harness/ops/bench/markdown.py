@@ -104,7 +104,9 @@ def mission_table(df: pd.DataFrame, info: dict) -> list[str]:
             f"{_num(1e3 * m.get('dt', np.nan))} ms through `run_engine` (100 Hz samples, metrics, torques, docking "
             f"events), the engine's calls timed inside it. Seconds: wall = load + step + engine sampling (state, body "
             f"states, torques at the samples) + harness (the rest); harness share = harness / wall. The plan was "
-            f"compiled once in {_num(m.get('compile_s'))} s before the engines ran (in no engine's time).", "",
+            f"compiled once in {_num(m.get('compile_s'))} s and its time grids made once in "
+            f"{_num(m.get('grids_s'))} s before the engines ran (in no engine's time; `run` does the same once "
+            f"for all its engines).", "",
             *_table(["engine", "status", "wall s", "x pinocchio", "load s", "step s", "engine sampling s", "harness s",
                      "harness share", "steps"], rows), ""]
 
