@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from harness.ops.bench.analysis import OK, summary_value
+from harness.ops.bench.settings import MEASURES
 
 
 def cpu_model() -> str:
@@ -243,16 +244,21 @@ def bench_markdown(df: pd.DataFrame, summary: pd.DataFrame, info: dict) -> str:
     """One dated Markdown section of a bench's results (see the module docstring)."""
     s = info.get("settings", {})
     quick = bool(s.get("quick"))
-    title = f"## {_date(info)}: {'quick' if quick else 'full'} bench"
+    measures = tuple(s.get("measures", MEASURES))
+    subset = set(measures) != set(MEASURES)
+    title = f"## {_date(info)}: {'quick' if quick else 'full'} bench" + (f" ({', '.join(measures)})" if subset else "")
     what = ("A quick run (`msr-harness bench --quick`, the CI smoke test): short horizons and one repeat, so the "
             "times are indicative only; the full bench measures longer horizons, more N and repeats."
             if quick else "A full run (`msr-harness bench`).")
+    if subset:
+        what += f" Measures: {', '.join(measures)} only (`--measures {','.join(measures)}`)."
     ns = ", ".join(str(n) for n in s.get("ns", ()))
-    lines = [title, "", what, "",
-             f"Engines: {', '.join(f'`{e}`' for e in info.get('engines', []))}. Scaling cases: "
-             f"{', '.join(s.get('kinds', ()))} (N = {ns}; robots {', '.join(s.get('robots', ()))}), "
+    cases = (f" Scaling cases: {', '.join(s.get('kinds', ()))} (N = {ns}; robots {', '.join(s.get('robots', ()))}), "
              f"{_num(s.get('scaling_horizon'))} s at dt {_num(1e3 * s.get('scaling_dt', np.nan))} ms, "
-             f"{s.get('repeats', '?')} repeat(s); bench wall time {_num(info.get('bench_wall_s'), 3)} s.", ""]
+             f"{s.get('repeats', '?')} repeat(s);") if set(measures) & {"scaling", "native"} else ""
+    lines = [title, "", what, "",
+             f"Engines: {', '.join(f'`{e}`' for e in info.get('engines', []))}.{cases} bench wall time "
+             f"{_num(info.get('bench_wall_s'), 3)} s.", ""]
     lines += mission_table(df, info)
     lines += cost_table(df, summary, info)
     lines += native_table(df, info)
