@@ -99,6 +99,17 @@ class SampleBlock:
         return len(self.sample_t)
 
 
+#: the per-sample methods a block recording replaces (see :func:`keeps_methods`)
+SAMPLE_METHODS = ("step", "state", "body_states", "joint_torques")
+
+
+def keeps_methods(engine: "Engine", cls: type, names=SAMPLE_METHODS) -> bool:
+    """Whether ``engine``'s class keeps ``cls``'s own ``names`` methods: a subclass that wraps one of
+    them (fault injection, counting) must see every call, so it is not recorded in blocks."""
+    own = type(engine)
+    return all(getattr(own, m) is getattr(cls, m) for m in names)
+
+
 class Engine(ABC):
     name: ClassVar[str] = "engine"
     #: nominal order of the integrator (for convergence checks and reports)

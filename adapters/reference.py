@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from adapters.base import Engine, EngineError, SampleBlock
+from adapters.base import Engine, EngineError, SampleBlock, keeps_methods
 from adapters.compiled_motion import motion_arrays
 from harness.model import compiled_recursions as compiled
 from harness.model.conventions import quat_multiply
@@ -126,9 +126,7 @@ class ReferenceEngine(Engine):
 
     def records_blocks(self, motion) -> bool:
         """This class's own stepping and sampling, and a motion with an array form."""
-        cls = type(self)
-        return (all(getattr(cls, m) is getattr(ReferenceEngine, m) for m in ("step", "state", "body_states", "joint_torques"))
-                and motion_arrays(motion) is not None)
+        return keeps_methods(self, ReferenceEngine) and motion_arrays(motion) is not None
 
     def record_block(self, t0: float, block: SampleBlock, motion) -> None:
         """The steps of ``block`` (the smooth pieces integrated as ``step`` does, each piece's dense output

@@ -21,13 +21,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from adapters.base import Engine, EngineError, SampleBlock
+from adapters.base import Engine, EngineError, SampleBlock, keeps_methods
 from adapters.rw import kernel as compiled
 from adapters.rw.dynamics import com_velocities, kinematics, mixed_dynamics
 from adapters.rw.integrator import Stepper, quat_to_rotation
 from adapters.rw.matrices import RWModel, build_model
 from harness.model.motion import JointMotion
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
+
+
+def _check_ends(t0: float, ends: np.ndarray) -> None:
+    """Step ends (at least one) must increase from ``t0``."""
+    if not (ends[0] > t0 and (ends.size == 1 or np.all(ends[1:] > ends[:-1]))):
+        raise EngineError(f"rw: step ends {ends[:3]} ... are not increasing after their start {t0}")
 
 
 class RWEngine(Engine):
@@ -110,8 +116,15 @@ class RWEngine(Engine):
         ends = np.ascontiguousarray(ends, dtype=float).reshape(-1)
         if ends.size == 0:
             return
-        if not (ends[0] > t0 and (ends.size == 1 or np.all(ends[1:] > ends[:-1]))):
-            raise EngineError(f"rw: step ends {ends[:3]} ... are not increasing after their start {t0}")
+        _check_ends(t0, ends)
+        done = self._steps(t0, ends, motion)
+        if done < ends.size:
+            raise EngineError(f"rw: non-finite base state after the step to t = {ends[done]:.6g} s")
+
+    def _steps(self, t0: float, ends: np.ndarray, motion: JointMotion) -> int:
+        """The stepper's RK4 steps through ``ends`` (checked by the caller); the engine's joint state and
+        time follow the last step done.  Returns the steps done (fewer than ``ends`` when a step gives a
+        non-finite state)."""
         try:
             done, joints = self._stepper.advance(self._y, t0, ends, motion)
         except (FloatingPointError, ValueError, ZeroDivisionError, np.linalg.LinAlgError) as exc:
@@ -119,14 +132,11 @@ class RWEngine(Engine):
         if done:  # the stepper's joint buffer (or the motion's arrays), written by nothing but advance
             self._q, self._qd = joints[0], joints[1]
             self.t = float(ends[done - 1])
-        if done < ends.size:
-            raise EngineError(f"rw: non-finite base state after the step to t = {ends[done]:.6g} s")
+        return done
 
     def records_blocks(self, motion: JointMotion) -> bool:
         """Compiled kernel, a motion with an array form, and this class's own stepping and sampling."""
-        cls = type(self)
-        return (self.kernel == "compiled" and self._stepper is not None
-                and all(getattr(cls, m) is getattr(RWEngine, m) for m in ("step", "body_states", "joint_torques", "state"))
+        return (self.kernel == "compiled" and self._stepper is not None and keeps_methods(self, RWEngine)
                 and self._stepper.motion_arrays(motion) is not None)
 
     def record_block(self, t0: float, block: SampleBlock, motion: JointMotion) -> None:
@@ -137,8 +147,8 @@ class RWEngine(Engine):
         stepper = self._stepper
         arrays = stepper.motion_arrays(motion)
         ends = np.ascontiguousarray(block.step_ends, dtype=float)
-        if ends.size and not (ends[0] > t0 and np.all(ends[1:] > ends[:-1])):
-            raise EngineError(f"rw: step ends {ends[:3]} ... are not increasing after their start {t0}")
+        if ends.size:
+            _check_ends(t0, ends)
         parents, axes, origin, com, inertia, mass, _, prismatic, _, total_mass = stepper._args
         gravity, has_gravity = stepper._gravity, stepper._has_gravity
         N = self.model.n_bodies
@@ -151,13 +161,7 @@ class RWEngine(Engine):
         for s in range(block.n_samples):
             k = int(steps_at[s])
             if k > done:
-                try:
-                    n_done, joints = stepper.advance(y, t_prev, ends[done:k], motion)
-                except (FloatingPointError, ValueError, ZeroDivisionError) as exc:
-                    raise EngineError(f"rw: steps {t_prev:.6g}->{ends[k - 1]:.6g} s failed: {exc}") from None
-                if n_done:
-                    self._q, self._qd = joints[0], joints[1]
-                    self.t = float(ends[done + n_done - 1])
+                n_done = self._steps(t_prev, ends[done:k], motion)
                 block.steps = done + n_done
                 if n_done < k - done:
                     raise EngineError(f"rw: non-finite base state after the step to t = {ends[done + n_done]:.6g} s")

@@ -239,6 +239,7 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
     from harness.ops.history import History, ScenarioRecord, new_run_id, timeseries_checksum
     from harness.results.steps import find_steps, group_steps
     from harness.ops.isolation import run_plan_isolated
+    from harness.ops.run_engines import engine_steps
     from harness.ops.rundir import run_files
     from harness.results.assemble import assemble_result
     from harness.results.provenance import git_revision, machine, package_versions
@@ -275,11 +276,11 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
                 log(f"  {_name} / {run.engine:<10s} {status} ({run.wall_time_s:.1f} s)")
 
             specs = _with_config_options(config)
-            dt = plan.step_for("", config.dt)
+            dt, own = engine_steps(plan, specs, config.dt)
             runs = run_plan_isolated(plan, specs, dt=config.dt, timeouts=config.timeouts, on_engine_done=done)
             settings = {"isolation": "one child process per engine", "timeouts_s": config.timeouts}
-            if not config.dt and plan.engine_dt:
-                settings["engine_dt"] = {s.label: plan.step_for(s.name) for s in specs if s.name in plan.engine_dt}
+            if own:
+                settings["engine_dt"] = own
             result = assemble_result(plan, runs, dt, None, (), settings)
             checksums = {r.engine: timeseries_checksum(r.frame()) for r in runs}
             result.info["nightly"] = {"run_id": run_id, "label": config.label, "checksums": checksums,

@@ -7,8 +7,15 @@ from adapters.registry import EngineSpec
 from harness.mission.plan import MissionPlan
 from harness.results.assemble import assemble_result
 from harness.results.run_result import RunResult
-from harness.sim.grid import prepare_grids
 from harness.sim.runner import run_engine
+
+
+def engine_steps(plan: MissionPlan, specs, dt: float | None = None) -> tuple[float, dict]:
+    """(the run's time step: ``dt``, else the plan's; label -> step of each engine that steps at another
+    one, the scenario's ``engine_dt``: run.json's ``settings.engine_dt``)."""
+    base = plan.step_for("", dt)
+    steps = {s.label: plan.step_for(s.name, dt) for s in specs}
+    return base, {label: step for label, step in steps.items() if step != base}
 
 
 def run_plan(plan: MissionPlan, specs: list[EngineSpec], dt: float | None = None, output_rate_hz: float | None = None,
@@ -17,21 +24,20 @@ def run_plan(plan: MissionPlan, specs: list[EngineSpec], dt: float | None = None
     """Every engine of ``specs`` on ``plan`` (arguments as in :func:`harness.api.run_scenario`).  ``dt``
     given: every engine steps at it; else each engine at the plan's step for it
     (:meth:`~harness.mission.plan.MissionPlan.step_for`: the scenario's ``engine_dt`` or ``dt``)."""
-    steps = {s.label: plan.step_for(s.name, dt) for s in specs}
-    prepare_grids(plan, steps.values(), output_rate_hz)  # once for every engine of the run
+    base, own = engine_steps(plan, specs, dt)
     if isolate:
         from harness.ops.isolation import run_plan_isolated
 
         runs = run_plan_isolated(plan, specs, dt=dt, timeouts={"default": timeout}, output_rate_hz=output_rate_hz,
                                  jobs=jobs, on_engine_done=on_engine_done, progress=progress)
         settings = {"isolation": "one child process per engine", "timeout_s": timeout, "jobs": jobs}
-    else:
+    else:  # one process: the engines share each stage's grids (harness.sim.grid.stage_grid's cache)
         runs = []
         for s in specs:
-            runs.append(run_engine(plan, s, dt=steps[s.label], output_rate_hz=output_rate_hz, progress=progress))
+            runs.append(run_engine(plan, s, dt=own.get(s.label, base), output_rate_hz=output_rate_hz, progress=progress))
             if on_engine_done is not None:
                 on_engine_done(runs[-1])
         settings = {}
-    if any(v != plan.step_for("", dt) for v in steps.values()):
-        settings["engine_dt"] = {k: v for k, v in steps.items() if v != plan.step_for("", dt)}
-    return assemble_result(plan, runs, plan.step_for("", dt), output_rate_hz, list(notes), settings)
+    if own:
+        settings["engine_dt"] = own
+    return assemble_result(plan, runs, base, output_rate_hz, list(notes), settings)

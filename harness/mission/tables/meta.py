@@ -15,7 +15,7 @@ from harness.mission.limits import (
     OUTPUT_RATE_HZ,
     dt_problem,
 )
-from harness.errors import ScenarioError
+from harness.errors import ScenarioError, did_you_mean
 from harness.mission.toml_reader import TomlReader, show
 
 SCENARIO_FIELDS = ("name", "description", "gravity", "output_rate_hz", "dt", "engine_dt", "assumptions")
@@ -86,7 +86,6 @@ def read_engine_dt(meta: TomlReader, rate: float) -> dict:
     """``engine_dt = { dart = 1e-4, ... }``: engine name (as in ``--engines``) -> that engine's time step
     (s), each under the limits of ``dt``; an engine not named steps at ``dt``."""
     from adapters.registry import ENGINES
-    from harness.errors import did_you_mean
 
     table = meta.sub("engine_dt")
     out = {}

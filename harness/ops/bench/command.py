@@ -188,7 +188,7 @@ class Bench:
         plan = case.plan
         dt = plan.dt
         t = time.perf_counter()
-        prepare_grids(plan, [dt])  # as run_plan does once for all engines of a run
+        prepare_grids(plan, [dt])  # as an isolated run does once for all its engines
         grids_s = time.perf_counter() - t
         self.log(f"mission {case.name}: {plan.duration:g} s at dt {dt * 1e3:g} ms (run_engine, engine calls timed "
                  f"inside it; plan compiled once in {compile_s:.2f} s, its grids made in {grids_s:.3f} s)")
