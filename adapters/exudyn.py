@@ -88,7 +88,6 @@ momentum-map solution at rtol 1e-12; CPU time per step on the shared 2-core mach
 """
 from __future__ import annotations
 
-
 import numpy as np
 
 import exudyn as exu
@@ -102,8 +101,6 @@ from harness.model.motion import JointMotion
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
 
 _NB = 6  # base coordinates: 3 translations + 3 Cardan angles
-#: steps of a time grid whose lengths differ by less than this (relative) are one step length: the
-#: grid's times t0 + i dt carry the rounding of t (ulp(30 s) = 3.6e-15 s, 3.6e-12 of a 1 ms step)
 LINEAR_SOLVERS = ("auto", "dense", "sparse")
 #: joints from which ``linear_solver="auto"`` takes Exudyn's sparse solver (measured crossover between
 #: 35 and 50 joints, see the module docstring)
@@ -111,7 +108,6 @@ SPARSE_FROM_JOINTS = 40
 _EX, _EY, _EZ = np.eye(3)
 #: tree joint kind -> the kinematic tree's joint type (about / along the link frame's z = the joint axis)
 _TREE_JOINT_TYPES = {"revolute": "RevoluteZ", "prismatic": "PrismaticZ"}
-
 
 
 def _joint_frame(axis: np.ndarray) -> np.ndarray:

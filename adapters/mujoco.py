@@ -51,7 +51,6 @@ Python calls per step, each ``mj_fullM`` and the kernel.
 """
 from __future__ import annotations
 
-
 import numpy as np
 
 from adapters.base import Engine, EngineError
@@ -66,8 +65,6 @@ try:  # the adapter module imports without mujoco; the engine then reports it
 except ImportError:  # pragma: no cover - depends on the environment
     _mj = None
 
-#: steps of a time grid whose lengths differ by less than this (relative) are one step length: the
-#: grid's times t0 + i dt carry the rounding of t (ulp(30 s) = 3.6e-15 s, 3.6e-12 of a 1 ms step)
 #: MuJoCo's warnings of a bad state (name, index)
 _BAD_STATE_WARNINGS = tuple((w, int(getattr(_mj.mjtWarning, w))) for w in ("mjWARN_BADQACC", "mjWARN_BADQVEL", "mjWARN_BADQPOS")) \
     if _mj is not None else ()
@@ -124,7 +121,6 @@ def build_spec(tree: MultibodyTree, state: TreeState | None = None, dt: float = 
                                       armature=0.0, frictionloss=0.0, stiffness=0.0))
         bodies.append(b)
     return spec, bodies, free, joints
-
 
 
 class MujocoEngine(Engine):
