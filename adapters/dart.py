@@ -47,12 +47,12 @@ dt = 1 ms on a shared 2-core machine: 15-25 us per step in the run loop against 
 """
 from __future__ import annotations
 
-import bisect
+import math
 
 import numpy as np
 
 from adapters.base import Engine, EngineError
-from adapters.stepping import piecewise_constant
+from adapters.stepping import piecewise_constant, step_pieces
 from harness.model.conventions import matrix_to_quat
 from harness.model.motion import JointMotion
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
@@ -143,6 +143,9 @@ class DartEngine(Engine):
         self.world = None
         self.skel = None
         self.last_step_torques: np.ndarray | None = None
+        # (motion, piece) whose acceleration the skeleton's commands hold, kept from one advance call
+        # to the next; None when another call has set the commands
+        self._commanded = None
 
     # ------------------------------------------------------------------ model and state
     def load(self, tree: MultibodyTree, state: TreeState, t: float = 0.0) -> None:
@@ -170,6 +173,8 @@ class DartEngine(Engine):
         self.tree = tree
         self.world, self.skel, self.free, self.nodes, self.joints = world, skel, free, nodes, joints
         self.last_step_torques = None
+        self._commanded = None
+        self._ones = np.ones(skel.getNumDofs())
         self.set_state(state)
 
     def set_state(self, state: TreeState) -> None:
@@ -228,6 +233,7 @@ class DartEngine(Engine):
         if not h > 0:
             raise EngineError(f"dart: non-positive step [{t0}, {t1}]")
         cmd = self._command(t0, t1, motion)
+        self._commanded = None
         try:
             if self.world.getTimeStep() != h:
                 self.world.setTimeStep(h)
@@ -254,35 +260,37 @@ class DartEngine(Engine):
         if self.tracking != "velocity" or not piecewise_constant(motion):
             return super().advance(t0, ends, motion)
         world, skel = self.world, self.skel
-        breakpoints = list(motion.breakpoints)
+        hs, piece_times, pieces = step_pieces("dart", t0, ends, motion)
+        step, set_step = world.step, world.setTimeStep
         zeros = np.zeros(6)
-        piece = None
-        t0 = float(t0)
+        commanded, piece = self._commanded or (None, None)
+        if commanded is not motion:
+            piece = None
+        current = world.getTimeStep()
+        self._commanded = None
+        i = 0
         try:
-            for t1 in ends:
-                t1 = float(t1)
-                h = t1 - t0
-                if not h > 0:
-                    raise EngineError(f"dart: non-positive step [{t0}, {t1}]")
-                pt = motion.piece_time(t0, t1)
-                k = bisect.bisect_right(breakpoints, pt)
+            for i, (h, pt, k) in enumerate(zip(hs, piece_times, pieces)):
                 if k != piece:
                     skel.setCommands(np.concatenate([zeros, motion.evaluate(pt, piece_time=pt)[2]]))
                     piece = k
-                if world.getTimeStep() != h:
-                    world.setTimeStep(h)
-                world.step(False)
-                t0 = t1
+                if h != current:
+                    set_step(h)
+                    current = h
+                step(False)
+            t0 = float(ends[-1])
             world.setTime(t0)
-        except EngineError:
-            raise
         except Exception as exc:
+            t0 = float(t0) + sum(hs[:i])
             raise EngineError(f"dart: step at t={t0:g} failed: {exc}".splitlines()[0]) from None
-        forces = np.asarray(skel.getForces())
-        # a blow-up stays non-finite once it appears (see step)
-        if not np.isfinite(skel.getPositions().sum() + skel.getVelocities().sum() + forces.sum()):
+        self._commanded = (motion, piece)
+        forces = skel.getForces()
+        # a blow-up stays non-finite once it appears (see step); the sums as dot products with ones
+        # (one C call each, the same finiteness as the sums)
+        ones = self._ones
+        if not math.isfinite(skel.getPositions().dot(ones) + skel.getVelocities().dot(ones) + forces.dot(ones)):
             raise EngineError(f"dart: non-finite state after the steps to t={t0:g}")
-        self.last_step_torques = forces[6:].copy()
+        self.last_step_torques = forces[6:]  # getForces returns a new array
 
     def native_step(self, t0: float, t1: float, motion: JointMotion):
         """The engine's own call(s) of one step [t0, t1] as a callable (see :meth:`_native_call`)."""
@@ -295,11 +303,15 @@ class DartEngine(Engine):
 
     def joint_torques(self, t: float, motion: JointMotion, piece_time: float) -> np.ndarray:
         qdd = motion.evaluate(t, piece_time=piece_time)[2]
+        skel = self.skel
         try:
-            self.skel.setCommands(np.concatenate([np.zeros(6), qdd]))
-            self.skel.computeForwardDynamics()
-            tau = np.array(self.skel.getForces()[6:])
+            commands = skel.getCommands()
+            skel.setCommands(np.concatenate([np.zeros(6), qdd]))
+            skel.computeForwardDynamics()
+            tau = np.array(skel.getForces()[6:])
+            skel.setCommands(commands)  # the steps' commands again (advance keeps them between calls)
         except Exception as exc:
+            self._commanded = None
             raise EngineError(f"dart: inverse dynamics at t={t:g} failed: {exc}".splitlines()[0]) from None
         if not np.all(np.isfinite(tau)):
             raise EngineError(f"dart: non-finite joint torques at t={t:g}")

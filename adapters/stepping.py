@@ -1,6 +1,6 @@
 """What the adapters share about the steps they are given: which motions have a constant
-acceleration on each piece, and the runs of equal steps on one piece that an engine can take in one
-call of its own multi-step loop."""
+acceleration on each piece, every step's length and piece computed at once, and the runs of equal
+steps on one piece that an engine can take in one call of its own multi-step loop."""
 from __future__ import annotations
 
 import bisect
@@ -40,3 +40,24 @@ def step_runs(engine: str, t0: float, ends, motion: JointMotion):
             j += 1
         yield t0, a, h, j - i, piece_time
         t0, i = a, j
+
+
+def step_pieces(engine: str, t0: float, ends, motion: JointMotion) -> tuple[list, list, list]:
+    """Three lists over the steps from ``t0`` through ``ends``: each step's length ``t1 - t0``, its
+    piece time (``motion.piece_time``) and its piece (the number of the motion's breakpoints at or
+    before the piece time); an EngineError names ``engine`` for a step that does not go forward."""
+    breakpoints = motion.breakpoints
+    piece_time = motion.piece_time
+    hs, times, pieces = [], [], []
+    t0 = float(t0)
+    for t1 in ends:
+        t1 = float(t1)
+        h = t1 - t0
+        if not h > 0:
+            raise EngineError(f"{engine}: step needs t1 > t0 (got {t0}, {t1})")
+        pt = piece_time(t0, t1)
+        hs.append(h)
+        times.append(pt)
+        pieces.append(bisect.bisect_right(breakpoints, pt))
+        t0 = t1
+    return hs, times, pieces

@@ -140,8 +140,8 @@ class JointMotion:
 
     @property
     def breakpoints(self) -> tuple[float, ...]:
-        pts = sorted({b for p in self.profiles.values() for b in p.breakpoints})
-        return tuple(pts)
+        """Every profile's breakpoints, sorted (computed once: the profiles are fixed at construction)."""
+        return self._breakpoints
 
     @property
     def knots(self) -> tuple[float, ...]:
@@ -176,6 +176,7 @@ class JointMotion:
         object.__setattr__(self, "_units", units)
         object.__setattr__(self, "_groups", [_PolynomialGroup(k, ms, n) for k, ms in polynomials.items()])
         object.__setattr__(self, "_others", others)
+        object.__setattr__(self, "_breakpoints", tuple(sorted({b for p in self.profiles.values() for b in p.breakpoints})))
         ends = [b for b in (self.start, self.end) if np.isfinite(b)]
         object.__setattr__(self, "_bounds", tuple(sorted(set(self.breakpoints) | set(ends))))
         object.__setattr__(self, "_piece_breakpoints", [list(p.breakpoints) for p in self.profiles.values()])
