@@ -19,8 +19,10 @@ Model (chosen after probes; their numbers are in "Probes" at the end of this doc
   with ``offsetUserFunction`` is simply eliminated as "coordinate fixed at 0" by RK44; probe: the joints
   stayed at 0 while the prescribed stage-1 motion moved them by 240 deg, no warning), so the joints are
   driven by inverse-dynamics torques computed at every Runge-Kutta stage inside the kinematic tree's
-  ``forceUserFunction`` from Exudyn's *own* mass matrix and force vector at the stage state
-  (``mbs.ComputeItem(tree, MassMatrix)`` and ``ComputeItem(tree, ODE2LHS)``, with ``M u'' + LHS = f_user``):
+  ``forceUserFunction`` from Exudyn's *own* mass matrix and force vector at the stage state (the
+  solver's mass matrix, which its stage computes before the right-hand side that calls the user
+  function, read by ``solver.GetSystemMassMatrix()`` and checked once per load against
+  ``mbs.ComputeItem(tree, MassMatrix)``; ``ComputeItem(tree, ODE2LHS)``; with ``M u'' + LHS = f_user``):
 
       a_base = M_bb^-1 (F_b - M_bj q''(t)),   tau = M_jb a_base + M_jj q''(t) - F_j,   F = -LHS
 
@@ -36,11 +38,11 @@ Model (chosen after probes; their numbers are in "Probes" at the end of this doc
   current time, end time and step size from the arguments and calls ``SolveSteps`` once for every run
   of equal steps on one profile piece (Exudyn's own RK44 loop over a sample interval: the same stage
   times, and the same numbers to 1e-22, as one call per step; measured), ``step`` once per step.
-  Paper mission at dt = 1 ms on a shared 2-core machine: 184 us per step in the run loop against
-  100-110 us for one ``SolveSteps`` step with the user function returning fixed torques
-  (:meth:`ExudynEngine.native_step`); 300 us with one ``SolveSteps`` call per step and the mixed
-  dynamics in numpy.  Most of the difference is the two ``ComputeItem`` calls per stage (about 10 us
-  each, measured), which repeat what Exudyn's own stage computes but does not expose.
+  UR5 on its platform at dt = 1 ms: about 100 us per step in ``advance`` against 52 us for one
+  ``SolveSteps`` step with the user function returning fixed torques (:meth:`ExudynEngine.native_step`);
+  with ``ComputeItem(MassMatrix)`` at every stage instead of the solver's matrix it was 130 us.  Most
+  of the rest is ``ComputeItem(ODE2LHS)`` (about 8 us a stage, measured), which repeats the bias
+  forces Exudyn's own stage computes but does not expose.
 * Linear solver (``linear_solver``): Exudyn's default dense solver (``EXUdense``) is the faster one for
   small trees, its sparse solver (``EigenSparse``) for large ones, although the kinematic tree's mass
   matrix is one dense block (measured, RK44 on generated chains, us per step dense / sparse:
@@ -163,6 +165,7 @@ class ExudynEngine(Engine):
         self._held = None
         self._guard = False
         self._uf_error = None
+        self._stage_mass, self._stage_mass_checked = True, False
         try:
             self._build(tree, state, t)
         except EngineError:
@@ -257,15 +260,27 @@ class ExudynEngine(Engine):
         self._raise_user_function_error()
 
     # ------------------------------------------------------------------------------- inverse dynamics
-    def _inverse_dynamics(self, qdd: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    def _inverse_dynamics(self, qdd: np.ndarray, out: np.ndarray | None = None, stage: bool = False) -> np.ndarray:
         """Joint torques giving joint accelerations ``qdd`` with a free base, at Exudyn's current state
         (``M u'' + LHS = f``, so the bias of the mixed dynamics is LHS); written into ``out[6:]`` when
-        given (the force user function's output), else returned."""
+        given (the force user function's output), else returned.  Inside a Runge-Kutta stage
+        (``stage``) the mass matrix is the solver's own, which Exudyn computes at the stage state
+        before the right-hand side that calls the force user function (``GetSystemMassMatrix``, a
+        copy); the first stage after ``load`` checks that it equals ``ComputeItem(MassMatrix)`` bit
+        for bit, and a mismatch makes every stage compute it again."""
         mbs = self._mbs
         CI = exu.ComputeItemType
         self._guard = True  # ODE2LHS calls the force user function again: it must add nothing there
         try:
-            M = mbs.ComputeItem(self._oKT, CI.MassMatrix)
+            if stage and self._stage_mass:
+                M = self._solver.GetSystemMassMatrix()
+                if self._stage_mass_checked is False:
+                    self._stage_mass = bool(np.array_equal(M, mbs.ComputeItem(self._oKT, CI.MassMatrix)))
+                    self._stage_mass_checked = True
+                    if not self._stage_mass:
+                        M = mbs.ComputeItem(self._oKT, CI.MassMatrix)
+            else:
+                M = mbs.ComputeItem(self._oKT, CI.MassMatrix)
             lhs = mbs.ComputeItem(self._oKT, CI.ODE2LHS)
         finally:
             self._guard = False
@@ -286,7 +301,7 @@ class ExudynEngine(Engine):
             if qdd is None:  # a profile whose acceleration varies on a piece: evaluate at the stage time
                 qdd = self._motion.evaluate(t, self._piece_time)[2]
             out = np.zeros(self._nu)
-            self._inverse_dynamics(qdd, out)
+            self._inverse_dynamics(qdd, out, stage=True)
             self._last = out
             return out
         except Exception as exc:  # noqa: BLE001 - re-raised as EngineError after the step

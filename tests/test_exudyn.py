@@ -379,6 +379,30 @@ def test_linear_solver_sparse_for_large_trees():
     assert rotation_angle(a.base_rotation) > 1e-6  # the base turned
 
 
+@pytest.mark.parametrize("linear_solver", ["dense", "sparse"])
+def test_stages_use_the_solver_s_own_mass_matrix_with_the_same_numbers(tree1, paper, linear_solver):
+    """Inside a Runge-Kutta stage the force user function takes the mass matrix Exudyn's solver has
+    just computed at the stage state: the first stage checks it against ComputeItem(MassMatrix), and
+    the steps give the same state bit for bit as with ComputeItem at every stage."""
+    motion = short_motion(paper, tree1)
+    h = 1e-3
+    ends = [h * (k + 1) for k in range(60)]
+    states = {}
+    for stage_mass in (True, False):
+        eng = ExudynEngine(dt=h, linear_solver=linear_solver)
+        eng.load(tree1, TreeState.at_rest(tree1.n_joints))
+        if not stage_mass:
+            eng._stage_mass = False  # ComputeItem(MassMatrix) at every stage
+        eng.advance(0.0, ends, motion)
+        assert eng._stage_mass is stage_mass
+        assert eng._stage_mass_checked is stage_mass  # the check ran on the first stage
+        states[stage_mass] = eng.state()
+        eng.close()
+    a, b = states[True], states[False]
+    assert np.array_equal(a.base_quat, b.base_quat) and np.array_equal(a.q, b.q) and np.array_equal(a.qd, b.qd)
+    assert rotation_angle(a.base_rotation) > 1e-8  # the base turned
+
+
 def test_advance_runs_exudyn_s_own_loop_with_the_same_numbers(tree1, paper):
     """advance: one SolveSteps call per run of equal steps on one piece (4 user function calls per
     step, counted), the same state as one step per call to round-off, across a breakpoint."""
@@ -396,7 +420,9 @@ def test_advance_runs_exudyn_s_own_loop_with_the_same_numbers(tree1, paper):
         t0 = t1
     calls = []
     solve = many._solver.SolveSteps
-    many._solver = type("Counting", (), {"it": many._solver.it, "GetErrorString": many._solver.GetErrorString,
+    inner = many._solver
+    many._solver = type("Counting", (), {"it": inner.it, "GetErrorString": inner.GetErrorString,
+                                         "GetSystemMassMatrix": lambda self: inner.GetSystemMassMatrix(),
                                          "SolveSteps": lambda self, *a: calls.append(1) or solve(*a)})()
     for k in range(0, 300, 10):
         many.advance(ends[k] - h, ends[k:k + 10], motion)
