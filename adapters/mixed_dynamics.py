@@ -21,6 +21,10 @@ import numpy as np
 from numba import njit
 
 
+#: float64 work space of :func:`mixed_torques_into` beyond the nv of ``h``: b (6), L (36), y (6), a (6)
+WORK_EXTRA = 54
+
+
 @njit(cache=True)
 def mixed_torques(M, bias, passive, qdd, order, out, out_index) -> int:
     """Write the joint torques ``tau`` of the mixed dynamics into ``out[out_index]`` (float64 arrays).
@@ -29,19 +33,26 @@ def mixed_torques(M, bias, passive, qdd, order, out, out_index) -> int:
     the engine's index of each coordinate in the order [base (6), tree joints (n)]; ``h = bias -
     passive``; ``qdd`` (n,) in tree order.  Returns 0, or ``k`` > 0 if the base block's leading
     minor of order k is not positive (then ``out`` is left as it was)."""
+    return mixed_torques_into(M, bias, passive, qdd, order, out, out_index, np.empty(order.shape[0] + WORK_EXTRA))
+
+
+@njit(cache=True)
+def mixed_torques_into(M, bias, passive, qdd, order, out, out_index, work) -> int:
+    """:func:`mixed_torques` with its work space given (``work``: float64, nv + :data:`WORK_EXTRA`),
+    so it allocates nothing: callable from a C callback without Numba's runtime."""
     nv = order.shape[0]
     n = nv - 6
-    h = np.empty(nv)
+    h = work[:nv]
     for i in range(nv):
         h[i] = bias[order[i]] - passive[order[i]]
-    b = np.empty(6)
+    b = work[nv:nv + 6]
     for i in range(6):
         s = h[i]
         oi = order[i]
         for j in range(n):
             s += M[oi, order[6 + j]] * qdd[j]
         b[i] = s
-    L = np.zeros((6, 6))
+    L = work[nv + 6:nv + 42].reshape((6, 6))  # only its lower triangle is written and read
     for i in range(6):
         oi = order[i]
         for j in range(i + 1):
@@ -54,13 +65,13 @@ def mixed_torques(M, bias, passive, qdd, order, out, out_index) -> int:
                 L[i, i] = math.sqrt(s)
             else:
                 L[i, j] = s / L[j, j]
-    y = np.empty(6)
+    y = work[nv + 42:nv + 48]
     for i in range(6):
         s = b[i]
         for k in range(i):
             s -= L[i, k] * y[k]
         y[i] = s / L[i, i]
-    a = np.empty(6)
+    a = work[nv + 48:nv + 54]
     for i in range(5, -1, -1):
         s = y[i]
         for k in range(i + 1, 6):

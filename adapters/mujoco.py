@@ -43,19 +43,26 @@ callback is global to the process: it is installed at the start of each ``step``
 removed (``set_mjcb_control(None)``) when the call ends, also on an error, and again in ``close``.
 
 Stepping: ``advance`` hands runs of equal steps on one profile piece to one ``mj_step(model, data,
-nstep)`` call, so between two samples of a run MuJoCo steps in C with only the callback in Python
-(paper mission at dt = 1 ms, RK4, on a shared 2-core machine: 37-55 us per step in the run loop
-against 18-21 us for MuJoCo's bare ``mj_step``, :meth:`MujocoEngine.native_step`; 180 us per step
-with one ``mj_step`` call per step and the mixed dynamics in numpy).  The rest is the callback: four
-Python calls per step, each ``mj_fullM`` and the kernel.
+nstep)`` call, so between two samples of a run MuJoCo steps in C.  For motions with a constant
+acceleration on each piece (trapezoids) the callback is compiled (:mod:`adapters.mujoco_control`,
+option ``control="compiled"``, the default): no Python runs inside the step, and the numbers are the
+Python callback's bit for bit (tested).  Other motions (splines), or a MuJoCo build where the compiled
+callback cannot find its data (``control_note`` says why), use the Python callback, which costs
+about 3 us a stage before it does any work.  UR5 on its platform at dt = 1 ms: 17 us per step in
+``advance`` against 12.6 us for MuJoCo's bare ``mj_step`` (:meth:`MujocoEngine.native_step`), 30 us
+with the Python callback.
 """
 from __future__ import annotations
+
+import bisect
+import math
 
 import numpy as np
 
 from adapters.base import Engine, EngineError
 from adapters.stepping import piecewise_constant, step_runs
 from adapters.mixed_dynamics import mixed_torques
+from adapters.mujoco_control import compiled_control
 from harness.model.conventions import quat_to_matrix
 from harness.model.motion import JointMotion
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
@@ -69,6 +76,8 @@ except ImportError:  # pragma: no cover - depends on the environment
 _BAD_STATE_WARNINGS = tuple((w, int(getattr(_mj.mjtWarning, w))) for w in ("mjWARN_BADQACC", "mjWARN_BADQVEL", "mjWARN_BADQPOS")) \
     if _mj is not None else ()
 _INTEGRATORS = {"rk4": ("mjINT_RK4", 4), "euler": ("mjINT_EULER", 1)}
+#: control callbacks: compiled (adapters.mujoco_control; the Python one where it cannot be used) or Python
+CONTROLS = ("compiled", "python")
 
 
 #: tree joint kind -> MuJoCo joint type (a hinge turns about ``axis``, a slide translates along it)
@@ -93,6 +102,7 @@ def build_spec(tree: MultibodyTree, state: TreeState | None = None, dt: float = 
     spec.option.integrator = getattr(_mj.mjtIntegrator, _INTEGRATORS[integrator][0])
     spec.option.disableflags = int(_mj.mjtDisableBit.mjDSBL_CONTACT) | int(_mj.mjtDisableBit.mjDSBL_AUTORESET)
     spec.option.enableflags = 0  # in particular no sleeping
+    spec.nuserdata = 1  # d->userdata[0]: the compiled control callback's context (adapters.mujoco_control)
     bodies, joints, free = [], [], None
     for i, body in enumerate(tree.bodies):
         if i == 0:
@@ -139,12 +149,19 @@ class MujocoEngine(Engine):
     def available(cls) -> bool:
         return _mj is not None
 
-    def __init__(self, dt: float = 1e-3, integrator: str = "rk4", **options):
+    def __init__(self, dt: float = 1e-3, integrator: str = "rk4", control: str = "compiled", **options):
         super().__init__(dt, **options)
         integrator = str(integrator).lower()
         if integrator not in _INTEGRATORS:
             raise EngineError(f"mujoco: unknown integrator {integrator!r} (rk4, euler)")
+        if control not in CONTROLS:
+            raise EngineError(f"mujoco: unknown control callback {control!r} ({', '.join(CONTROLS)})")
         self.integrator = integrator
+        self.control = control
+        #: why the compiled callback is not used (empty when it is; set by load)
+        self.control_note = ""
+        self._compiled = None
+        self._constant = (None, False)  # (motion, piecewise_constant(motion)) of the last advance
         self.nominal_order = _INTEGRATORS[integrator][1]
         self.model = None
         self.data = None
@@ -180,6 +197,16 @@ class MujocoEngine(Engine):
         self._order = perm.astype(np.int64)  # MuJoCo's dof of each coordinate [base, tree joints]
         self._tree_index = np.arange(tree.n_joints, dtype=np.int64)
         self._control = self._make_control()
+        # views of MjData's arrays and structs, fetched once for the checks after each run
+        self._opt = model.opt
+        self._qpos, self._qvel = data.qpos, data.qvel
+        self._ones_q, self._ones_v = np.ones(model.nq), np.ones(model.nv)
+        self._warnings = [(name, data.warning[i]) for name, i in _BAD_STATE_WARNINGS]
+        self._held_qdd = (None, None)
+        self._compiled, self.control_note = None, "python callback chosen (control=\"python\")"
+        if self.control == "compiled":
+            self._compiled, self.control_note = compiled_control(data, self._M, self._bias, self._passive, self._applied,
+                                                                 np.zeros(tree.n_joints), self._order, self._dof)
         self.last_step_torques = None
         self.set_state(state, t)
 
@@ -291,10 +318,16 @@ class MujocoEngine(Engine):
         length (to :data:`adapters.stepping.SAME_STEP_RTOL`: the grid's steps differ by rounding) on one profile piece go to
         one ``mj_step(model, data, nstep)`` call; the time is set from the arguments at the start of
         each such run (MuJoCo adds ``timestep`` to ``data.time`` inside it) and at the end.  The
-        callback count, MuJoCo's warnings and finiteness are checked after each run."""
+        callback is the compiled one (:mod:`adapters.mujoco_control`, see :meth:`_advance_compiled`)
+        for motions with a constant acceleration on each piece, when it could be built, else the
+        Python one.  The stage count, MuJoCo's warnings and finiteness are checked after each run."""
+        if motion is not self._constant[0]:
+            self._constant = (motion, piecewise_constant(motion))
+        if self._constant[1] and self._compiled is not None:
+            return self._advance_compiled(t0, ends, motion)
         m, d = self.model, self.data
         per_step = 4 if self.integrator == "rk4" else 1
-        constant = piecewise_constant(motion)
+        constant = self._constant[1]
         t0 = float(t0)
         self._motion = motion
         self._applied[:] = 0.0
@@ -308,10 +341,7 @@ class MujocoEngine(Engine):
                 self._qdd = motion.evaluate(piece_time, piece_time=piece_time)[2] if constant else None
                 self._stages = 0
                 _mj.mj_step(m, d, steps)
-                if self._stages != per_step * steps:
-                    raise EngineError(f"mujoco: control callback ran {self._stages} times in {steps} step(s) "
-                                      f"(expected {per_step * steps})")
-                self._check_state(t0)
+                self._check_run(t0, self._stages, per_step * steps, 0)
                 t0 = t1
         except EngineError:
             raise
@@ -325,12 +355,55 @@ class MujocoEngine(Engine):
         # last step are those of its start state
         self.last_step_torques = np.array(self._applied[self._dof])
 
+    def _advance_compiled(self, t0: float, ends, motion: JointMotion) -> None:
+        """:meth:`advance` with the compiled callback: the same runs, times and checks; the profile's
+        acceleration is written into the callback's buffer when the piece changes (kept from one
+        call to the next for the same motion)."""
+        m, d, compiled = self.model, self.data, self._compiled
+        opt, step = self._opt, _mj.mj_step
+        per_step = 4 if self.integrator == "rk4" else 1
+        breakpoints = motion.breakpoints
+        held_motion, held_piece = self._held_qdd
+        self._held_qdd = (None, None)
+        t0 = float(t0)
+        self._applied[:] = 0.0
+        try:
+            compiled.install(_mj.set_mjcb_control)
+            for t0, t1, h, steps, piece_time in step_runs("mujoco", t0, ends, motion):
+                opt.timestep = h
+                d.time = t0  # time from the arguments, never MuJoCo's accumulated d.time
+                piece = bisect.bisect_right(breakpoints, piece_time)
+                if piece != held_piece or motion is not held_motion:
+                    compiled.qdd[:] = motion.evaluate(piece_time, piece_time=piece_time)[2]
+                    held_motion, held_piece = motion, piece
+                before = compiled.stages
+                step(m, d, steps)
+                self._check_run(t0, compiled.stages - before, per_step * steps, compiled.status)
+                t0 = t1
+        except EngineError:
+            raise
+        except Exception as exc:
+            raise EngineError(f"mujoco: step at t={t0:g} failed: {exc}".splitlines()[0]) from None
+        finally:
+            _mj.set_mjcb_control(None)
+        self._held_qdd = (held_motion, held_piece)
+        d.time = t0
+        self.last_step_torques = self._applied[self._dof]  # fancy indexing: a copy
+
+    def _check_run(self, t0: float, stages: int, expected: int, status: int) -> None:
+        """After one ``mj_step`` run: the callback's status and stage count, MuJoCo's bad-state
+        warnings, finite positions and velocities (their sums with ones, as dot products)."""
+        if status:
+            raise EngineError(f"mujoco: base block of the mass matrix is not positive definite (leading minor {status})")
+        if stages != expected:
+            raise EngineError(f"mujoco: control callback ran {stages} times in {expected // (4 if self.integrator == 'rk4' else 1)} "
+                              f"step(s) (expected {expected})")
+        self._check_state(t0)
+
     def _check_state(self, t0: float) -> None:
-        d = self.data
-        warning = d.warning
-        bad = [name for name, i in _BAD_STATE_WARNINGS if warning[i].number > 0]
+        bad = [name for name, w in self._warnings if w.number > 0]
         # the sum of finite numbers of a state's size is finite
-        if bad or not np.isfinite(d.qpos.sum() + d.qvel.sum()):
+        if bad or not math.isfinite(self._qpos.dot(self._ones_q) + self._qvel.dot(self._ones_v)):
             raise EngineError(f"mujoco: unstable state after the step at t={t0:g} ({', '.join(bad) or 'non-finite'})")
 
     def native_step(self, t0: float, t1: float, motion: JointMotion):

@@ -26,6 +26,7 @@ GROUPS = {
     "pinocchio": "Pinocchio adapter: the stage arithmetic and the batched stage joint values",
     "reference": "reference: the compiled recursions of harness.model.compiled_recursions (momentum map, body "
                  "states, Newton-Euler torques) and the motion's array form",
+    "mujoco": "MuJoCo adapter: the compiled control callback (adapters.mujoco_control) and its mixed-dynamics kernel",
 }
 
 
@@ -81,6 +82,16 @@ def compile_group(name: str) -> float:
         eng = ReferenceEngine(dt=0.01)
         eng.load(tree, state)
         eng.record_block(0.0, block(), motion)
+    elif name == "mujoco":
+        import mujoco  # noqa: F401 - ImportError: the group is skipped
+        from adapters.mujoco import MujocoEngine
+
+        eng = MujocoEngine(dt=0.01)
+        eng.load(tree, state)
+        eng.advance(0.0, ends, motion)
+        eng.joint_torques(0.0, motion, 0.005)
+        if eng._compiled is None:
+            raise RuntimeError(f"mujoco: the compiled control callback was not built: {eng.control_note}")
     else:
         from adapters.pinocchio import PinocchioEngine
 

@@ -261,6 +261,44 @@ def test_a_change_in_a_called_file_recompiles_the_caller(tmp_path):
     assert result() == 12.0
 
 
+def test_a_compiled_c_callback_is_cached_per_closure_value_and_recompiled_on_a_change(tmp_path):
+    """``cfunc``: a closure compiled for two values gives two C functions (Numba keys the cache by
+    the closure's values), both loaded from the cache by a second process; a change in a file it
+    calls into (``depends``) recompiles it."""
+    (tmp_path / "dep.py").write_text("from adapters.jit import njit\n\n@njit\ndef value():\n    return 1.0\n")
+    (tmp_path / "user.py").write_text(textwrap.dedent("""
+        import ctypes
+        import dep
+        from numba import types
+        from adapters.jit import cfunc
+
+        def make(k):
+            def f(x):
+                return dep.value() + x * k
+            return cfunc(f, types.float64(types.float64), depends=(dep,))
+
+        def results():
+            out = []
+            for k in (2.0, 3.0):
+                c = make(k)
+                out.append(ctypes.CFUNCTYPE(ctypes.c_double, ctypes.c_double)(c.address)(10.0))
+                out.append(c.cache_hits)
+            return out
+    """))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), str(ROOT)]), NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+
+    def results():
+        out = subprocess.run([sys.executable, "-c", "import user; print(*user.results())"], env=env, cwd=tmp_path,
+                             capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0, out.stderr
+        return [float(v) for v in out.stdout.split()]
+
+    assert results() == [21.0, 0.0, 31.0, 0.0]  # compiled
+    assert results() == [21.0, 1.0, 31.0, 1.0]  # both from the cache
+    (tmp_path / "dep.py").write_text("from adapters.jit import njit\n\n@njit\ndef value():\n    return 2.0\n")
+    assert results() == [22.0, 0.0, 32.0, 0.0]
+
+
 def test_precompile_groups_run_the_engines_calls():
     from adapters.precompile import GROUPS, compile_group, main
 

@@ -188,6 +188,73 @@ def test_control_callback_is_cleared(stage1, rk4_run):
     assert eng.data is None
 
 
+def test_compiled_callback_gives_the_python_callback_s_numbers(stage1):
+    """The compiled control callback (adapters.mujoco_control) is the default for trapezoid motions
+    and gives the Python callback's states and torques bit for bit, across a breakpoint, in runs of
+    ten steps; the callback is removed after every call."""
+    tree, state, motion = stage1
+    h = 1e-3
+    ends = [h * (k + 1) for k in range(int(round((motion.breakpoints[1] + 0.05) / h)))]
+    results = {}
+    for control in ("compiled", "python"):
+        eng = MujocoEngine(control=control)
+        eng.load(tree, state, 0.0)
+        assert (eng._compiled is not None) == (control == "compiled"), eng.control_note
+        t0 = 0.0
+        for k in range(0, len(ends), 10):
+            eng.advance(t0, ends[k:k + 10], motion)
+            assert mujoco.get_mjcb_control() is None
+            t0 = ends[k:k + 10][-1]
+        results[control] = (eng.state(), eng.last_step_torques.copy(), eng.body_states())
+        eng.close()
+    (a, ta, ba), (b, tb, bb) = results["compiled"], results["python"]
+    for x, y in ((a.base_quat, b.base_quat), (a.base_position, b.base_position), (a.q, b.q), (a.qd, b.qd),
+                 (ta, tb), (ba.w, bb.w)):
+        assert np.array_equal(x, y)
+    assert rotation_angle(a.base_rotation) > 1e-6 and np.any(ta != 0.0)
+
+
+def test_compiled_callback_finds_userdata_in_other_models():
+    """The userdata field is found in mjData by its pointer value with qacc's two words before it, also
+    in a model whose act_dot has a size (without activations act_dot holds userdata's address too):
+    the same offset, checked on each MjData."""
+    from adapters.mujoco_control import _holds, compiled_control, userdata_offset
+
+    xml = """<mujoco><option timestep="0.001"/><size nuserdata="3"/><worldbody><body>
+      <joint name="j" type="hinge"/><inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/></body></worldbody>
+      <actuator><general joint="j" dyntype="filter" dynprm="0.1"/></actuator></mujoco>"""
+    with_activation = mujoco.MjData(mujoco.MjModel.from_xml_string(xml))
+    assert with_activation.act_dot.shape[0] == 1
+    eng = MujocoEngine()
+    eng.load(*_first_tree_and_state())
+    offsets = {userdata_offset(d) for d in (with_activation, eng.data)}
+    assert len(offsets) == 1 and None not in offsets
+    offset = offsets.pop()
+    assert _holds(with_activation, offset) and _holds(eng.data, offset)
+    assert not _holds(with_activation, offset - 8)  # act_dot's own address there
+    no_userdata = mujoco.MjData(mujoco.MjModel.from_xml_string(xml.replace('nuserdata="3"', 'nuserdata="0"')))
+    z = np.zeros(1)
+    assert compiled_control(no_userdata, np.zeros((1, 1)), z, z, z, z, np.zeros(1, np.int64), np.zeros(1, np.int64)) \
+        == (None, "the model has no userdata")
+    eng.close()
+
+
+def _first_tree_and_state():
+    from harness.ops.bench.cases import generated_case
+
+    case = generated_case("chain", 3, 0.01)
+    return case.plan.tree, case.plan.state.copy(), 0.0
+
+
+def test_control_option():
+    with pytest.raises(EngineError, match="control callback"):
+        MujocoEngine(control="fast")
+    eng = MujocoEngine(control="python")
+    eng.load(*_first_tree_and_state())
+    assert eng._compiled is None and "python" in eng.control_note
+    eng.close()
+
+
 from smooth_motion import sine_motion  # noqa: E402
 
 

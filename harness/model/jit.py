@@ -110,3 +110,23 @@ def njit(func=None, *, depends=(), **options):
         return dispatcher
 
     return decorate if func is None else decorate(func)
+
+
+def cfunc(func, signature, depends=()):
+    """``numba.cfunc(signature, cache=True)(func)``, a C callback, with the cache placed and stamped
+    as the module docstring says (compiled here, or loaded from the cache); ``depends`` as for
+    :func:`njit`.  Numba keys a cached closure by the values of its free variables too, so one
+    closure compiled for several values keeps one cached function each."""
+    from numba.core import sigutils
+    from numba.core.ccallback import CFunc
+
+    sig = sigutils.normalize_signature(signature)
+    directory = cache_directory(inspect.getfile(func))
+    result = CFunc(func, sig, locals={}, options={})
+    if directory is not False:
+        with _numba_cache_dir(directory):
+            result.enable_caching()
+        if depends and not _add_dependencies(result, depends):
+            result = CFunc(func, sig, locals={}, options={})
+    result.compile()
+    return result
