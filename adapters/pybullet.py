@@ -79,7 +79,8 @@ is first-order accurate.
 Cost (``advance``, paper mission at dt = 1 ms on a shared 2-core machine): 40-74 us per step in the
 run loop against 28-52 us for ``stepSimulation`` alone (:meth:`PyBulletEngine.native_step`; the MLCP
 solve is most of it), 172 us with a joint state read, a motor command and a profile evaluation
-every step.
+every step.  UR5 on its platform: 24 us per step against 15 us; the rest is mostly the motor
+command of every accelerating step (``setJointMotorControlArray``, about 3 us).
 
 Floating-base ``calculateMassMatrix`` / ``calculateInverseDynamics`` conventions (undocumented; both
 silently return wrong numbers for wrongly sized inputs, so the sizes are checked here and the
@@ -105,6 +106,7 @@ from __future__ import annotations
 import bisect
 import contextlib
 import ctypes
+import math
 import os
 import sys
 import tempfile
@@ -113,7 +115,7 @@ from typing import ClassVar
 import numpy as np
 
 from adapters.base import Engine, EngineError, one_line
-from adapters.stepping import piecewise_constant, SAME_STEP_RTOL
+from adapters.stepping import piecewise_constant, SAME_STEP_RTOL, step_pieces
 from harness.model.conventions import cross3, quat_multiply, quat_to_matrix, quat_wxyz, quat_xyzw, quats_to_matrices, skew
 from harness.model.motion import JointMotion
 from harness.model.tree import BodyStates, MultibodyTree, TreeState
@@ -518,18 +520,20 @@ class PyBulletEngine(Engine):
             self._last_tau = tau
         return reference
 
-    def _check(self, t1: float, reference: np.ndarray) -> None:
-        """After a step to t1: the state is finite and the joints ended on ``reference``; keeps the
-        motor torques of that step for :meth:`applied_torques`."""
+    def _check(self, t1: float, reference) -> None:
+        """After a step to t1: the state is finite and the joints ended on ``reference`` (an array or
+        a list); keeps the motor torques of that step for :meth:`applied_torques`.  Plain Python on
+        the few numbers PyBullet returns as tuples (a call per sample)."""
         cid, body = self._cid, self._body
         pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)
-        if not np.all(np.isfinite(pos)):
+        if not math.isfinite(pos[0] + pos[1] + pos[2]):
             raise EngineError(f"pybullet: non-finite state after the step to t = {t1:.6g} s")
         if not self._n:
             return
         js = p.getJointStates(body, self._idx, physicsClientId=cid)
         k = 1 if self.tracking == "velocity" else 0
-        err = float(np.abs(np.array([s[k] for s in js]) - reference).max())
+        reference = reference.tolist() if isinstance(reference, np.ndarray) else reference
+        err = max(abs(s[k] - r) for s, r in zip(js, reference))  # nan if either is nan
         self.tracking_error = max(self.tracking_error, err)
         if not err <= self.tracking_tolerance:
             unit = "rad/s or m/s" if k else "rad or m"
@@ -591,39 +595,45 @@ class PyBulletEngine(Engine):
 
     def _advance_velocity_pieces(self, t0: float, ends, motion: JointMotion) -> None:
         """:meth:`advance` for velocity motors tracking the velocity of trapezoid profiles: the target
-        q'_ref(t1) = q'(piece) + q''(piece) (t1 - t_piece), set only when it changes."""
+        q'_ref(t1) = q'(piece) + q''(piece) (t1 - t_piece), with t_piece the piece time of the call's
+        first step on that piece; computed for a whole run of steps on one piece at once (the same
+        floating-point operations), and set only when it changes (every step of an accelerating
+        piece, once on a piece without acceleration)."""
         cid, body, idx, forces = self._cid, self._body, self._idx, self._forces
-        breakpoints = list(motion.breakpoints)
-        piece, qd_p, qdd_p, t_p, accelerating = None, None, None, 0.0, False
-        target = None
-        t1 = t0
+        hs, times, pieces = step_pieces("pybullet", t0, ends, motion)
+        if not hs:
+            self._t = float(t0)
+            return
+        ends = [float(t) for t in ends]
+        set_motors, step_simulation, velocity = p.setJointMotorControlArray, p.stepSimulation, p.VELOCITY_CONTROL
+        target, i, n = None, 0, len(hs)
         try:
-            for t1 in ends:
-                t1 = float(t1)
-                h = t1 - t0
-                if not h > 0:
-                    raise EngineError(f"pybullet: step [{t0}, {t1}] is empty")
-                if abs(h - self._h) > SAME_STEP_RTOL * h:  # grid steps differ from dt by rounding only
-                    self._set_step(h)
-                pt = motion.piece_time(t0, t1)
-                k = bisect.bisect_right(breakpoints, pt)
-                if k != piece:
-                    _, qd_p, qdd_p = motion.evaluate(pt, piece_time=pt)
-                    piece, t_p, accelerating = k, pt, bool(np.any(qdd_p))
-                    target = None
-                if accelerating or target is None:
-                    target = qd_p + (t1 - t_p) * qdd_p
-                    p.setJointMotorControlArray(body, idx, p.VELOCITY_CONTROL, targetVelocities=target.tolist(),
-                                                forces=forces, physicsClientId=cid)
-                p.stepSimulation(physicsClientId=cid)
-                t0 = t1
+            while i < n:
+                j = i + 1
+                while j < n and pieces[j] == pieces[i]:
+                    j += 1
+                t_p = times[i]
+                _, qd_p, qdd_p = motion.evaluate(t_p, piece_time=t_p)
+                accelerating = bool(np.any(qdd_p))
+                stop = j if accelerating else i + 1
+                targets = (qd_p + np.multiply.outer(np.array(ends[i:stop]) - t_p, qdd_p)).tolist()
+                for s in range(i, j):
+                    h = hs[s]
+                    if abs(h - self._h) > SAME_STEP_RTOL * h:  # grid steps differ from dt by rounding only
+                        self._set_step(h)
+                    if accelerating or s == i:
+                        target = targets[s - i]
+                        set_motors(body, idx, velocity, targetVelocities=target, forces=forces, physicsClientId=cid)
+                    step_simulation(physicsClientId=cid)
+                i = j
             if target is not None:
-                self._check(t1, target)
+                self._check(ends[-1], target)
         except EngineError:
             raise
         except Exception as exc:
-            raise EngineError(f"pybullet: step at t = {t0:.6g} s failed: {one_line(exc)}") from None
-        self._t = t1
+            t = ends[i - 1] if i else float(t0)
+            raise EngineError(f"pybullet: step at t = {t:.6g} s failed: {one_line(exc)}") from None
+        self._t = ends[-1]
 
     def native_step(self, t0: float, t1: float, motion: JointMotion):
         """The engine's own call(s) of one step [t0, t1] as a callable (see :meth:`_native_call`)."""
