@@ -6,8 +6,9 @@ stage (see :mod:`adapters.mujoco`).  A Python callback costs about 3 us a stage 
 work, as much as MuJoCo's own stage on a small tree, so the adapter installs a C function instead:
 a Numba ``cfunc`` (``mujoco.set_mjcb_control`` takes a ctypes function pointer and calls it directly).
 It does what the Python callback does, with the same compiled kernel and so the same numbers:
-``mj_fullM`` into the engine's dense buffer, :func:`adapters.mixed_dynamics.mixed_torques` into
-``qfrc_applied``, one count per stage.
+``mj_fullM`` into the engine's dense buffer, the mixed dynamics
+(:func:`adapters.mixed_dynamics.mixed_torques_into`, on a work space of its own: no allocation, so
+no Numba runtime inside MuJoCo's step) into ``qfrc_applied``, one count per stage.
 
 Where the callback finds its arrays
 -----------------------------------
@@ -16,8 +17,9 @@ A C callback gets only ``m`` and ``d``.  The model is compiled with ``nuserdata 
 address written into ``d->userdata[0]``.  The callback reads ``d->userdata`` at its byte offset in
 ``mjData``, which depends on MuJoCo's build: :func:`userdata_offset` finds it by looking for the
 value of the ``userdata`` pointer (``MjData.userdata``'s address) among the words of the ``mjData``
-struct (``MjData._address``), checks that it occurs once, and every later ``MjData`` is checked at
-that offset before it is used.  The offset is a closure constant of the compiled function, so
+struct (``MjData._address``), with the ``qacc`` pointer's value two words before it (the struct's
+order: ``qacc``, ``act_dot``, ``userdata``), and every ``MjData`` is checked at that offset before
+its callback is built.  The offset is a closure constant of the compiled function, so
 Numba's cache holds one function per offset (the cache key includes the closure's values).
 ``mj_fullM`` is called through its address (``ctypes`` on the library MuJoCo's Python package
 loaded), read from the context at run time, so the cached code holds no address of this process.
@@ -186,11 +188,12 @@ class CompiledControl:
         self.ctx[FULL_M] = full_m
         self.ctx[NV], self.ctx[N] = M.shape[0], len(dof)
         self.pointer = function.ctypes
+        self._userdata = data.userdata.view(np.int64)
 
     def install(self, set_callback) -> None:
         """Point ``d->userdata[0]`` at the context (MuJoCo never writes userdata, ``mj_resetData``
         zeroes it), zero the counters, and install the callback."""
-        self.data.userdata.view(np.int64)[0] = self.ctx.ctypes.data
+        self._userdata[0] = self.ctx.ctypes.data
         self.ctx[STAGES] = 0
         self.ctx[STATUS] = 0
         set_callback(self.pointer)
