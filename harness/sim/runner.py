@@ -28,8 +28,10 @@ from harness.model.topology import TopologyError
 from harness.sim.grid import stage_grid
 
 DIVERGENCE_RATE = 1e3  # rad/s: any body spinning faster than this has diverged
-CHECK_EVERY = 50  # samples recorded between two divergence checks (and at a stage's end, a failure, the budget)
 BLOCK_SAMPLES = 250  # samples per record_block call of an engine that records blocks (checked block by block)
+#: samples recorded one by one between two divergence checks (and at a stage's end, a failure, the
+#: budget): as many as in a block
+CHECK_EVERY = BLOCK_SAMPLES
 
 
 class Diverged(RuntimeError):
@@ -187,39 +189,55 @@ def _run_stages(plan: MissionPlan, engine: Engine, run: EngineRun, dt: float, ou
 
 def _sample_one_by_one(engine: Engine, run: EngineRun, rec: StageRecord, grid, stage, motion, offsets, progress,
                        n_stages: int, t_wall0: float, budget_s: float | None, duration: float) -> bool:
-    """Advance through the stage's samples, recording each with the engine's per-sample calls; False
-    when the budget stopped the run."""
+    """Advance through the stage's samples, recording each with the engine's per-sample calls (body
+    states, joint state, the torques of its output rows at their piece times); checked for divergence
+    every :data:`CHECK_EVERY` samples; False when the budget stopped the run.  The loop binds what
+    it uses once (it runs at every sample, between engine calls); the joint offsets are added to the
+    recorded q once per stage, as in blocks."""
     k = stage.number
-    ends = grid.step_ends
-    row = 0
+    ends = grid.step_ends.tolist()  # slices of Python floats for the engines' advance calls
     done = 0
     t_prev = stage.start
     checked, checked_row = 0, 0  # samples and output rows checked for divergence
     last = grid.n_samples - 1
     row_bounds = np.searchsorted(grid.row_sample, np.arange(grid.n_samples + 1)).tolist()  # rows of sample s
-    piece_times = [float(x) for x in grid.row_piece_time]
-    for s, (t, n_done) in enumerate(zip(grid.sample_t.tolist(), grid.sample_steps.tolist())):
-        try:
-            if n_done > done:
-                engine.advance(t_prev, ends[done:n_done], motion)
-                run.steps += n_done - done
-                done = n_done
-                t_prev = float(ends[done - 1])
-            row = row_bounds[s + 1]
-            _record(engine, rec, s, t, motion, range(row_bounds[s], row), piece_times, offsets)
-        except Exception:
-            _check_samples(rec, checked, checked_row, k)  # a divergence before the failure is what happened
-            raise
-        if s - checked >= CHECK_EVERY - 1 or s == last:
-            _check_samples(rec, checked, checked_row, k)
-            checked, checked_row = s + 1, row
-        if progress is not None and (s % 100 == 0 or s == last):
-            progress(run.engine, k, n_stages, (s + 1) / grid.n_samples)
-        if budget_s is not None and time.perf_counter() - t_wall0 > budget_s and s < last:
-            _check_samples(rec, checked, checked_row, k)
-            run.message = f"stopped at t = {t:.3f} s of {duration:g} s: over the {budget_s:g} s budget"
-            return False
-    return True
+    piece_times = grid.row_piece_time.tolist()
+    advance, body_states, state, torques = engine.advance, engine.body_states, engine.state, engine.joint_torques
+    R, origin, com, v, w, q, qd, tau = rec.R, rec.origin, rec.com, rec.v, rec.w, rec.q, rec.qd, rec.tau
+    row = 0
+    try:
+        for s, (t, n_done) in enumerate(zip(grid.sample_t.tolist(), grid.sample_steps.tolist())):
+            try:
+                if n_done > done:
+                    advance(t_prev, ends[done:n_done], motion)
+                    run.steps += n_done - done
+                    done = n_done
+                    t_prev = ends[done - 1]
+                bs = body_states()
+                R[s], origin[s], com[s], v[s], w[s] = bs.R, bs.origin, bs.com, bs.v, bs.w
+                st = state()
+                q[s], qd[s] = st.q, st.qd
+                rec.n_samples = s + 1
+                end = row_bounds[s + 1]
+                while row < end:
+                    tau[row] = torques(t, motion, piece_times[row])
+                    row += 1
+                    rec.n_rows = row
+            except Exception:
+                _check_samples(rec, checked, checked_row, k)  # a divergence before the failure is what happened
+                raise
+            if s - checked >= CHECK_EVERY - 1 or s == last:
+                _check_samples(rec, checked, checked_row, k)
+                checked, checked_row = s + 1, row
+            if progress is not None and (s % 100 == 0 or s == last):
+                progress(run.engine, k, n_stages, (s + 1) / grid.n_samples)
+            if budget_s is not None and time.perf_counter() - t_wall0 > budget_s and s < last:
+                _check_samples(rec, checked, checked_row, k)
+                run.message = f"stopped at t = {t:.3f} s of {duration:g} s: over the {budget_s:g} s budget"
+                return False
+        return True
+    finally:
+        q[:rec.n_samples] += offsets
 
 
 def _sample_blocks(engine: Engine, run: EngineRun, rec: StageRecord, grid, stage, motion, offsets, progress,
@@ -267,21 +285,6 @@ def _new_record(k: int, tree, grid) -> StageRecord:
                        np.empty((S, N, 3)), np.empty((S, N, 3)), np.empty((S, n)), np.empty((S, n)), grid.row_sample,
                        grid.row_side,
                        grid.row_t, np.empty((rows, n)))
-
-
-def _record(engine: Engine, rec: StageRecord, s: int, t: float, motion, rows: range, piece_times: list,
-            offsets) -> None:
-    """Store sample ``s``: body states, joint state and the torques of its output ``rows`` (at their
-    piece times); checked in blocks by :func:`_check_samples`."""
-    bs = engine.body_states()
-    rec.R[s], rec.origin[s], rec.com[s], rec.v[s], rec.w[s] = bs.R, bs.origin, bs.com, bs.v, bs.w
-    st = engine.state()
-    np.add(offsets, st.q, out=rec.q[s])
-    rec.qd[s] = st.qd
-    rec.n_samples = s + 1
-    for row in rows:
-        rec.tau[row] = engine.joint_torques(t, motion, piece_times[row])
-    rec.n_rows = rows.stop
 
 
 def _check_samples(rec: StageRecord, s0: int, row0: int, k: int) -> None:

@@ -25,6 +25,7 @@ from adapters.base import Engine, EngineError, close_quietly, failure_message
 from adapters.registry import EngineSpec
 from harness.sim.grid import stage_grid
 
+_clock = time.perf_counter
 SAMPLING_METHODS = ("state", "body_states", "joint_torques")
 TIMED_METHODS = ("load", "step", "record_block") + SAMPLING_METHODS
 
@@ -41,22 +42,31 @@ class TimedEngine(Engine):
         self.torque_semantics = inner.torque_semantics
         self.dt = inner.dt
 
-    def _timed(self, method, calls, fn, *args):
-        t = time.perf_counter()
-        try:
-            return fn(*args)
-        finally:
-            self.times[method][0] += time.perf_counter() - t
-            self.times[method][1] += calls
-
+    # each timed method is written out (no shared helper frame): the wrapper's own cost per call is
+    # counted as the harness's, so it is kept to two clock reads and two additions
     def load(self, tree, state, t=0.0):
-        return self._timed("load", 1, self.inner.load, tree, state, t)
+        rec, t0 = self.times["load"], _clock()
+        try:
+            return self.inner.load(tree, state, t)
+        finally:
+            rec[0] += _clock() - t0
+            rec[1] += 1
 
     def step(self, t0, t1, motion):
-        return self._timed("step", 1, self.inner.step, t0, t1, motion)
+        rec, c = self.times["step"], _clock()
+        try:
+            return self.inner.step(t0, t1, motion)
+        finally:
+            rec[0] += _clock() - c
+            rec[1] += 1
 
     def advance(self, t0, ends, motion):
-        return self._timed("step", len(ends), self.inner.advance, t0, ends, motion)
+        rec, c = self.times["step"], _clock()
+        try:
+            return self.inner.advance(t0, ends, motion)
+        finally:
+            rec[0] += _clock() - c
+            rec[1] += len(ends)
 
     def records_blocks(self, motion):
         return self.inner.records_blocks(motion)
@@ -70,13 +80,28 @@ class TimedEngine(Engine):
             self.times["record_block"][1] += block.steps
 
     def state(self):
-        return self._timed("state", 1, self.inner.state)
+        rec, c = self.times["state"], _clock()
+        try:
+            return self.inner.state()
+        finally:
+            rec[0] += _clock() - c
+            rec[1] += 1
 
     def body_states(self):
-        return self._timed("body_states", 1, self.inner.body_states)
+        rec, c = self.times["body_states"], _clock()
+        try:
+            return self.inner.body_states()
+        finally:
+            rec[0] += _clock() - c
+            rec[1] += 1
 
     def joint_torques(self, t, motion, piece_time):
-        return self._timed("joint_torques", 1, self.inner.joint_torques, t, motion, piece_time)
+        rec, c = self.times["joint_torques"], _clock()
+        try:
+            return self.inner.joint_torques(t, motion, piece_time)
+        finally:
+            rec[0] += _clock() - c
+            rec[1] += 1
 
     def versions(self):
         return self.inner.versions()
