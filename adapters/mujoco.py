@@ -318,77 +318,76 @@ class MujocoEngine(Engine):
         length (to :data:`adapters.stepping.SAME_STEP_RTOL`: the grid's steps differ by rounding) on one profile piece go to
         one ``mj_step(model, data, nstep)`` call; the time is set from the arguments at the start of
         each such run (MuJoCo adds ``timestep`` to ``data.time`` inside it) and at the end.  The
-        callback is the compiled one (:mod:`adapters.mujoco_control`, see :meth:`_advance_compiled`)
+        callback is the compiled one (:mod:`adapters.mujoco_control`, see :meth:`_runs_compiled`)
         for motions with a constant acceleration on each piece, when it could be built, else the
         Python one.  The stage count, MuJoCo's warnings and finiteness are checked after each run."""
         if motion is not self._constant[0]:
             self._constant = (motion, piecewise_constant(motion))
-        if self._constant[1] and self._compiled is not None:
-            return self._advance_compiled(t0, ends, motion)
-        m, d = self.model, self.data
-        per_step = 4 if self.integrator == "rk4" else 1
-        constant = self._constant[1]
-        t0 = float(t0)
-        self._motion = motion
+        compiled = self._compiled if self._constant[1] else None
+        self._run_start = float(t0)
         self._applied[:] = 0.0
         try:
-            _mj.set_mjcb_control(self._control)
-            for t0, t1, h, steps, piece_time in step_runs("mujoco", t0, ends, motion):
-                m.opt.timestep = h
-                d.time = t0  # time from the arguments, never MuJoCo's accumulated d.time
-                self._piece_time = piece_time
-                # trapezoid pieces have constant accelerations: evaluate them once, not per stage
-                self._qdd = motion.evaluate(piece_time, piece_time=piece_time)[2] if constant else None
-                self._stages = 0
-                _mj.mj_step(m, d, steps)
-                self._check_run(t0, self._stages, per_step * steps, 0)
-                t0 = t1
+            if compiled is not None:
+                compiled.install(_mj.set_mjcb_control)
+                t_end = self._runs_compiled(compiled, float(t0), ends, motion)
+            else:
+                self._motion = motion
+                _mj.set_mjcb_control(self._control)
+                t_end = self._runs_python(float(t0), ends, motion)
         except EngineError:
             raise
         except Exception as exc:
-            raise EngineError(f"mujoco: step at t={t0:g} failed: {exc}".splitlines()[0]) from None
+            raise EngineError(f"mujoco: step at t={self._run_start:g} failed: {exc}".splitlines()[0]) from None
         finally:
             _mj.set_mjcb_control(None)
             self._motion = None
-        d.time = t0
+        self.data.time = t_end
         # the callback's last write is the last step's last stage; the first stage's torques of the
         # last step are those of its start state
-        self.last_step_torques = np.array(self._applied[self._dof])
+        self.last_step_torques = self._applied[self._dof]  # fancy indexing: a copy
 
-    def _advance_compiled(self, t0: float, ends, motion: JointMotion) -> None:
-        """:meth:`advance` with the compiled callback: the same runs, times and checks; the profile's
-        acceleration is written into the callback's buffer when the piece changes (kept from one
-        call to the next for the same motion)."""
-        m, d, compiled = self.model, self.data, self._compiled
+    def _runs_python(self, t0: float, ends, motion: JointMotion) -> float:
+        """The runs of :meth:`advance` with the Python callback; the end time."""
+        m, d = self.model, self.data
+        per_step = 4 if self.integrator == "rk4" else 1
+        constant = self._constant[1]
+        for t0, t1, h, steps, piece_time in step_runs("mujoco", t0, ends, motion):
+            self._run_start = t0
+            m.opt.timestep = h
+            d.time = t0  # time from the arguments, never MuJoCo's accumulated d.time
+            self._piece_time = piece_time
+            # trapezoid pieces have constant accelerations: evaluate them once, not per stage
+            self._qdd = motion.evaluate(piece_time, piece_time=piece_time)[2] if constant else None
+            self._stages = 0
+            _mj.mj_step(m, d, steps)
+            self._check_run(t0, self._stages, per_step * steps, 0)
+            t0 = t1
+        return t0
+
+    def _runs_compiled(self, compiled, t0: float, ends, motion: JointMotion) -> float:
+        """The runs of :meth:`advance` with the compiled callback: the same runs, times and checks;
+        the profile's acceleration is written into the callback's buffer when the piece changes (kept
+        from one call to the next for the same motion); the end time."""
+        m, d = self.model, self.data
         opt, step = self._opt, _mj.mj_step
         per_step = 4 if self.integrator == "rk4" else 1
         breakpoints = motion.breakpoints
         held_motion, held_piece = self._held_qdd
         self._held_qdd = (None, None)
-        t0 = float(t0)
-        self._applied[:] = 0.0
-        try:
-            compiled.install(_mj.set_mjcb_control)
-            for t0, t1, h, steps, piece_time in step_runs("mujoco", t0, ends, motion):
-                opt.timestep = h
-                d.time = t0  # time from the arguments, never MuJoCo's accumulated d.time
-                piece = bisect.bisect_right(breakpoints, piece_time)
-                if piece != held_piece or motion is not held_motion:
-                    compiled.qdd[:] = motion.evaluate(piece_time, piece_time=piece_time)[2]
-                    held_motion, held_piece = motion, piece
-                before = compiled.stages
-                step(m, d, steps)
-                self._check_run(t0, compiled.stages - before, per_step * steps, compiled.status)
-                t0 = t1
-        except EngineError:
-            raise
-        except Exception as exc:
-            raise EngineError(f"mujoco: step at t={t0:g} failed: {exc}".splitlines()[0]) from None
-        finally:
-            _mj.set_mjcb_control(None)
+        for t0, t1, h, steps, piece_time in step_runs("mujoco", t0, ends, motion):
+            self._run_start = t0
+            opt.timestep = h
+            d.time = t0  # time from the arguments, never MuJoCo's accumulated d.time
+            piece = bisect.bisect_right(breakpoints, piece_time)
+            if piece != held_piece or motion is not held_motion:
+                compiled.qdd[:] = motion.evaluate(piece_time, piece_time=piece_time)[2]
+                held_motion, held_piece = motion, piece
+            before = compiled.stages
+            step(m, d, steps)
+            self._check_run(t0, compiled.stages - before, per_step * steps, compiled.status)
+            t0 = t1
         self._held_qdd = (held_motion, held_piece)
-        d.time = t0
-        self.last_step_torques = self._applied[self._dof]  # fancy indexing: a copy
+        return t0
 
     def _check_run(self, t0: float, stages: int, expected: int, status: int) -> None:
         """After one ``mj_step`` run: the callback's status and stage count, MuJoCo's bad-state
