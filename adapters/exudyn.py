@@ -26,23 +26,28 @@ Model (chosen after probes; their numbers are in "Probes" at the end of this doc
 
       a_base = M_bb^-1 (F_b - M_bj q''(t)),   tau = M_jb a_base + M_jj q''(t) - F_j,   F = -LHS
 
-  (:func:`adapters.mixed_dynamics.mixed_torques`, compiled, with the bias ``LHS``).
+  (:func:`adapters.mixed_dynamics.mixed_torques`, compiled, with the bias ``LHS``).  The torques are
+  the force user function of an ``ObjectGenericODE2`` on the tree's node (no mass, no stiffness: it
+  only adds ``f_user`` to the node's equations), not the tree's own ``forceUserFunction``: so
+  ``ComputeItem(tree, ODE2LHS)`` is the tree's bias alone and does not call back into Python (with
+  the tree's own user function it did, and a guard had to make it return zero there; the numbers are
+  the same bit for bit, measured on the UR5 case).
 
   So at every stage Exudyn's forward dynamics returns exactly q''(t) for the joints (RK4 then integrates
   the piecewise-quadratic q(t) exactly; the tracking error is round-off, ~1e-13 rad) and the base
-  acceleration of the free-floating system.  The ``forceUserFunction`` is re-entered by ``ComputeItem(ODE2LHS)``;
-  a guard makes it return zero there, so LHS excludes the torque.
+  acceleration of the free-floating system.
 * ``joint_torques`` evaluates the same inverse dynamics at the current state, with q'' of the requested
   side of a breakpoint: no constraint multipliers, hence no integrator-induced oscillation.
 * Stepping: one ``exu.MainSolverExplicit`` initialised at ``load``; ``advance`` sets the solver's
   current time, end time and step size from the arguments and calls ``SolveSteps`` once for every run
   of equal steps on one profile piece (Exudyn's own RK44 loop over a sample interval: the same stage
   times, and the same numbers to 1e-22, as one call per step; measured), ``step`` once per step.
-  UR5 on its platform at dt = 1 ms: about 100 us per step in ``advance`` against 52 us for one
+  UR5 on its platform at dt = 1 ms: about 96 us per step in ``advance`` against 53 us for one
   ``SolveSteps`` step with the user function returning fixed torques (:meth:`ExudynEngine.native_step`);
-  with ``ComputeItem(MassMatrix)`` at every stage instead of the solver's matrix it was 130 us.  Most
-  of the rest is ``ComputeItem(ODE2LHS)`` (about 8 us a stage, measured), which repeats the bias
-  forces Exudyn's own stage computes but does not expose.
+  with ``ComputeItem(MassMatrix)`` at every stage instead of the solver's matrix it was 130 us, and
+  with the tree's own force user function (called again inside ``ComputeItem(ODE2LHS)``) 100 us.
+  Most of the rest is ``ComputeItem(ODE2LHS)`` (about 5 us a stage), which repeats the bias forces
+  Exudyn's own stage computes but does not expose.
 * Linear solver (``linear_solver``): Exudyn's default dense solver (``EXUdense``) is the faster one for
   small trees, its sparse solver (``EigenSparse``) for large ones, although the kinematic tree's mass
   matrix is one dense block (measured, RK44 on generated chains, us per step dense / sparse:
@@ -164,7 +169,6 @@ class ExudynEngine(Engine):
         self._qdd = None
         self._calls = 0
         self._held = None
-        self._guard = False
         self._uf_error = None
         self._stage_mass, self._stage_mass_checked = True, False
         try:
@@ -224,8 +228,10 @@ class ExudynEngine(Engine):
             jointTransformations=exu.Matrix3DList(transforms), jointOffsets=exu.Vector3DList(offsets),
             linkInertiasCOM=exu.Matrix3DList(inertias), linkCOMs=exu.Vector3DList(coms), linkMasses=masses,
             baseOffset=self._p0.tolist(), gravity=np.asarray(tree.gravity, dtype=float).tolist(),
-            forceUserFunction=self._force_user_function,
             visualization=eii.VObjectKinematicTree(show=False)))
+        self._oForce = mbs.AddObject(eii.ObjectGenericODE2(
+            nodeNumbers=[node], forceUserFunction=self._force_user_function,
+            visualization=eii.VObjectGenericODE2(show=False)))
         # one rigid marker per body at its canonical frame (rotation A^T turns the link frame back)
         self._markers = []
         for i, Ai in enumerate(A):
@@ -271,20 +277,16 @@ class ExudynEngine(Engine):
         for bit, and a mismatch makes every stage compute it again."""
         mbs = self._mbs
         CI = exu.ComputeItemType
-        self._guard = True  # ODE2LHS calls the force user function again: it must add nothing there
-        try:
-            if stage and self._stage_mass:
-                M = self._solver.GetSystemMassMatrix()
-                if self._stage_mass_checked is False:
-                    self._stage_mass = bool(np.array_equal(M, mbs.ComputeItem(self._oKT, CI.MassMatrix)))
-                    self._stage_mass_checked = True
-                    if not self._stage_mass:
-                        M = mbs.ComputeItem(self._oKT, CI.MassMatrix)
-            else:
-                M = mbs.ComputeItem(self._oKT, CI.MassMatrix)
-            lhs = mbs.ComputeItem(self._oKT, CI.ODE2LHS)
-        finally:
-            self._guard = False
+        if stage and self._stage_mass:
+            M = self._solver.GetSystemMassMatrix()
+            if self._stage_mass_checked is False:
+                self._stage_mass = bool(np.array_equal(M, mbs.ComputeItem(self._oKT, CI.MassMatrix)))
+                self._stage_mass_checked = True
+                if not self._stage_mass:
+                    M = mbs.ComputeItem(self._oKT, CI.MassMatrix)
+        else:
+            M = mbs.ComputeItem(self._oKT, CI.MassMatrix)
+        lhs = mbs.ComputeItem(self._oKT, CI.ODE2LHS)  # the tree's own: the torques are another object's
         target, index = (out, self._joint_rows) if out is not None else (np.empty(self.tree.n_joints), self._tree_index)
         info = mixed_torques(M, lhs, self._zeros, qdd, self._order, target, index)
         if info != 0:
@@ -292,7 +294,7 @@ class ExudynEngine(Engine):
         return target
 
     def _force_user_function(self, mbs, t, itemNumber, q, q_t):
-        if self._guard or self._motion is None:
+        if self._motion is None:
             return self._zeros
         self._calls += 1
         if self._held is not None:  # native_step: the last torques, no computation
@@ -304,11 +306,7 @@ class ExudynEngine(Engine):
             out = np.zeros(self._nu)
             if self._stage_mass and self._stage_mass_checked:  # the common case, inline (a stage costs a few us)
                 M = self._solver.GetSystemMassMatrix()
-                self._guard = True  # ODE2LHS calls the force user function again: it must add nothing there
-                try:
-                    lhs = self._mbs.ComputeItem(self._oKT, _ODE2LHS)
-                finally:
-                    self._guard = False
+                lhs = self._mbs.ComputeItem(self._oKT, _ODE2LHS)
                 if mixed_torques(M, lhs, self._zeros, qdd, self._order, out, self._joint_rows) != 0:
                     raise EngineError("exudyn: the base block of the mass matrix is not positive definite")
             else:
