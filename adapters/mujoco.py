@@ -199,6 +199,7 @@ class MujocoEngine(Engine):
         self._control = self._make_control()
         # views of MjData's arrays and structs, fetched once for the checks after each run
         self._opt = model.opt
+        self._timestep = float(model.opt.timestep)  # what advance last wrote into opt.timestep
         self._qpos, self._qvel = data.qpos, data.qvel
         self._ones_q, self._ones_v = np.ones(model.nq), np.ones(model.nv)
         self._warnings = [(name, data.warning[i]) for name, i in _BAD_STATE_WARNINGS]
@@ -353,7 +354,7 @@ class MujocoEngine(Engine):
         constant = self._constant[1]
         for t0, t1, h, steps, piece_time in step_runs("mujoco", t0, ends, motion):
             self._run_start = t0
-            m.opt.timestep = h
+            m.opt.timestep = self._timestep = h
             d.time = t0  # time from the arguments, never MuJoCo's accumulated d.time
             self._piece_time = piece_time
             # trapezoid pieces have constant accelerations: evaluate them once, not per stage
@@ -376,7 +377,8 @@ class MujocoEngine(Engine):
         self._held_qdd = (None, None)
         for t0, t1, h, steps, piece_time in step_runs("mujoco", t0, ends, motion):
             self._run_start = t0
-            opt.timestep = h
+            if h != self._timestep:  # a property write costs about 0.6 us: only when it changes
+                opt.timestep = self._timestep = h
             d.time = t0  # time from the arguments, never MuJoCo's accumulated d.time
             piece = bisect.bisect_right(breakpoints, piece_time)
             if piece != held_piece or motion is not held_motion:

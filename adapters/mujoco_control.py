@@ -189,11 +189,12 @@ class CompiledControl:
         self.ctx[NV], self.ctx[N] = M.shape[0], len(dof)
         self.pointer = function.ctypes
         self._userdata = data.userdata.view(np.int64)
+        self._ctx_address = int(self.ctx.ctypes.data)  # ndarray.ctypes costs about 2 us a call
 
     def install(self, set_callback) -> None:
         """Point ``d->userdata[0]`` at the context (MuJoCo never writes userdata, ``mj_resetData``
         zeroes it), zero the counters, and install the callback."""
-        self._userdata[0] = self.ctx.ctypes.data
+        self._userdata[0] = self._ctx_address
         self.ctx[STAGES] = 0
         self.ctx[STATUS] = 0
         set_callback(self.pointer)

@@ -190,11 +190,12 @@ def test_control_callback_is_cleared(stage1, rk4_run):
 
 def test_compiled_callback_gives_the_python_callback_s_numbers(stage1):
     """The compiled control callback (adapters.mujoco_control) is the default for trapezoid motions
-    and gives the Python callback's states and torques bit for bit, across a breakpoint, in runs of
-    ten steps; the callback is removed after every call."""
+    and gives the Python callback's states and torques bit for bit, across a breakpoint and a change
+    of step length, in runs of ten steps; the callback is removed after every call."""
     tree, state, motion = stage1
     h = 1e-3
     ends = [h * (k + 1) for k in range(int(round((motion.breakpoints[1] + 0.05) / h)))]
+    ends += [ends[-1] + 0.5 * h * (k + 1) for k in range(40)]  # and a change of step length
     results = {}
     for control in ("compiled", "python"):
         eng = MujocoEngine(control=control)
