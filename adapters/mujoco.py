@@ -162,6 +162,9 @@ class MujocoEngine(Engine):
         self.control_note = ""
         self._compiled = None
         self._constant = (None, False)  # (motion, piecewise_constant(motion)) of the last advance
+        self._warnings_seen: list[str] = []  # MuJoCo's warning messages since load (the last few)
+        self._previous_warning = None  # the warning handler before load installed this engine's
+        self._warning_installed = False
         self.nominal_order = _INTEGRATORS[integrator][1]
         self.model = None
         self.data = None
@@ -184,6 +187,7 @@ class MujocoEngine(Engine):
         except Exception as exc:
             raise EngineError(f"mujoco: building the model failed: {exc}".splitlines()[0]) from None
         self._check_model(model, tree, joints)
+        self._install_warning_handler()
         self.tree, self.model, self.data = tree, model, data
         self._base_q = int(model.jnt_qposadr[free.id])
         self._base_v = int(model.jnt_dofadr[free.id])
@@ -405,7 +409,8 @@ class MujocoEngine(Engine):
         bad = [name for name, w in self._warnings if w.number > 0]
         # the sum of finite numbers of a state's size is finite
         if bad or not math.isfinite(self._qpos.dot(self._ones_q) + self._qvel.dot(self._ones_v)):
-            raise EngineError(f"mujoco: unstable state after the step at t={t0:g} ({', '.join(bad) or 'non-finite'})")
+            said = f"; MuJoCo: {self._warnings_seen[-1].splitlines()[0]}" if self._warnings_seen else ""
+            raise EngineError(f"mujoco: unstable state after the step at t={t0:g} ({', '.join(bad) or 'non-finite'}){said}")
 
     def native_step(self, t0: float, t1: float, motion: JointMotion):
         """The engine's own call(s) of one step [t0, t1] as a callable (see :meth:`_native_call`)."""
@@ -447,9 +452,26 @@ class MujocoEngine(Engine):
         T[self._dof, 6 + np.arange(len(self._dof))] = 1.0
         return T
 
+    def _install_warning_handler(self) -> None:
+        """MuJoCo's warnings (an unstable state, a singular inertia) go to this engine, which names
+        the last one in its error, instead of MuJoCo's default handler, which prints them and
+        appends them to ``MUJOCO_LOG.TXT`` in the working directory.  Installed by ``load`` until
+        ``close``, which puts the previous handler back."""
+        self._warnings_seen.clear()
+        if not self._warning_installed:
+            self._previous_warning = _mj.get_mju_user_warning()
+            _mj.set_mju_user_warning(self._record_warning)
+            self._warning_installed = True
+
+    def _record_warning(self, message: str) -> None:
+        self._warnings_seen = (self._warnings_seen + [str(message).strip()])[-5:]
+
     def close(self) -> None:
         if _mj is not None:
             _mj.set_mjcb_control(None)
+            if self._warning_installed:
+                _mj.set_mju_user_warning(self._previous_warning)
+                self._warning_installed, self._previous_warning = False, None
         self._motion = None
         self.model = None
         self.data = None

@@ -247,6 +247,24 @@ def _first_tree_and_state():
     return case.plan.tree, case.plan.state.copy(), 0.0
 
 
+def test_warnings_go_to_the_error_not_to_a_log_file(tmp_path, monkeypatch):
+    """MuJoCo's warnings of an unstable state reach the engine's one-line error; MuJoCo's default
+    handler would append them to MUJOCO_LOG.TXT in the working directory.  close puts the previous
+    handler back."""
+    monkeypatch.chdir(tmp_path)
+    tree, state, t = _first_tree_and_state()
+    before = mujoco.get_mju_user_warning()
+    eng = MujocoEngine()
+    eng.load(tree, replace(state, base_position=np.array([2e10, 0.0, 0.0])), t)
+    motion = JointMotion(tuple(tree.joint_names), np.zeros(tree.n_joints), {})
+    with pytest.raises(EngineError, match=r"mjWARN_BADQPOS\); MuJoCo: Nan, Inf or huge value in QPOS") as err:
+        eng.advance(0.0, [1e-3, 2e-3], motion)
+    assert "\n" not in str(err.value)
+    eng.close()
+    assert mujoco.get_mju_user_warning() is before
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_control_option():
     with pytest.raises(EngineError, match="control callback"):
         MujocoEngine(control="fast")
