@@ -49,7 +49,10 @@ Cost (continuous plant, paper mission at dt = 1 ms on a shared 2-core machine): 
 sample (1-1.6 RK3 steps, 3 derivative evaluations each) against 474-693 us with the controller on a
 scratch context and the piece parameter set at every call; per derivative evaluation 57-64 us
 against 23-25 us for Drake alone with the controller returning fixed forces
-(:meth:`DrakeEngine.native_step`).
+(:meth:`DrakeEngine.native_step`).  Discrete plant, UR5 on its platform: about 90 us per step against
+30 us for the discrete update with the controller's output held; the difference is the controller's
+``CalcMassMatrix``, ``CalcBiasTerm`` and kernel calls, through Python at every update (Drake has no
+system that solves the mixed dynamics in C++).
 """
 from __future__ import annotations
 
