@@ -43,14 +43,17 @@ callback is global to the process: it is installed at the start of each ``step``
 removed (``set_mjcb_control(None)``) when the call ends, also on an error, and again in ``close``.
 
 Stepping: ``advance`` hands runs of equal steps on one profile piece to one ``mj_step(model, data,
-nstep)`` call, so between two samples of a run MuJoCo steps in C.  For motions with a constant
-acceleration on each piece (trapezoids) the callback is compiled (:mod:`adapters.mujoco_control`,
-option ``control="compiled"``, the default): no Python runs inside the step, and the numbers are the
-Python callback's bit for bit (tested).  Other motions (splines), or a MuJoCo build where the compiled
-callback cannot find its data (``control_note`` says why), use the Python callback, which costs
-about 3 us a stage before it does any work.  UR5 on its platform at dt = 1 ms: 17 us per step in
-``advance`` against 12.6 us for MuJoCo's bare ``mj_step`` (:meth:`MujocoEngine.native_step`), 30 us
-with the Python callback.
+nstep)`` call, so between two samples of a run MuJoCo steps in C.  The callback is compiled
+(:mod:`adapters.mujoco_control`, option ``control="compiled"``, the default) for every motion with an
+array form (:mod:`adapters.compiled_motion`: trapezoids, cubic splines, quintic segments): no Python
+runs inside the step.  For trapezoids its numbers are the Python callback's bit for bit; a spline is
+evaluated at each stage's time by the compiled power sums, equal to the Python callback's to
+round-off (1.6e-11 at most over every column of the planned 30 s-stage paper mission).  A motion with
+no array form (a ``JointMotion`` subclass with its own ``evaluate``), or a MuJoCo build where the
+compiled callback cannot find its data (``control_note`` says why), uses the Python callback, which
+costs about 3 us a stage before it does any work.  UR5 on its platform at dt = 1 ms: 17 us per step
+in ``advance`` against 12.6 us for MuJoCo's bare ``mj_step`` (:meth:`MujocoEngine.native_step`),
+30 us with the Python callback; with cubic splines on every joint 18 us against 61 us.
 """
 from __future__ import annotations
 
@@ -61,6 +64,7 @@ import numpy as np
 
 from adapters.base import Engine, EngineError
 from adapters.stepping import piecewise_constant, step_runs
+from adapters.compiled_motion import motion_arrays
 from adapters.mixed_dynamics import mixed_torques
 from adapters.mujoco_control import compiled_control
 from harness.model.conventions import quat_to_matrix
@@ -161,7 +165,8 @@ class MujocoEngine(Engine):
         #: why the compiled callback is not used (empty when it is; set by load)
         self.control_note = ""
         self._compiled = None
-        self._constant = (None, False)  # (motion, piecewise_constant(motion)) of the last advance
+        # (motion, piecewise_constant(motion), its array form when not constant) of the last advance
+        self._constant = (None, False, None)
         self._warnings_seen: list[str] = []  # MuJoCo's warning messages since load (the last few)
         self._previous_warning = None  # the warning handler before load installed this engine's
         self._warning_installed = False
@@ -327,8 +332,12 @@ class MujocoEngine(Engine):
         for motions with a constant acceleration on each piece, when it could be built, else the
         Python one.  The stage count, MuJoCo's warnings and finiteness are checked after each run."""
         if motion is not self._constant[0]:
-            self._constant = (motion, piecewise_constant(motion))
-        compiled = self._compiled if self._constant[1] else None
+            constant = piecewise_constant(motion)
+            self._constant = (motion, constant, None if constant else motion_arrays(motion))
+        _, constant, arrays = self._constant
+        compiled = self._compiled
+        if compiled is not None and not constant and (arrays is None or not compiled.evaluates):
+            compiled = None  # no array form of the motion (or no mjData time to evaluate it at): Python
         self._run_start = float(t0)
         self._applied[:] = 0.0
         try:
@@ -370,13 +379,19 @@ class MujocoEngine(Engine):
         return t0
 
     def _runs_compiled(self, compiled, t0: float, ends, motion: JointMotion) -> float:
-        """The runs of :meth:`advance` with the compiled callback: the same runs, times and checks;
-        the profile's acceleration is written into the callback's buffer when the piece changes (kept
-        from one call to the next for the same motion); the end time."""
+        """The runs of :meth:`advance` with the compiled callback: the same runs, times and checks.
+        A motion with constant accelerations on its pieces: the acceleration is written into the
+        callback's buffer when the piece changes (kept from one call to the next for the same
+        motion).  Any other motion with an array form (:mod:`adapters.compiled_motion`: splines,
+        quintic segments, mixed with trapezoids): the callback evaluates it at every stage's time on
+        the run's piece, as the Python callback does with ``JointMotion.evaluate`` (the same
+        formulas; a polynomial's power sum may round differently).  The end time."""
         m, d = self.model, self.data
         opt, step = self._opt, _mj.mj_step
         per_step = 4 if self.integrator == "rk4" else 1
         breakpoints = motion.breakpoints
+        _, constant, arrays = self._constant
+        compiled.use_motion(None if constant else arrays)
         held_motion, held_piece = self._held_qdd
         self._held_qdd = (None, None)
         for t0, t1, h, steps, piece_time in step_runs("mujoco", t0, ends, motion):
@@ -384,10 +399,13 @@ class MujocoEngine(Engine):
             if h != self._timestep:  # a property write costs about 0.6 us: only when it changes
                 opt.timestep = self._timestep = h
             d.time = t0  # time from the arguments, never MuJoCo's accumulated d.time
-            piece = bisect.bisect_right(breakpoints, piece_time)
-            if piece != held_piece or motion is not held_motion:
-                compiled.qdd[:] = motion.evaluate(piece_time, piece_time=piece_time)[2]
-                held_motion, held_piece = motion, piece
+            if not constant:  # evaluated by the callback at every stage's time, on this run's piece
+                compiled.piece_time[0] = piece_time
+            else:
+                piece = bisect.bisect_right(breakpoints, piece_time)
+                if piece != held_piece or motion is not held_motion:
+                    compiled.qdd[:] = motion.evaluate(piece_time, piece_time=piece_time)[2]
+                    held_motion, held_piece = motion, piece
             before = compiled.stages
             step(m, d, steps)
             self._check_run(t0, compiled.stages - before, per_step * steps, compiled.status)

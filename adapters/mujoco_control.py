@@ -24,8 +24,14 @@ Numba's cache holds one function per offset (the cache key includes the closure'
 ``mj_fullM`` is called through its address (``ctypes`` on the library MuJoCo's Python package
 loaded), read from the context at run time, so the cached code holds no address of this process.
 
+A motion whose acceleration varies on a piece (splines) is evaluated in the callback at the stage's
+time, ``d->time``: its offset in ``mjData`` is found by writing two sentinel values into
+``MjData.time`` (:func:`time_offset`), it is checked on every ``MjData`` and kept in the context, and
+the motion's arrays (:class:`adapters.compiled_motion.MotionArrays`) go to
+:func:`adapters.compiled_motion.evaluate_into`, which allocates nothing either.
+
 When the offset or ``mj_fullM`` cannot be found, :func:`compiled_control` says why and the adapter
-keeps the Python callback.
+keeps the Python callback (a motion is then evaluated in Python, at every stage).
 """
 from __future__ import annotations
 
@@ -40,14 +46,24 @@ from llvmlite import ir
 from numba import carray, types
 from numba.extending import intrinsic
 
-from adapters import mixed_dynamics
+from adapters import compiled_motion, mixed_dynamics
+from adapters.compiled_motion import evaluate_into
 from adapters.jit import cfunc
 from adapters.mixed_dynamics import WORK_EXTRA, mixed_torques_into
 
 #: the context's slots (int64 each)
-SLOTS = ("full_m", "M", "bias", "passive", "applied", "qdd", "order", "dof", "work", "nv", "n", "stages", "status")
-FULL_M, M_BUF, BIAS, PASSIVE, APPLIED, QDD, ORDER, DOF, WORK, NV, N, STAGES, STATUS = range(len(SLOTS))
+SLOTS = ("full_m", "M", "bias", "passive", "applied", "qdd", "order", "dof", "work", "nv", "n", "stages", "status",
+         # a motion evaluated at every stage (its array form, adapters.compiled_motion): on/off, where
+         # mjData's time is, the piece time, the arrays and their sizes, the (3, n) values
+         "evaluate", "time_offset", "piece_time", "q0", "trapezoids", "n_trapezoids", "deltas", "knots", "n_knots",
+         "knot_ptr", "n_groups", "orders", "coefficients", "n_coefficients", "coef_ptr", "values")
+(FULL_M, M_BUF, BIAS, PASSIVE, APPLIED, QDD, ORDER, DOF, WORK, NV, N, STAGES, STATUS, EVALUATE, TIME_OFFSET, PIECE_TIME,
+ Q0, TRAPEZOIDS, N_TRAPEZOIDS, DELTAS, KNOTS, N_KNOTS, KNOT_PTR, N_GROUPS, ORDERS, COEFFICIENTS, N_COEFFICIENTS,
+ COEF_PTR, VALUES) = range(len(SLOTS))
 N_SLOTS = len(SLOTS)
+#: two values written into mjData's ``time`` to find its offset (exact binary fractions, unlike any
+#: other word of the struct)
+TIME_SENTINELS = (1234567.890625, -7654321.109375)
 #: how far into mjData the userdata pointer is looked for (bytes; MuJoCo 3.x-4.x: about 160 kB)
 SEARCH_BYTES = 1 << 21
 #: bytes read at a time: the search reads at most this far past the userdata field, and dozens of
@@ -97,9 +113,21 @@ def _make(offset: int):
         userdata = carray(_i64_at(_address_of(d) + offset), 1)[0]
         ctx = carray(_i64_at(carray(_i64_at(userdata), 1)[0]), N_SLOTS)
         nv, n = ctx[NV], ctx[N]
+        if ctx[EVALUATE] != 0:  # the motion's q'' at the stage's time, on the run's piece
+            t = carray(_f64_at(_address_of(d) + ctx[TIME_OFFSET]), 1)[0]
+            pt = carray(_f64_at(ctx[PIECE_TIME]), 1)[0]
+            u, k, g, c = ctx[N_TRAPEZOIDS], ctx[N_KNOTS], ctx[N_GROUPS], ctx[N_COEFFICIENTS]
+            values = carray(_f64_at(ctx[VALUES]), (3, n))
+            evaluate_into(carray(_f64_at(ctx[Q0]), n), carray(_f64_at(ctx[TRAPEZOIDS]), (u, 3)),
+                          carray(_f64_at(ctx[DELTAS]), (u, n)), carray(_f64_at(ctx[KNOTS]), k),
+                          carray(_i64_at(ctx[KNOT_PTR]), g + 1), carray(_i64_at(ctx[ORDERS]), g),
+                          carray(_f64_at(ctx[COEFFICIENTS]), c), carray(_i64_at(ctx[COEF_PTR]), g + 1), t, pt, values)
+            qdd = values[2]
+        else:
+            qdd = carray(_f64_at(ctx[QDD]), n)
         _call_full_m(ctx[FULL_M], m, d, _f64_at(ctx[M_BUF]))
         info = mixed_torques_into(carray(_f64_at(ctx[M_BUF]), (nv, nv)), carray(_f64_at(ctx[BIAS]), nv),
-                                  carray(_f64_at(ctx[PASSIVE]), nv), carray(_f64_at(ctx[QDD]), n),
+                                  carray(_f64_at(ctx[PASSIVE]), nv), qdd,
                                   carray(_i64_at(ctx[ORDER]), nv), carray(_f64_at(ctx[APPLIED]), nv),
                                   carray(_i64_at(ctx[DOF]), n), carray(_f64_at(ctx[WORK]), nv + WORK_EXTRA))
         ctx[STAGES] += 1
@@ -111,7 +139,7 @@ def _make(offset: int):
 
 @lru_cache(maxsize=None)
 def _compiled(offset: int):
-    return cfunc(_make(offset), types.void(types.voidptr, types.voidptr), depends=(mixed_dynamics,))
+    return cfunc(_make(offset), types.void(types.voidptr, types.voidptr), depends=(mixed_dynamics, compiled_motion))
 
 
 def _anchors(data) -> tuple[int, int]:
@@ -150,6 +178,41 @@ def _holds(data, offset: int) -> bool:
     return words == _anchors(data)
 
 
+def _word(address: int) -> int:
+    return ctypes.c_int64.from_address(address).value
+
+
+def _bits(x: float) -> int:
+    return int(np.array(x, dtype=np.float64).view(np.int64))
+
+
+def time_offset(data, limit: int) -> int | None:
+    """Byte offset of ``time`` in the mjData struct of ``data``, searched in its first ``limit`` bytes
+    (``time`` comes before ``userdata``): the one word that holds each of :data:`TIME_SENTINELS`
+    when ``data.time`` is set to it (``data.time`` is put back), or None."""
+    base = int(data._address)
+    saved = data.time
+    try:
+        data.time = TIME_SENTINELS[0]
+        words = np.frombuffer(ctypes.string_at(base, limit), dtype=np.int64)
+        found = np.flatnonzero(words == _bits(TIME_SENTINELS[0])) * 8
+        data.time = TIME_SENTINELS[1]
+        found = [int(o) for o in found if _word(base + int(o)) == _bits(TIME_SENTINELS[1])]
+    finally:
+        data.time = saved
+    return found[0] if len(found) == 1 else None
+
+
+def _holds_time(data, offset: int) -> bool:
+    """Whether ``data``'s mjData struct has ``time`` at ``offset`` (``data.time`` is put back)."""
+    saved = data.time
+    try:
+        data.time = TIME_SENTINELS[1]
+        return _word(int(data._address) + offset) == _bits(TIME_SENTINELS[1])
+    finally:
+        data.time = saved
+
+
 @lru_cache(maxsize=None)
 def full_m_address() -> int | None:
     """Address of ``mj_fullM`` in the MuJoCo library the Python package loaded, or None (also when
@@ -172,21 +235,26 @@ class CompiledControl:
     """The compiled callback bound to one engine's MjData: ``install`` before ``mj_step``,
     ``stages`` / ``status`` after it."""
 
-    def __init__(self, function, data, offset: int, full_m: int, M, bias, passive, applied, qdd, order, dof):
+    def __init__(self, function, data, offset: int, full_m: int, M, bias, passive, applied, qdd, order, dof,
+                 time_at: int | None = None):
         self.function = function
         self.data = data
         self.offset = offset
+        n = len(dof)
         # the arrays the context points to stay referenced here
         work = np.zeros(M.shape[0] + WORK_EXTRA)
-        self._arrays = (M, bias, passive, applied, qdd, order, dof, work)
+        self.piece_time = np.zeros(1)  # the run's piece time, for a motion evaluated at every stage
+        self._arrays = (M, bias, passive, applied, qdd, order, dof, work, self.piece_time, np.zeros((3, n)))
         self.qdd = qdd
         self.ctx = np.zeros(len(SLOTS), dtype=np.int64)
-        for slot, a in zip((M_BUF, BIAS, PASSIVE, APPLIED, QDD, ORDER, DOF, WORK), self._arrays):
-            if not (a.flags.c_contiguous and a.dtype in (np.float64, np.int64)):
-                raise ValueError(f"mujoco control: array of slot {SLOTS[slot]} is not a contiguous float64/int64 array")
-            self.ctx[slot] = a.ctypes.data
+        for slot, a in zip((M_BUF, BIAS, PASSIVE, APPLIED, QDD, ORDER, DOF, WORK, PIECE_TIME, VALUES), self._arrays):
+            self.ctx[slot] = _address(a, SLOTS[slot])
         self.ctx[FULL_M] = full_m
-        self.ctx[NV], self.ctx[N] = M.shape[0], len(dof)
+        self.ctx[NV], self.ctx[N] = M.shape[0], n
+        #: whether a motion can be evaluated at every stage (mjData's time was found)
+        self.evaluates = time_at is not None
+        self.ctx[TIME_OFFSET] = time_at or 0
+        self._motion = None
         self.pointer = function.ctypes
         self._userdata = data.userdata.view(np.int64)
         self._ctx_address = int(self.ctx.ctypes.data)  # ndarray.ctypes costs about 2 us a call
@@ -199,6 +267,28 @@ class CompiledControl:
         self.ctx[STATUS] = 0
         set_callback(self.pointer)
 
+    def use_motion(self, arrays) -> None:
+        """Evaluate the motion of ``arrays`` (:class:`adapters.compiled_motion.MotionArrays`, or None:
+        the constant ``qdd``) at every stage; its arrays stay referenced until the next call."""
+        if arrays is None:
+            self.ctx[EVALUATE] = 0
+            self._motion = None
+            return
+        if not self.evaluates:
+            raise ValueError("mujoco control: mjData's time was not found, the motion cannot be evaluated")
+        if arrays is not self._motion:
+            for slot, a in ((Q0, arrays.q0), (TRAPEZOIDS, arrays.trapezoids), (DELTAS, arrays.deltas),
+                            (KNOTS, arrays.knots), (KNOT_PTR, arrays.knot_ptr), (ORDERS, arrays.orders),
+                            (COEFFICIENTS, arrays.coefficients), (COEF_PTR, arrays.coef_ptr)):
+                self.ctx[slot] = _address(a, SLOTS[slot])
+            self.ctx[N_TRAPEZOIDS], self.ctx[N_KNOTS] = arrays.trapezoids.shape[0], arrays.knots.shape[0]
+            self.ctx[N_GROUPS], self.ctx[N_COEFFICIENTS] = arrays.orders.shape[0], arrays.coefficients.shape[0]
+            if arrays.q0.shape[0] != self.ctx[N] or arrays.deltas.shape[1:] != (self.ctx[N],) \
+                    or arrays.knot_ptr.shape[0] != arrays.orders.shape[0] + 1:
+                raise ValueError("mujoco control: the motion's arrays do not fit the model")
+            self._motion = arrays
+        self.ctx[EVALUATE] = 1
+
     @property
     def stages(self) -> int:
         return int(self.ctx[STAGES])
@@ -206,6 +296,12 @@ class CompiledControl:
     @property
     def status(self) -> int:
         return int(self.ctx[STATUS])
+
+
+def _address(a: np.ndarray, slot: str) -> int:
+    if not (a.flags.c_contiguous and a.dtype in (np.float64, np.int64)):
+        raise ValueError(f"mujoco control: array of slot {slot} is not a contiguous float64/int64 array")
+    return int(a.ctypes.data)
 
 
 def compiled_control(data, M, bias, passive, applied, qdd, order, dof) -> tuple[CompiledControl | None, str]:
@@ -222,7 +318,8 @@ def compiled_control(data, M, bias, passive, applied, qdd, order, dof) -> tuple[
         function = _compiled(offset)
     except Exception as exc:  # noqa: BLE001 - Numba failing leaves the Python callback
         return None, f"compiling the callback failed: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
-    return CompiledControl(function, data, offset, full_m, M, bias, passive, applied, qdd, order, dof), ""
+    return CompiledControl(function, data, offset, full_m, M, bias, passive, applied, qdd, order, dof,
+                           _known_time_offset(data, offset)), ""
 
 
 _offsets: list = []
@@ -237,5 +334,21 @@ def _known_offset(data) -> int | None:
     offset = userdata_offset(data)
     if offset is not None and _holds(data, offset):
         _offsets.append(offset)
+        return offset
+    return None
+
+
+_time_offsets: list = []
+
+
+def _known_time_offset(data, userdata_at: int) -> int | None:
+    """mjData's time offset found once per process, checked on this MjData (searched again, before
+    ``userdata``, if it does not hold there); None if not found."""
+    for offset in _time_offsets:
+        if _holds_time(data, offset):
+            return offset
+    offset = time_offset(data, userdata_at)
+    if offset is not None and _holds_time(data, offset):
+        _time_offsets.append(offset)
         return offset
     return None

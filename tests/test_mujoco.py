@@ -215,11 +215,52 @@ def test_compiled_callback_gives_the_python_callback_s_numbers(stage1):
     assert rotation_angle(a.base_rotation) > 1e-6 and np.any(ta != 0.0)
 
 
+def test_compiled_callback_evaluates_splines_at_every_stage(stage1):
+    """A motion of cubic splines mixed with a trapezoid (an array form, adapters.compiled_motion) is
+    evaluated by the compiled callback at every RK4 stage's time: the joints follow the profile to
+    round-off, as with the Python callback, whose states and torques it gives to 1e-12.  A motion
+    without an array form (a subclass with its own evaluate) keeps the Python callback."""
+    from harness.model.motion import Trapezoid
+    from harness.model.profiles import CubicSplineProfile
+
+    tree, state, _ = stage1
+    names = tuple(tree.joint_names)
+    times = np.linspace(0.0, 0.3, 7)
+    profiles = {name: CubicSplineProfile(times, 0.4 * (i + 1) * np.sin((3 + i) * times)) for i, name in enumerate(names[:2])}
+    profiles[names[2]] = Trapezoid(0.0, 0.3, 0.1, 0.3)
+    motion = JointMotion(names, np.zeros(len(names)), profiles, 0.0, 0.3)
+    ends = [1e-3 * (k + 1) for k in range(300)]
+    results = {}
+    for control in ("compiled", "python"):
+        eng = MujocoEngine(control=control)
+        eng.load(tree, state, 0.0)
+        t0 = 0.0
+        for k in range(0, len(ends), 10):
+            eng.advance(t0, ends[k:k + 10], motion)
+            t0 = ends[k + 9]
+        assert (eng._compiled is not None) == (control == "compiled")
+        results[control] = (eng.state(), eng.last_step_torques.copy())
+        eng.close()
+    (a, ta), (b, tb) = results["compiled"], results["python"]
+    assert np.abs(a.q - motion.evaluate(0.3)[0]).max() < 1e-12  # on the splines at every stage
+    assert np.abs(a.q - b.q).max() < 1e-12 and np.abs(a.base_quat - b.base_quat).max() < 1e-12
+    assert np.abs(ta - tb).max() < 1e-9 * max(1.0, np.abs(tb).max())
+    assert rotation_angle(a.base_rotation) > 1e-6
+    sine = sine_motion(tree)
+    eng = MujocoEngine()
+    eng.load(tree, state, 0.0)
+    eng.advance(0.0, ends[:10], sine)
+    assert eng._constant == (sine, False, None)  # no array form: the Python callback
+    eng.close()
+
+
 def test_compiled_callback_finds_userdata_in_other_models():
     """The userdata field is found in mjData by its pointer value with qacc's two words before it, also
     in a model whose act_dot has a size (without activations act_dot holds userdata's address too):
     the same offset, checked on each MjData."""
-    from adapters.mujoco_control import _holds, compiled_control, userdata_offset
+    import ctypes
+
+    from adapters.mujoco_control import _holds, compiled_control, time_offset, userdata_offset
 
     xml = """<mujoco><option timestep="0.001"/><size nuserdata="3"/><worldbody><body>
       <joint name="j" type="hinge"/><inertial pos="0 0 0" mass="1" diaginertia="1 1 1"/></body></worldbody>
@@ -232,6 +273,10 @@ def test_compiled_callback_finds_userdata_in_other_models():
     assert len(offsets) == 1 and None not in offsets
     offset = offsets.pop()
     assert _holds(with_activation, offset) and _holds(eng.data, offset)
+    at = {time_offset(d, offset) for d in (with_activation, eng.data)}  # mjData's time, found by sentinels
+    assert len(at) == 1 and None not in at
+    with_activation.time = 0.125
+    assert ctypes.c_double.from_address(with_activation._address + at.pop()).value == 0.125
     assert not _holds(with_activation, offset - 8)  # act_dot's own address there
     no_userdata = mujoco.MjData(mujoco.MjModel.from_xml_string(xml.replace('nuserdata="3"', 'nuserdata="0"')))
     z = np.zeros(1)
