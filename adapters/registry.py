@@ -22,7 +22,7 @@ import importlib.util
 import inspect
 from dataclasses import dataclass
 
-from adapters.base import Engine, EngineError
+from adapters.base import Engine, EngineError, close_quietly, failure_message
 from harness.errors import InputError, did_you_mean
 
 # name -> "module:Class"
@@ -220,6 +220,15 @@ def check_spec(spec: EngineSpec, where: str = "--engines", field: str = "") -> N
         if key not in known:
             raise InputError(where, field, f"unknown option {key!r} of engine {spec.name} (options: "
                                            f"{', '.join(known) or 'none'}){did_you_mean(key, known)}")
+    if spec.options:  # the values too: the engine's constructor checks them (it loads nothing)
+        engine = None
+        try:
+            engine = cls(dt=1e-3, **spec.kwargs)
+        except (EngineError, TypeError, ValueError) as exc:
+            raise InputError(where, field, f"engine {spec.label}: {failure_message(exc)}") from None
+        finally:
+            if engine is not None:
+                close_quietly(engine)
 
 
 def parse_engine_list(spec, where: str = "--engines", with_reference: bool = False,

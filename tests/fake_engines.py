@@ -1,6 +1,6 @@
 """Test-only engines for the isolation, nightly, history and bench tests: a real engine (Pinocchio)
 that segfaults, hangs, produces NaN, or runs a slightly different model, from a given simulated time
-on; Pinocchio with or without a ``native_step`` (the bench's native measure); and the R-W engine
+on, or refuses every model; Pinocchio with or without a ``native_step`` (the bench's native measure); and the R-W engine
 recording blocks of samples that turn NaN.
 
 Used through engine specs such as ``crash=fake_engines:CrashEngine`` (see harness.ops.isolation); the
@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from adapters.base import EngineError
 from adapters.pinocchio import PinocchioEngine
 from adapters.rw.adapter import RWEngine
 
@@ -40,6 +41,16 @@ class CrashEngine(PinocchioEngine):
             else:
                 os._exit(3)
         super().step(t0, t1, motion)
+
+
+class BrokenEngine(PinocchioEngine):
+    """Refuses every model at ``load``, as an engine whose library fails to build it: one engine whose
+    every measurement fails (the bench goes on)."""
+
+    name = "broken"
+
+    def load(self, tree, state, t=0.0):
+        raise EngineError("broken: the engine library refused the model")
 
 
 class HangEngine(PinocchioEngine):

@@ -21,7 +21,7 @@ from harness.ops.bench.errors import agreement, reference_scales, run_errors
 from harness.ops.bench.measure import native_run, timed_run
 from harness.ops.bench.settings import engine_specs
 
-ENGINES = "reference,pinocchio,dart,mujoco:integrator=bogus"
+ENGINES = "reference,pinocchio,dart,broken=fake_engines:BrokenEngine"
 GENERATED = ["chain10", "chain50", "tree10", "tree50"]
 needs_robots = pytest.mark.skipif(robots_dir() is None, reason="example-robot-data is not installed")
 
@@ -48,7 +48,7 @@ def test_quick_writes_csv_summary_json_html(quick):
     df = pd.read_csv(out / "bench.csv", keep_default_na=False, na_values=[""])
     assert list(df.columns) == CSV_COLUMNS
     assert set(df["measure"]) == {"mission", "mission_stepping", "scaling", "native", "accuracy"}
-    labels = ["reference", "pinocchio", "dart", "mujoco:integrator=bogus"]
+    labels = ["reference", "pinocchio", "dart", "broken"]
     assert list(dict.fromkeys(df["label"])) == labels
     robots = ["ur5_800kg"] if robots_dir() is not None else []
     for label in labels:
@@ -61,8 +61,8 @@ def test_quick_writes_csv_summary_json_html(quick):
     acc = df[df["measure"] == "accuracy"]
     for label in ("pinocchio", "dart"):
         assert sorted(acc[acc["label"] == label]["dt"]) == pytest.approx([1e-3, 2e-3, 4e-3]), label
-    # the bogus option fails on every measurement, with a one-line message, and the bench goes on
-    bad = df[df["label"] == "mujoco:integrator=bogus"]
+    # the broken engine fails on every measurement, with a one-line message, and the bench goes on
+    bad = df[df["label"] == "broken"]
     assert (bad["status"] == "failed").all() and bad["message"].str.len().gt(0).all()
     assert not bad["message"].str.contains("\n").any()
     good = df[df["label"].isin(["reference", "pinocchio", "dart"]) & (df["measure"] != "native")]
@@ -120,7 +120,7 @@ def test_quick_summary_orders_and_exponents(quick):
     assert "x pin" in stdout
     for label in ("reference", "pinocchio", "dart"):
         assert any(line.startswith(label) for line in stdout.splitlines())
-    assert "flagged runs:" in stdout and "mujoco:integrator=bogus" in stdout
+    assert "flagged runs:" in stdout and "broken" in stdout
     info = json.loads((out / "bench.json").read_text())
     assert info["settings"]["quick"] is True and len(info["load_average_start"]) == 3
 
@@ -133,7 +133,7 @@ def test_quick_html_is_self_contained(quick):
     for title in ("Mission", "Scaling with module count", "Native cost", "Accuracy per cost", "Convergence",
                   "Flagged runs") + (("Robots",) if robots_dir() is not None else ()):
         assert f"<h2>{title}</h2>" in page
-    for label in ("pinocchio", "dart", "mujoco:integrator=bogus"):
+    for label in ("pinocchio", "dart", "broken"):
         assert label in page
 
 
@@ -225,7 +225,7 @@ def test_native_run_times_consecutive_steps():
     # blocks shrink to fit the case's 50 steps
     nr = native_run(case.plan, spec, 1e-3, warmup_steps=5, steps=100, repeats=3)
     assert nr.status == "ok" and nr.steps == 3 * 15
-    bad = native_run(case.plan, parse_spec("mujoco:integrator=bogus"), 1e-3, 5, 10, 3)
+    bad = native_run(case.plan, parse_spec("broken=fake_engines:BrokenEngine"), 1e-3, 5, 10, 3)
     assert bad.status == "failed" and bad.message and math.isnan(bad.us_per_step)
 
 
@@ -295,7 +295,7 @@ def test_markdown_tables_carry_provenance_and_the_csv_numbers(quick):
         sc = df[(df["measure"] == "scaling") & (df["label"] == "dart") & (df["case"] == case)]
         assert float(r[f"{case} us/step"]) == pytest.approx(sc["us_per_step"].min(), rel=5e-4)
         assert float(r[f"{case} x pin"]) == pytest.approx(sc["ratio_to_pinocchio"].median(), abs=5e-3)
-    r = row("### Cost per step and ratio to Pinocchio: chain", "mujoco:integrator=bogus")
+    r = row("### Cost per step and ratio to Pinocchio: chain", "broken")
     assert r["chain10 us/step"] == "–"
 
 
@@ -319,7 +319,8 @@ def test_engine_specs_parse_options():
 
 
 @pytest.mark.parametrize("args", [["--kinds", "ring"], ["--repeats", "0"], ["--engines", "bogus"],
-                                  ["--engines", "mujoco:integrator"], ["--measures", "speed"], ["--budget", "-1"],
+                                  ["--engines", "mujoco:integrator"], ["--engines", "rw:kernel=bogus"],
+                                  ["--measures", "speed"], ["--budget", "-1"],
                                   ["--robots", "atlas"], ["--kinds", ""], ["--markdown", "."]])
 def test_bad_arguments_one_line_exit_2_no_output(tmp_path, capsys, args):
     from harness.cli import main

@@ -46,10 +46,17 @@ def test_lists_are_checked_up_front():
     assert s.label == "rw" and s.kwargs == {"kernel": "numpy"}
     with pytest.raises(InputError, match="unknown option 'kernal'"):
         with_options([parse_spec("rw")], {"rw": {"kernal": "numpy"}})
+    # option values are checked by the engine's constructor, before any work
+    with pytest.raises(InputError, match="engine_options: engine rw: rw: unknown kernel 'fortran'"):
+        with_options([parse_spec("rw")], {"rw": {"kernel": "fortran"}})
+    with pytest.raises(InputError, match="--engines: engine rw:kernel=3: rw: unknown kernel"):
+        parse_engine_list("rw:kernel=3")
 
 
 @pytest.mark.parametrize("engines, words", [("", "no engine given"), ("rw,rw", "given twice"),
-                                            ("rw:kernal=numpy", "unknown option"), ("warp", "unknown engine")])
+                                            ("rw:kernal=numpy", "unknown option"), ("warp", "unknown engine"),
+                                            ("rw:kernel=fortran", "engine rw:kernel=fortran: rw: unknown kernel"),
+                                            ("dart:tracking=sideways", "unknown tracking scheme 'sideways'")])
 def test_run_refuses_bad_engine_lists_before_any_work(tmp_path, engines, words):
     out = tmp_path / "out"
     r = subprocess.run([sys.executable, "-m", "harness", "run", str(PAPER), "--engines", engines, "--out", str(out)],
