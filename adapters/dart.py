@@ -281,7 +281,7 @@ class DartEngine(Engine):
             t0 = float(ends[-1])
             world.setTime(t0)
         except Exception as exc:
-            t0 = float(t0) + sum(hs[:i])
+            t0 = float(ends[i - 1]) if i else float(t0)  # the failing step's start
             raise EngineError(f"dart: step at t={t0:g} failed: {exc}".splitlines()[0]) from None
         self._commanded = (motion, piece)
         forces = skel.getForces()

@@ -112,7 +112,6 @@ LINEAR_SOLVERS = ("auto", "dense", "sparse")
 #: joints from which ``linear_solver="auto"`` takes Exudyn's sparse solver (measured crossover between
 #: 35 and 50 joints, see the module docstring)
 SPARSE_FROM_JOINTS = 40
-_ODE2LHS = exu.ComputeItemType.ODE2LHS
 _EX, _EY, _EZ = np.eye(3)
 #: tree joint kind -> the kinematic tree's joint type (about / along the link frame's z = the joint axis)
 _TREE_JOINT_TYPES = {"revolute": "RevoluteZ", "prismatic": "PrismaticZ"}
@@ -229,7 +228,7 @@ class ExudynEngine(Engine):
             linkInertiasCOM=exu.Matrix3DList(inertias), linkCOMs=exu.Vector3DList(coms), linkMasses=masses,
             baseOffset=self._p0.tolist(), gravity=np.asarray(tree.gravity, dtype=float).tolist(),
             visualization=eii.VObjectKinematicTree(show=False)))
-        self._oForce = mbs.AddObject(eii.ObjectGenericODE2(
+        mbs.AddObject(eii.ObjectGenericODE2(
             nodeNumbers=[node], forceUserFunction=self._force_user_function,
             visualization=eii.VObjectGenericODE2(show=False)))
         # one rigid marker per body at its canonical frame (rotation A^T turns the link frame back)
@@ -304,13 +303,7 @@ class ExudynEngine(Engine):
             if qdd is None:  # a profile whose acceleration varies on a piece: evaluate at the stage time
                 qdd = self._motion.evaluate(t, self._piece_time)[2]
             out = np.zeros(self._nu)
-            if self._stage_mass and self._stage_mass_checked:  # the common case, inline (a stage costs a few us)
-                M = self._solver.GetSystemMassMatrix()
-                lhs = self._mbs.ComputeItem(self._oKT, _ODE2LHS)
-                if mixed_torques(M, lhs, self._zeros, qdd, self._order, out, self._joint_rows) != 0:
-                    raise EngineError("exudyn: the base block of the mass matrix is not positive definite")
-            else:
-                self._inverse_dynamics(qdd, out, stage=True)
+            self._inverse_dynamics(qdd, out, stage=True)
             self._last = out
             return out
         except Exception as exc:  # noqa: BLE001 - re-raised as EngineError after the step

@@ -161,6 +161,7 @@ class MujocoEngine(Engine):
         if control not in CONTROLS:
             raise EngineError(f"mujoco: unknown control callback {control!r} ({', '.join(CONTROLS)})")
         self.integrator = integrator
+        self._stages_per_step = 4 if integrator == "rk4" else 1  # control callback calls per step
         self.control = control
         #: why the compiled callback is not used (empty when it is; set by load)
         self.control_note = ""
@@ -363,7 +364,6 @@ class MujocoEngine(Engine):
     def _runs_python(self, t0: float, ends, motion: JointMotion) -> float:
         """The runs of :meth:`advance` with the Python callback; the end time."""
         m, d = self.model, self.data
-        per_step = 4 if self.integrator == "rk4" else 1
         constant = self._constant[1]
         for t0, t1, h, steps, piece_time in step_runs("mujoco", t0, ends, motion):
             self._run_start = t0
@@ -374,7 +374,7 @@ class MujocoEngine(Engine):
             self._qdd = motion.evaluate(piece_time, piece_time=piece_time)[2] if constant else None
             self._stages = 0
             _mj.mj_step(m, d, steps)
-            self._check_run(t0, self._stages, per_step * steps, 0)
+            self._check_run(t0, self._stages, steps, 0)
             t0 = t1
         return t0
 
@@ -388,7 +388,6 @@ class MujocoEngine(Engine):
         formulas; a polynomial's power sum may round differently).  The end time."""
         m, d = self.model, self.data
         opt, step = self._opt, _mj.mj_step
-        per_step = 4 if self.integrator == "rk4" else 1
         breakpoints = motion.breakpoints
         _, constant, arrays = self._constant
         compiled.use_motion(None if constant else arrays)
@@ -408,19 +407,20 @@ class MujocoEngine(Engine):
                     held_motion, held_piece = motion, piece
             before = compiled.stages
             step(m, d, steps)
-            self._check_run(t0, compiled.stages - before, per_step * steps, compiled.status)
+            self._check_run(t0, compiled.stages - before, steps, compiled.status)
             t0 = t1
         self._held_qdd = (held_motion, held_piece)
         return t0
 
-    def _check_run(self, t0: float, stages: int, expected: int, status: int) -> None:
-        """After one ``mj_step`` run: the callback's status and stage count, MuJoCo's bad-state
-        warnings, finite positions and velocities (their sums with ones, as dot products)."""
+    def _check_run(self, t0: float, stages: int, steps: int, status: int) -> None:
+        """After one ``mj_step`` run of ``steps`` steps: the callback's status and stage count (one
+        call per integrator stage), MuJoCo's bad-state warnings, finite positions and velocities
+        (their sums with ones, as dot products)."""
         if status:
             raise EngineError(f"mujoco: base block of the mass matrix is not positive definite (leading minor {status})")
-        if stages != expected:
-            raise EngineError(f"mujoco: control callback ran {stages} times in {expected // (4 if self.integrator == 'rk4' else 1)} "
-                              f"step(s) (expected {expected})")
+        if stages != self._stages_per_step * steps:
+            raise EngineError(f"mujoco: control callback ran {stages} times in {steps} step(s) "
+                              f"(expected {self._stages_per_step * steps})")
         self._check_state(t0)
 
     def _check_state(self, t0: float) -> None:
@@ -482,7 +482,8 @@ class MujocoEngine(Engine):
             self._warning_installed = True
 
     def _record_warning(self, message: str) -> None:
-        self._warnings_seen = (self._warnings_seen + [str(message).strip()])[-5:]
+        self._warnings_seen.append(str(message).strip())
+        del self._warnings_seen[:-5]  # the last few
 
     def close(self) -> None:
         if _mj is not None:

@@ -323,32 +323,27 @@ def compiled_control(data, M, bias, passive, applied, qdd, order, dof) -> tuple[
 
 
 _offsets: list = []
-
-
-def _known_offset(data) -> int | None:
-    """The userdata offset found once per process, checked on this MjData (searched again if it
-    does not hold there)."""
-    for offset in _offsets:
-        if _holds(data, offset):
-            return offset
-    offset = userdata_offset(data)
-    if offset is not None and _holds(data, offset):
-        _offsets.append(offset)
-        return offset
-    return None
-
-
 _time_offsets: list = []
 
 
-def _known_time_offset(data, userdata_at: int) -> int | None:
-    """mjData's time offset found once per process, checked on this MjData (searched again, before
-    ``userdata``, if it does not hold there); None if not found."""
-    for offset in _time_offsets:
-        if _holds_time(data, offset):
+def _known(found: list, holds, search) -> int | None:
+    """An offset found once per process (kept in ``found``) that ``holds`` on this MjData, else the
+    one ``search`` finds now (kept if it holds), else None."""
+    for offset in found:
+        if holds(offset):
             return offset
-    offset = time_offset(data, userdata_at)
-    if offset is not None and _holds_time(data, offset):
-        _time_offsets.append(offset)
+    offset = search()
+    if offset is not None and holds(offset):
+        found.append(offset)
         return offset
     return None
+
+
+def _known_offset(data) -> int | None:
+    """The userdata offset, checked on this MjData."""
+    return _known(_offsets, lambda o: _holds(data, o), lambda: userdata_offset(data))
+
+
+def _known_time_offset(data, userdata_at: int) -> int | None:
+    """mjData's time offset, checked on this MjData (searched before ``userdata``)."""
+    return _known(_time_offsets, lambda o: _holds_time(data, o), lambda: time_offset(data, userdata_at))

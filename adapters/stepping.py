@@ -20,26 +20,19 @@ def piecewise_constant(motion: JointMotion) -> bool:
 
 def step_runs(engine: str, t0: float, ends, motion: JointMotion):
     """Yield ``(t0, t1, h, steps, piece_time)`` for the consecutive steps from ``t0`` through ``ends``
-    of one length h (to SAME_STEP_RTOL) on one profile piece; an EngineError names ``engine`` for a
-    step that does not go forward."""
-    breakpoints = list(motion.breakpoints)
-    ends = [float(t) for t in ends]
+    of one length h (to SAME_STEP_RTOL) on one profile piece (from :func:`step_pieces`, which checks
+    every step first: an EngineError names ``engine`` for a step that does not go forward)."""
+    hs, times, pieces = step_pieces(engine, t0, ends, motion)
     t0 = float(t0)
-    i, n = 0, len(ends)
+    i, n = 0, len(hs)
     while i < n:
-        h = ends[i] - t0
-        if not h > 0:
-            raise EngineError(f"{engine}: step needs t1 > t0 (got {t0}, {ends[i]})")
-        piece_time = motion.piece_time(t0, ends[i])
-        piece = bisect.bisect_right(breakpoints, piece_time)
-        j, a = i + 1, ends[i]
-        while j < n:
-            if abs(ends[j] - a - h) > SAME_STEP_RTOL * h or bisect.bisect_right(breakpoints, motion.piece_time(a, ends[j])) != piece:
-                break
-            a = ends[j]
+        h, piece = hs[i], pieces[i]
+        j = i + 1
+        while j < n and abs(hs[j] - h) <= SAME_STEP_RTOL * h and pieces[j] == piece:
             j += 1
-        yield t0, a, h, j - i, piece_time
-        t0, i = a, j
+        t1 = float(ends[j - 1])
+        yield t0, t1, h, j - i, times[i]
+        t0, i = t1, j
 
 
 def step_pieces(engine: str, t0: float, ends, motion: JointMotion) -> tuple[list, list, list]:

@@ -26,6 +26,29 @@ from adapters.registry import EngineSpec
 from harness.sim.grid import stage_grid
 
 _clock = time.perf_counter
+
+
+def _one(*args, **kwargs) -> int:
+    return 1
+
+
+def _timed(method: str, bucket: str, calls=_one):
+    """A :class:`TimedEngine` method: the inner engine's ``method``, its time and ``calls(*args)``
+    calls added to ``times[bucket]``.  One frame around the call (the wrapper's own cost is counted
+    as the harness's): two clock reads and two additions."""
+
+    def call(self, *args, **kwargs):
+        rec, c = self.times[bucket], _clock()
+        try:
+            return getattr(self.inner, method)(*args, **kwargs)
+        finally:
+            rec[0] += _clock() - c
+            rec[1] += calls(*args, **kwargs)
+
+    call.__name__ = method
+    return call
+
+
 SAMPLING_METHODS = ("state", "body_states", "joint_torques")
 TIMED_METHODS = ("load", "step", "record_block") + SAMPLING_METHODS
 
@@ -42,66 +65,18 @@ class TimedEngine(Engine):
         self.torque_semantics = inner.torque_semantics
         self.dt = inner.dt
 
-    # each timed method is written out (no shared helper frame): the wrapper's own cost per call is
-    # counted as the harness's, so it is kept to two clock reads and two additions
-    def load(self, tree, state, t=0.0):
-        rec, t0 = self.times["load"], _clock()
-        try:
-            return self.inner.load(tree, state, t)
-        finally:
-            rec[0] += _clock() - t0
-            rec[1] += 1
-
-    def step(self, t0, t1, motion):
-        rec, c = self.times["step"], _clock()
-        try:
-            return self.inner.step(t0, t1, motion)
-        finally:
-            rec[0] += _clock() - c
-            rec[1] += 1
-
-    def advance(self, t0, ends, motion):
-        rec, c = self.times["step"], _clock()
-        try:
-            return self.inner.advance(t0, ends, motion)
-        finally:
-            rec[0] += _clock() - c
-            rec[1] += len(ends)
+    load = _timed("load", "load")
+    step = _timed("step", "step")
+    advance = _timed("advance", "step", lambda t0, ends, motion: len(ends))
 
     def records_blocks(self, motion):
         return self.inner.records_blocks(motion)
 
-    def record_block(self, t0, block, motion):
-        t = time.perf_counter()
-        try:
-            return self.inner.record_block(t0, block, motion)
-        finally:
-            self.times["record_block"][0] += time.perf_counter() - t
-            self.times["record_block"][1] += block.steps
+    record_block = _timed("record_block", "record_block", lambda t0, block, motion: block.steps)
 
-    def state(self):
-        rec, c = self.times["state"], _clock()
-        try:
-            return self.inner.state()
-        finally:
-            rec[0] += _clock() - c
-            rec[1] += 1
-
-    def body_states(self):
-        rec, c = self.times["body_states"], _clock()
-        try:
-            return self.inner.body_states()
-        finally:
-            rec[0] += _clock() - c
-            rec[1] += 1
-
-    def joint_torques(self, t, motion, piece_time):
-        rec, c = self.times["joint_torques"], _clock()
-        try:
-            return self.inner.joint_torques(t, motion, piece_time)
-        finally:
-            rec[0] += _clock() - c
-            rec[1] += 1
+    state = _timed("state", "state")
+    body_states = _timed("body_states", "body_states")
+    joint_torques = _timed("joint_torques", "joint_torques")
 
     def versions(self):
         return self.inner.versions()
