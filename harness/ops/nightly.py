@@ -268,6 +268,8 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
     (staging / "pid").write_text(str(os.getpid()))
     final = root / run_id
     log(f"nightly {run_id}: {len(plans)} scenario(s) x {len(config.engines)} engine(s) -> {final}")
+    packages = package_versions()
+    log(f"packages: {packages_line(packages, history.runs())}")
     results, records = {}, []
     try:
         for plan in plans:
@@ -316,7 +318,7 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
         shutil.rmtree(staging, ignore_errors=True)
         raise
     _update_latest(root, run_id)
-    history.append_run(run_id, started_iso, git_revision(), package_versions(), machine(), config.as_dict(), records,
+    history.append_run(run_id, started_iso, git_revision(), packages, machine(), config.as_dict(), records,
                        label=config.label)
     tolerances = "default"
     if config.tolerances:
@@ -350,6 +352,21 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
     log(f"wrote {final} and {len(records)} scenario(s) to the history {_redacted(url)}"
         + (f"; trend report {html_path}" if html_path else ""))
     return NightlyResult(run_id, final, results, mine, html_path, code)
+
+
+def packages_line(packages: dict, runs) -> str:
+    """The packages that differ from the lock and those that changed since the history's last run
+    (``runs``: :meth:`History.runs`, oldest first)."""
+    from harness.results.lockfile import changed_packages, compare_with_lock
+    from harness.results.provenance import PACKAGES
+
+    text = compare_with_lock().line()
+    if len(runs) == 0:
+        return text + "; no previous run in the history"
+    last = runs.iloc[-1]
+    changed = changed_packages(last["packages"] or {}, packages, always=PACKAGES)
+    since = ", ".join(f"{p} {a or 'absent'} -> {b or 'absent'}" for p, (a, b) in changed.items()) or "none changed"
+    return f"{text}; since run {last['run_id']}: {since}"
 
 
 def _with_config_options(config) -> list:

@@ -10,13 +10,15 @@ from importlib import metadata
 from pathlib import Path
 
 from harness.results.geometry import plan_geometry
+from harness.results.lockfile import compare_with_lock, locked_versions
 
 PACKAGES = ("msr-harness", "numpy", "scipy", "pandas", "pin", "dartpy", "pybullet", "exudyn", "mujoco", "drake", "plotly", "jinja2")
 
 
 def package_versions() -> dict:
+    """Installed versions of the harness, its engines and every other package of the lock."""
     out = {}
-    for p in PACKAGES:
+    for p in (*PACKAGES, *sorted(set(locked_versions()) - set(PACKAGES))):
         try:
             out[p] = metadata.version(p)
         except metadata.PackageNotFoundError:
@@ -25,8 +27,15 @@ def package_versions() -> dict:
 
 
 def git_revision(path: Path | None = None) -> str:
+    """The git revision of the checkout the running code comes from (``-dirty`` with uncommitted
+    changes), or "unknown": an installed copy (site-packages, even inside a clone's virtual
+    environment) is not part of a checkout, since git does not track this file there."""
     path = Path(path or Path(__file__).resolve().parents[2])
     try:
+        tracked = subprocess.run(["git", "-C", str(path), "ls-files", "--error-unmatch", "harness/results/provenance.py"],
+                                 capture_output=True, text=True, timeout=10)
+        if tracked.returncode != 0:
+            return "unknown"
         rev = subprocess.run(["git", "-C", str(path), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
         if rev.returncode != 0:
             return "unknown"
@@ -60,6 +69,7 @@ def run_info(plan, runs, dt: float, output_rate_hz: float | None = None, notes=(
         "notes": list(notes),
         "git_revision": git_revision(),
         "packages": package_versions(),
+        "lock": compare_with_lock().as_dict(),
         "machine": machine(),
         "engines": {
             r.engine: {"status": r.status, "message": r.message, "versions": r.versions, "options": r.options,
