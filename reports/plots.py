@@ -29,10 +29,10 @@ import numpy as np
 import pandas as pd
 import plotly.graph_objects as go
 import plotly.io as pio
-from _plotly_utils.utils import to_typed_array_spec
 from plotly.subplots import make_subplots
 
 from harness.model.metrics import orientation_difference_deg
+from reports.typed_arrays import typed_array
 from reports import plotlyjs
 from reports.thinning import MAX_POINTS, thin_indices
 
@@ -53,7 +53,7 @@ def engine_styles(engines: list[str]) -> dict:
 def _array(v) -> dict:
     """A typed-array spec in single precision: halves the page (plots need no more than 7 digits;
     the tables and CSV files keep full precision)."""
-    return to_typed_array_spec(np.ascontiguousarray(np.asarray(v, dtype=np.float32)))
+    return typed_array(v, np.float32)
 
 
 # ---------------------------------------------------------------------------------------- joints

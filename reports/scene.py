@@ -18,9 +18,9 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from _plotly_utils.utils import to_typed_array_spec
 
 from harness.model.lattice import face_normal
+from reports.typed_arrays import typed_array
 
 #: segments per great circle of the displayed spheres (165 vertices per module half)
 DISPLAY_SEGMENTS = 32
@@ -44,12 +44,12 @@ def f32(v) -> dict | list:
     """A float array as a single-precision typed-array spec (what the page's figure data holds); an
     empty array as an empty list."""
     a = np.ascontiguousarray(np.asarray(v, dtype=np.float32))
-    return to_typed_array_spec(a) if a.size else []
+    return typed_array(a, np.float32) if a.size else []
 
 
 def i32(v) -> dict | list:
     a = np.ascontiguousarray(np.asarray(v, dtype=np.int32))
-    return to_typed_array_spec(a) if a.size else []
+    return typed_array(a, np.int32) if a.size else []
 
 
 @dataclass(frozen=True)
