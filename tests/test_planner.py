@@ -222,7 +222,8 @@ def test_plan_command_writes_the_planned_scenario_and_the_report(stage1_file, tm
     (["--limit-deg", "-1"], "--limit-deg"),
     (["--stages", "4"], "--stages"),
     (["--knots", "0"], "--knots"),
-    (["--budget-s", "0"], "--budget-s"),
+    (["--evaluations", "0"], "--evaluations"),
+    (["--max-wall-s", "0"], "--max-wall-s"),
     (["--dt", "-0.001"], "--dt"),
     (["--first-order-dt", "-0.0001"], "--first-order-dt"),
     (["--durations", "4,x"], "--durations"),
@@ -246,13 +247,83 @@ def test_output_under_a_file_is_refused(tmp_path, capsys):
 
 
 def test_a_spent_budget_keeps_the_best_point_visited(stage1_file):
-    """With no time left the optimiser still returns a path meeting the constraints, no worse than its
-    start (the straight line)."""
+    """With no model runs left the optimiser ends at its first iteration, and still returns a path
+    meeting the constraints, no worse than its start (the straight line)."""
     plan = compile_mission(stage1_file)
     pr = StageProblem(plan, plan.stages[0], JointLimits.from_claims(plan.claims), knots=1, moving_only=True)
-    r = optimise_stage(pr, "max-attitude", 0.32, 50, budget_s=0.0)
-    assert r.iterations <= 2 and r.feasible
+    r = optimise_stage(pr, "max-attitude", 0.32, 50, evaluations=0)
+    assert r.iterations == 1 and r.stop == "evaluations" and r.feasible
     assert r.max_attitude_deg <= np.max(r.start_measures["attitude_deg"]) + 1e-12
+
+
+def test_the_counts_end_the_iterations_and_say_so(stage1_file):
+    """``iterations`` ends SLSQP at that many iterations; ``evaluations`` at the end of the first
+    iteration whose model runs reach it (one Jacobian, 8 runs here, and a line search beyond it at
+    most); each result says which ended it, and the same counts give the same point."""
+    plan = compile_mission(stage1_file)
+    pr = StageProblem(plan, plan.stages[0], JointLimits.from_claims(plan.claims), knots=1, moving_only=True)
+    r = optimise_stage(pr, "max-attitude", 0.32, 3)
+    assert r.iterations == 3 and r.stop == "iterations" and "iteration limit" in r.message
+    e = optimise_stage(pr, "max-attitude", 0.32, 50, evaluations=30)
+    assert e.stop == "evaluations" and "model-run budget" in e.message and e.evaluation_budget == 30
+    assert 30 <= int(e.message.split(": ")[1].split()[0]) <= 30 + 2 * (pr.param.size + 1) + 10
+    assert e.iterations < 50
+    again = optimise_stage(pr, "max-attitude", 0.32, 50, evaluations=30)
+    assert again.x.tobytes() == e.x.tobytes() and again.evaluations == e.evaluations
+
+
+def test_the_result_does_not_depend_on_the_jacobian_threads(stage1_file):
+    """The Jacobian's columns are whole model runs put in their places: one thread or three give the
+    same Jacobian and the same optimum, bit for bit."""
+    from harness.ops.planner.optimise import _Evaluator
+
+    plan = compile_mission(stage1_file)
+    pr = StageProblem(plan, plan.stages[0], JointLimits.from_claims(plan.claims), knots=2, moving_only=True)
+    x = np.random.default_rng(5).normal(scale=0.2, size=pr.param.size)
+    assert _Evaluator(pr, 1).jacobian(x).tobytes() == _Evaluator(pr, 3).jacobian(x).tobytes()
+    a = optimise_stage(pr, "max-attitude", 0.32, 4, workers=1)
+    b = optimise_stage(pr, "max-attitude", 0.32, 4, workers=3)
+    assert a.x.tobytes() == b.x.tobytes() and a.history == b.history
+
+
+def test_the_same_plan_twice_writes_the_same_scenarios(stage1_file, planned):
+    """Planning is set by counts: a second plan of the same scenario and settings (here on other
+    threads) gives the same planned, sequential and trapezoid texts, byte for byte; the wall and CPU
+    times are the result's measurements only and appear in none of them."""
+    import dataclasses
+
+    again = plan_mission(stage1_file, dataclasses.replace(FAST, workers=3))
+    assert again.planned_text == planned.planned_text
+    assert again.sequential_text == planned.sequential_text and again.trapezoid_text == planned.trapezoid_text
+    assert "wall" not in planned.planned_text and "cpu" not in planned.planned_text.lower()
+
+
+def test_the_model_run_budget_is_shared_by_the_stages(stage1_file):
+    """Each stage gets its share of what the earlier stages left, in proportion to its weight."""
+    from harness.ops.planner.mission import stage_share
+
+    assert stage_share(1000, [3.0, 1.0]) == 750 and stage_share(250, [1.0]) == 250
+    assert stage_share(-5, [1.0, 1.0]) == 0 and stage_share(999, [1.0, 1.0, 1.0]) == 333
+    res = plan_mission(stage1_file, PlanSettings(knots=1, iterations=50, moving_only=True, stages=1, evaluations=25))
+    o = res.stages[0].optimum
+    assert o.evaluation_budget == 25 and o.stop == "evaluations" and res.evaluations == o.evaluations
+
+
+def test_the_wall_time_guard_ends_the_plan_with_an_error_and_no_output(stage1_file, tmp_path, capsys):
+    out = tmp_path / "out"
+    code = main(["plan", str(stage1_file), "--knots", "1", "--moving-only", "--engines", "rw", "--in-process",
+                 "--max-wall-s", "0.001", "--out", str(out)])
+    assert code == 1
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error: ")]
+    assert len(err) == 1 and "--max-wall-s 0.001" in err[0] and "no output was written" in err[0]
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_the_command_line_defaults_are_the_planners():
+    from harness.ops.planner import command, mission
+
+    assert command.DEFAULT_ITERATIONS == mission.DEFAULT_ITERATIONS == mission.PlanSettings().iterations
+    assert command.DEFAULT_EVALUATIONS == mission.DEFAULT_EVALUATIONS == mission.PlanSettings().evaluations
 
 
 def test_a_time_scaled_path_keeps_its_attitude_and_scales_its_peaks(stage1_file):

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from harness.ops.planner import guard as wall_guard
 from harness.ops.planner.paths import KnotPath
 
 #: orders tried at most (5 moving joints: 120 orders)
@@ -47,12 +48,14 @@ def sweep_ok(problem, m: dict) -> bool:
     return bool(np.all(m["deck_cells"][1:-1] >= -1e-9) and np.all(m["closest_cells"][1:-1] >= problem.clearance_cells))
 
 
-def best_sequential(problem) -> SequentialSchedule:
-    """The best sequential schedule of a stage problem's moving joints."""
+def best_sequential(problem, guard=None, where: str = "the sequential baseline") -> SequentialSchedule:
+    """The best sequential schedule of a stage problem's moving joints (``guard``: a
+    :class:`~harness.ops.planner.guard.WallGuard` checked before each order)."""
     moving = problem.stage.moving
     joints = [j for j in problem.stage.tree.joint_names if j in moving]
     best, best_any, tried = None, None, 0
     for order in itertools.islice(itertools.permutations(joints), MAX_ORDERS):
+        wall_guard.check(guard, where)
         path = sequential_path(order, moving, problem.stage.duration)
         m = problem.measures(path)
         tried += 1

@@ -13,6 +13,12 @@ Outputs in ``--out DIR`` (default ``plan_<scenario name>``), all written at the 
   against the stage duration; ``plan.json``: settings, limits, per-stage optimiser facts, timings;
 * ``index.html``: the report (self-contained).
 
+The planning's work is set by counts (``--iterations`` per stage, ``--evaluations`` model runs in
+all), so the same scenario and options write the same ``planned.toml``, ``sequential.toml`` and
+``trapezoid.toml``, byte for byte, at any machine load; wall and CPU times appear only in
+``plan.json``, ``index.html`` and the log, as measurements.  ``--max-wall-s S`` is a guard: planning
+that runs longer ends in one ``error:`` line and exit code 1, with no file written.
+
 Bad options (an unknown objective, a non-positive limit, a stage count the scenario does not have, an
 output path under a file, a bad engine list) end in one ``error:`` line and exit code 2 before any
 work, with no file written.
@@ -27,6 +33,11 @@ from pathlib import Path
 
 from harness.errors import UsageError
 from harness.ops.planner.objectives import OBJECTIVES
+
+#: the defaults of ``--iterations`` and ``--evaluations`` (harness.ops.planner.mission's, repeated here:
+#: the command line registers ``plan`` without importing the optimiser; a test checks they agree)
+DEFAULT_ITERATIONS = 2000
+DEFAULT_EVALUATIONS = 100_000
 from harness.outputs import check_output_dir
 
 VARIANTS = ("trapezoid", "sequential", "planned")
@@ -50,6 +61,7 @@ def parse_durations(text: str | None) -> list[float]:
 def cmd_plan(args) -> int:
     from adapters.registry import parse_engine_list
     from harness.ops.run_engines import run_plan
+    from harness.ops.planner.guard import PlanningCutShort
     from harness.ops.planner.mission import (
         PlanSettings,
         duration_tradeoff,
@@ -62,8 +74,10 @@ def cmd_plan(args) -> int:
     from harness.results.run_result import csv_bytes, write_files_atomically
     from reports.plan_html import render_plan
 
-    settings = PlanSettings(args.objective, args.limit_deg, args.knots, args.iterations, args.moving_only, args.stages,
-                            args.budget_s, args.workers, args.dt, args.first_order_dt)
+    settings = PlanSettings(objective=args.objective, limit_deg=args.limit_deg, knots=args.knots,
+                            iterations=args.iterations, moving_only=args.moving_only, stages=args.stages,
+                            evaluations=args.evaluations, max_wall_s=args.max_wall_s, workers=args.workers,
+                            dt=args.dt, first_order_dt=args.first_order_dt)
     settings.check()
     durations = parse_durations(args.durations)
     out = Path(args.out) if args.out else None
@@ -78,14 +92,23 @@ def cmd_plan(args) -> int:
         print(line, file=sys.stderr, flush=True)
 
     log(f"plan: {source.name}, {len(source.stages)} stage(s), objective {settings.objective}, limit "
-        f"{settings.limit_deg:g} deg")
-    result = plan_mission(args.scenario, settings, log=log)
-    log(f"plan: planning took {result.cpu_s:.1f} s CPU, {result.wall_s:.1f} s wall")
+        f"{settings.limit_deg:g} deg, at most {settings.iterations} SLSQP iterations per stage and "
+        f"{settings.evaluations} model runs in all")
+    try:
+        result = plan_mission(args.scenario, settings, log=log)
+    except PlanningCutShort as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    log(f"plan: planning took {result.evaluations} model runs, {result.cpu_s:.1f} s CPU, {result.wall_s:.1f} s wall")
     tradeoff = []
     t_trade = time.process_time()
     if durations:
         log(f"plan: trade-off against the stage duration ({', '.join(f'{d:g}' for d in durations)} s)")
-        tradeoff = duration_tradeoff(args.scenario, durations, settings, log=log)
+        try:
+            tradeoff = duration_tradeoff(args.scenario, durations, settings, log=log)
+        except PlanningCutShort as exc:
+            print(f"error: {exc} (--durations: each duration's planning has its own guard)", file=sys.stderr)
+            return 1
         ok = [r["duration_s"] for r in tradeoff if r["meets_limit"] and r["constraints_met"]]
         log(f"plan: shortest stage duration meeting {settings.limit_deg:g} deg on the R-W engine: "
             + (f"{min(ok):g} s" if ok else "none of those tried"))
@@ -138,12 +161,20 @@ def register(subparsers) -> None:
                         "target (default: 0.32, the paper's claim)")
     p.add_argument("--stages", type=int, default=None, help="plan only the first K stages (default: all)")
     p.add_argument("--knots", type=int, default=8, help="interior quintic knots per joint and stage (default: 8)")
-    p.add_argument("--iterations", type=int, default=2000, help="SLSQP iterations per stage at most (default: 2000)")
-    p.add_argument("--budget-s", type=float, default=480.0,
-                   help="wall time (s) of the optimisation of all stages, shared by their straight-line attitude "
-                        "(default: 480)")
+    p.add_argument("--iterations", type=int, default=DEFAULT_ITERATIONS,
+                   help=f"SLSQP iterations per stage at most (default: {DEFAULT_ITERATIONS})")
+    p.add_argument("--evaluations", type=int, default=DEFAULT_EVALUATIONS, metavar="N",
+                   help="model runs (evaluations of a path on the planner's model, the Jacobian's included) of the "
+                        "optimisation of all stages together; each stage gets a share of what the earlier ones left, "
+                        "in proportion to its straight-line max attitude over the limit, and stops at the end of the "
+                        f"iteration that reaches it (default: {DEFAULT_EVALUATIONS}; the work is set by these counts, "
+                        "so the same options give the same planned.toml at any machine load)")
+    p.add_argument("--max-wall-s", type=float, default=None, metavar="S",
+                   help="guard: planning that takes longer than S s of wall time (each --durations planning "
+                        "separately) ends with an error, exit code 1 and no file written (default: none)")
     p.add_argument("--workers", type=int, default=0,
-                   help="threads of the optimiser's finite-difference Jacobian (default: 0, the CPUs available)")
+                   help="threads of the optimiser's finite-difference Jacobian; the result does not depend on "
+                        "them (default: 0, the CPUs available)")
     p.add_argument("--moving-only", action="store_true",
                    help="plan only the joints the stage moves (default: every free joint; the others return to "
                         "their angle)")

@@ -4,7 +4,15 @@
 stages), plans each stage (:func:`harness.ops.planner.optimise.optimise_stage`) and the sequential
 baseline (:func:`harness.ops.planner.baselines.best_sequential`), writes both as scenario texts
 (:func:`harness.ops.planner.scenario_writer.planned_toml`) and compiles them, so the lattice check
-runs on the written paths.  CPU and wall time of the planning are measured.
+runs on the written paths.
+
+The optimisation of all stages together gets ``PlanSettings.evaluations`` model runs; each stage in
+turn gets a share of what the earlier stages left, in proportion to its straight-line max attitude
+over the limit (:func:`stage_weight`), and at most ``PlanSettings.iterations`` SLSQP iterations.
+Counts, not the clock, so that the same scenario and settings give the same planned scenario text
+at any machine load and with any number of workers.  CPU and wall time of the planning are measured
+for the report only; ``PlanSettings.max_wall_s`` is a guard that ends the planning with
+:class:`~harness.ops.planner.guard.PlanningCutShort` (an error, no plan).
 
 :func:`duration_tradeoff` plans the same mission with every stage lasting each of several durations
 and measures the planned max attitude on the R-W engine (the full run of the planned scenario).
@@ -22,6 +30,7 @@ import numpy as np
 from harness.errors import ScenarioError, UsageError
 from harness.mission.plan import compile_mission
 from harness.mission.scenario import Scenario, parse_scenario_bytes
+from harness.ops.planner import guard as wall_guard
 from harness.ops.planner.baselines import (
     SequentialSchedule,
     best_sequential,
@@ -38,16 +47,24 @@ from harness.ops.planner.problem import StageProblem
 from harness.ops.planner.scenario_writer import planned_toml, shortened_toml
 
 
+#: model runs of the optimisation of all stages together, by default (the paper mission: see
+#: docs/planning.md for the planning time it takes on 2 cores)
+DEFAULT_EVALUATIONS = 100_000
+#: SLSQP iterations per stage at most, by default
+DEFAULT_ITERATIONS = 2000
+
+
 @dataclass(frozen=True)
 class PlanSettings:
     objective: str = "max-attitude"
     limit_deg: float = 0.32
     knots: int = 8
-    iterations: int = 2000
+    iterations: int = DEFAULT_ITERATIONS  # SLSQP iterations per stage at most
     moving_only: bool = False
     stages: int | None = None  # plan only the first N stages
-    budget_s: float | None = 480.0  # wall time (s) of the optimisation of all stages together
-    workers: int = 0  # threads of the optimiser's Jacobian (0: the CPUs this process may use)
+    evaluations: int = DEFAULT_EVALUATIONS  # model runs of the optimisation of all stages together
+    max_wall_s: float | None = None  # guard: wall time (s) after which the planning ends with an error
+    workers: int = 0  # threads of the optimiser's Jacobian (0: the CPUs this process may use); no effect on results
     dt: float | None = None  # engine time step (s) of the planned and sequential scenarios (None: the source's)
     #: time step (s) of the first-order engines in those scenarios (scenario.engine_dt; None: a tenth of
     #: their dt; 0: none of their own)
@@ -67,8 +84,10 @@ class PlanSettings:
             raise UsageError(f"--iterations: must be at least 1, got {self.iterations}")
         if self.stages is not None and self.stages < 1:
             raise UsageError(f"--stages: must be at least 1, got {self.stages}")
-        if self.budget_s is not None and not (math.isfinite(self.budget_s) and self.budget_s > 0):
-            raise UsageError(f"--budget-s: must be a positive number of seconds, got {self.budget_s:g}")
+        if self.evaluations < 1:
+            raise UsageError(f"--evaluations: must be at least 1, got {self.evaluations}")
+        if self.max_wall_s is not None and not (math.isfinite(self.max_wall_s) and self.max_wall_s > 0):
+            raise UsageError(f"--max-wall-s: must be a positive number of seconds, got {self.max_wall_s:g}")
         if self.dt is not None and not (math.isfinite(self.dt) and 0 < self.dt <= 0.1):
             raise UsageError(f"--dt: must be a time step in (0, 0.1] s, got {self.dt:g}")
         if self.workers < 0:
@@ -112,9 +131,14 @@ class MissionPlanResult:
     trapezoid_text: str
     planned_plan: object  # compiled planned scenario
     sequential_plan: object
-    wall_s: float
+    wall_s: float  # measurements of the planning, for the report (no output text depends on them)
     cpu_s: float
     notes: list = field(default_factory=list)
+
+    @property
+    def evaluations(self) -> int:
+        """Model runs of the optimisation, all stages."""
+        return sum(o.optimum.evaluations for o in self.stages)
 
 
 def load_source(path, n_stages: int | None):
@@ -154,26 +178,28 @@ def plan_mission(path, settings: PlanSettings = PlanSettings(), log=None, stage_
         durations = {k: stage_duration for k in range(n)}
     limits = JointLimits.from_claims(plan.claims)
     wall0, cpu0 = time.perf_counter(), time.process_time()
+    guard = None if settings.max_wall_s is None else wall_guard.WallGuard(settings.max_wall_s)
     outcomes = []
     problems = [StageProblem(plan, stage, limits, knots=settings.knots, moving_only=settings.moving_only)
                 for stage in plan.stages if stage.moving]
     weights = [stage_weight(pr, settings.limit_deg) for pr in problems]
     workers = settings.workers or default_workers()
+    used = 0
     for k, problem in enumerate(problems):
         stage = problem.stage
-        budget = None
-        if settings.budget_s is not None:
-            left = settings.budget_s - (time.perf_counter() - wall0)
-            budget = max(left, 0.0) * weights[k] / sum(weights[k:])
-        seq = best_sequential(problem)
+        where = f"stage {stage.number}"
+        share = stage_share(settings.evaluations - used, weights[k:])
+        seq = best_sequential(problem, guard, where)
         opt = optimise_stage(problem, settings.objective, settings.limit_deg, settings.iterations, workers=workers,
-                             budget_s=budget)
+                             evaluations=share, guard=guard, where=where)
+        used += opt.evaluations
         outcomes.append(StageOutcome(stage.index, stage.name, stage.moving, opt, seq, problem.clearance_cells))
         if log:
             log(f"  stage {stage.number}: model max attitude {max(opt.start_measures['attitude_deg']):.4f} deg "
                 f"(straight line) -> {opt.max_attitude_deg:.4f} deg planned, {seq.max_attitude_deg:.4f} deg sequential "
-                f"({' '.join(seq.order)}); {opt.iterations} iterations, {opt.evaluations} model runs, "
-                f"{opt.cpu_s:.1f} s CPU, {opt.wall_s:.1f} s wall{'' if opt.feasible else '; CONSTRAINTS NOT MET'}")
+                f"({' '.join(seq.order)}); {opt.iterations} iterations, {opt.evaluations} model runs (share {share}), "
+                f"stopped: {opt.message}; {opt.cpu_s:.1f} s CPU, {opt.wall_s:.1f} s wall"
+                f"{'' if opt.feasible else '; CONSTRAINTS NOT MET'}")
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     notes_out = []
     planned_text, planned_plan = _planned_scenario(path, plan, outcomes, settings, durations, notes_out, log)
@@ -188,8 +214,14 @@ def plan_mission(path, settings: PlanSettings = PlanSettings(), log=None, stage_
                              planned_plan, sequential_plan, wall, cpu, notes_out)
 
 
+def stage_share(left: int, weights: list) -> int:
+    """Model runs the next stage gets: ``left`` (what the earlier stages left of the budget) times its
+    weight (``weights[0]``) over the weights of it and the stages after it, rounded down."""
+    return max(0, int(max(left, 0) * weights[0] / sum(weights)))
+
+
 def stage_weight(problem: StageProblem, limit_deg: float) -> float:
-    """Share of the planning budget a stage gets: its straight-line max attitude over the limit, at least 1
+    """Weight of a stage in the model-run budget: its straight-line max attitude over the limit, at least 1
     (a stage far above the limit needs the most iterations)."""
     m = problem.measures(problem.param.path(np.zeros(problem.param.size)))
     return max(1.0, float(np.max(m["attitude_deg"])) / limit_deg)
@@ -202,8 +234,9 @@ def _planned_scenario(path, plan, outcomes, settings, durations, notes_out, log)
     n = len(plan.stages)
     while True:
         note = (f"joint paths planned by msr-harness plan (objective {settings.objective}, {settings.knots} interior "
-                f"quintic knots per joint{', moving joints only' if settings.moving_only else ', every free joint'}); "
-                "each stage's end angles are the source's")
+                f"quintic knots per joint{', moving joints only' if settings.moving_only else ', every free joint'}, "
+                f"at most {settings.iterations} SLSQP iterations per stage and {settings.evaluations} model runs in "
+                "all); each stage's end angles are the source's")
         notes = {o.index: f"planned: max base attitude on the planner's model {o.optimum.max_attitude_deg:.4f} deg, "
                           f"final {o.optimum.measures['final_deg']:.4f} deg" for o in outcomes}
         text = planned_toml(path, plan, {o.index: o.optimum.path for o in outcomes}, "_planned", note, notes, n,

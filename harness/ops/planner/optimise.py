@@ -17,8 +17,16 @@ All of them subject to the joint limits and the sweep constraints of
 SLSQP's iterates meet active constraints only in the limit (modules grazing the deck sit a fraction of
 a millimetre inside it), so the result is the best iterate that meets every constraint, or the best
 iterate that misses them by at most ``NEAR_VIOLATION`` projected onto them (:func:`project`) when that
-projection meets them and scores better.  A wall-time budget ends the iterations early, keeping that
-best point.
+projection meets them and scores better.
+
+The work is set by counts, never by the clock, so that the same problem and options give the same
+result at any machine load and with any number of ``workers``: SLSQP stops after ``iterations``
+iterations, or at the end of the first iteration at which the model runs reach ``evaluations``
+(:attr:`StageOptimum.stop` says which ended it).  The Jacobian's columns are independent model runs,
+each computed whole by one thread and put in its place, so no sum depends on the threads' order.  An
+optional :class:`~harness.ops.planner.guard.WallGuard` raises
+:class:`~harness.ops.planner.guard.PlanningCutShort` when the wall time runs past it (an error, not a
+shorter search).
 """
 from __future__ import annotations
 
@@ -31,6 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize
 
+from harness.ops.planner import guard as wall_guard
 from harness.ops.planner.objectives import OBJECTIVES
 from harness.ops.planner.paths import KnotPath
 from harness.ops.planner.problem import StageProblem
@@ -46,6 +55,9 @@ NEAR_VIOLATION = 1.0
 PROJECTION_ITERATIONS = 15
 #: forward-difference step of the variables (rad)
 FD_STEP = 1e-5
+#: what ended a stage's SLSQP run (:attr:`StageOptimum.stop`)
+STOPS = {"converged": "SLSQP converged", "iterations": "the iteration limit", "evaluations": "the model-run budget",
+         "optimiser": "SLSQP's other exits (its message says which)"}
 
 
 @dataclass
@@ -62,9 +74,11 @@ class StageOptimum:
     evaluations: int
     message: str
     feasible: bool  # every constraint holds at the result (on the model)
-    wall_s: float
+    wall_s: float  # measurements of the run; nothing else depends on them
     cpu_s: float
     history: list = field(default_factory=list)  # (evaluation, max attitude deg) of accepted iterates
+    stop: str = "converged"  # what ended the SLSQP run: a key of STOPS
+    evaluation_budget: int | None = None  # the model runs it was given (None: no budget)
 
     @property
     def max_attitude_deg(self) -> float:
@@ -83,8 +97,9 @@ class _Evaluator:
     """Measures and their forward-difference Jacobian, cached at the last point; the Jacobian's columns
     are evaluated by ``workers`` threads (the model's compiled loop releases the GIL)."""
 
-    def __init__(self, problem: StageProblem, workers: int = 1):
+    def __init__(self, problem: StageProblem, workers: int = 1, guard=None, where: str = "the optimiser"):
         self.problem = problem
+        self.guard, self.where = guard, where
         self.workers = max(1, int(workers))
         self.param = problem.param
         self._key = None
@@ -100,6 +115,7 @@ class _Evaluator:
     def vector(self, x: np.ndarray) -> tuple[np.ndarray, dict]:
         key = x.tobytes()
         if key != self._key:
+            wall_guard.check(self.guard, self.where)
             self._vec, self._m = self._evaluate(x)
             self.count += 1
             self._key = key
@@ -109,13 +125,14 @@ class _Evaluator:
         key = x.tobytes()
         if key != self._jkey:
             f0, _ = self.vector(x)
+            wall_guard.check(self.guard, self.where)
 
             def column(i):
                 xp = x.copy()
                 xp[i] += FD_STEP
                 return (self._evaluate(xp)[0] - f0) / FD_STEP
 
-            if self.workers > 1:
+            if self.workers > 1:  # map keeps the columns' order, whichever thread ends first
                 with ThreadPoolExecutor(self.workers) as pool:
                     cols = list(pool.map(column, range(x.size)))
             else:
@@ -149,21 +166,24 @@ def feasible(problem: StageProblem, m: dict, tol: float = 1e-7) -> bool:
 
 def optimise_stage(problem: StageProblem, objective: str = "max-attitude", limit_deg: float = 0.32,
                    iterations: int = 150, x0: np.ndarray | None = None, workers: int = 1,
-                   budget_s: float | None = None) -> StageOptimum:
+                   evaluations: int | None = None, guard=None, where: str = "the optimiser") -> StageOptimum:
     """Optimise one stage's joint paths (``x0``: start variables, default the straight line;
-    ``workers``: threads of the Jacobian; ``budget_s``: wall time (s) after which the optimiser stops
-    at the end of its current iteration, keeping the best point visited)."""
+    ``workers``: threads of the Jacobian, without effect on the result; ``iterations``: SLSQP
+    iterations at most; ``evaluations``: model runs after which SLSQP stops at the end of its current
+    iteration, keeping the best point visited (the final projection and measures add a few more);
+    ``guard``: a :class:`~harness.ops.planner.guard.WallGuard`, checked before every model run
+    outside the Jacobian's threads and named ``where`` in its error)."""
     if objective not in OBJECTIVES:
         raise ValueError(f"unknown objective {objective!r}")
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    ev = _Evaluator(problem, workers)
+    ev = _Evaluator(problem, workers, guard, where)
     x0 = np.zeros(problem.param.size) if x0 is None else np.asarray(x0, dtype=float)
     _f0, m0 = ev.vector(x0)
     S = m0["attitude_deg"].size
     history = []
     if objective == "effort":
         first = optimise_stage(problem, "max-attitude", limit_deg, max(iterations // 2, 1), x0, workers,
-                               None if budget_s is None else budget_s / 2)
+                               None if evaluations is None else evaluations // 2, guard, where)
         x0, history = first.x, list(first.history)
         ev.count += first.evaluations
     effort0 = max(float(m0["effort"]), 1e-12)
@@ -248,9 +268,12 @@ def optimise_stage(problem: StageProblem, objective: str = "max-attitude", limit
             near["v"], near["score"] = v.copy(), score
         history.append((ev.count, float(f[:S].max())))
 
+    halted = []
+
     def callback(v):
         track(v)
-        if budget_s is not None and time.perf_counter() - wall0 > budget_s:
+        if evaluations is not None and ev.count >= evaluations:
+            halted.append(ev.count)
             raise StopIteration  # SLSQP ends at this iteration
 
     track(v0)
@@ -259,6 +282,14 @@ def optimise_stage(problem: StageProblem, objective: str = "max-attitude", limit
     res = minimize(fun, v0, jac=grad, method="SLSQP", bounds=bounds,
                    constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
                    options={"maxiter": int(iterations), "ftol": 1e-10}, callback=callback)
+    if halted:
+        stop, message = "evaluations", f"model-run budget reached: {halted[0]} model runs of {evaluations}"
+    elif res.status == 9:
+        stop, message = "iterations", f"iteration limit reached: {int(res.nit)} iterations"
+    elif res.status == 0:
+        stop, message = "converged", str(res.message)
+    else:
+        stop, message = "optimiser", str(res.message)
     track(res.x)
     if near["v"] is not None and near["score"] < best["score"]:
         # the best iterate that misses the constraints by a little, projected onto them
@@ -274,5 +305,6 @@ def optimise_stage(problem: StageProblem, objective: str = "max-attitude", limit
     else:  # nothing feasible was visited: keep the start (the source's path when x0 is the straight line)
         x = x0
     _, m = ev.vector(x)
-    return StageOptimum(problem.param.path(x), x, m, problem.param.path(x0), m0, objective, int(res.nit), ev.count, str(res.message),
-                        feasible(problem, m), time.perf_counter() - wall0, time.process_time() - cpu0, history)
+    return StageOptimum(problem.param.path(x), x, m, problem.param.path(x0), m0, objective, int(res.nit), ev.count,
+                        message, feasible(problem, m), time.perf_counter() - wall0, time.process_time() - cpu0, history,
+                        stop, evaluations)

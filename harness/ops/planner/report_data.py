@@ -1,5 +1,6 @@
 """The numbers of a plan's report: one table over variants, engines and stages (``plan.csv``) and the
-facts of the planning (``plan.json``)."""
+facts of the planning (``plan.json``: its settings and results, and the wall and CPU times measured,
+the only entries that differ between two runs of the same plan)."""
 from __future__ import annotations
 
 import math
@@ -62,7 +63,8 @@ def stage_facts(o) -> dict:
         "closest_approach_bound_cells": o.clearance_cells,
         "planned_effort_N2m2s": float(m["effort"]),
         "optimiser": {"objective": opt.objective, "iterations": opt.iterations, "model_runs": opt.evaluations,
-                      "message": opt.message, "cpu_s": opt.cpu_s, "wall_s": opt.wall_s},
+                      "model_run_share": opt.evaluation_budget, "stop": opt.stop, "message": opt.message,
+                      "cpu_s": opt.cpu_s, "wall_s": opt.wall_s},
         "planned_knots_s": [float(t) for t in opt.path.knots],
         "planned_positions_deg": degrees_table(opt.path),
         "sequential_order": list(seq.order), "sequential_model_max_attitude_deg": seq.max_attitude_deg,
@@ -75,9 +77,10 @@ def plan_info(result, runs: dict, claims: dict, tradeoff: list, tradeoff_cpu_s: 
     return {
         "scenario": str(result.source), "name": result.plan.name,
         "settings": {"objective": s.objective, "limit_deg": s.limit_deg, "knots": s.knots, "iterations": s.iterations,
-                     "moving_only": s.moving_only, "stages": s.stages},
+                     "evaluations": s.evaluations, "max_wall_s": s.max_wall_s, "moving_only": s.moving_only,
+                     "stages": s.stages},
         "limits": result.limits.describe(),
-        "planning": {"cpu_s": result.cpu_s, "wall_s": result.wall_s},
+        "planning": {"model_runs": result.evaluations, "cpu_s": result.cpu_s, "wall_s": result.wall_s},
         "stages": [stage_facts(o) for o in result.stages],
         "engines": engines,
         "claims": {v: rows for v, rows in claims.items()},
