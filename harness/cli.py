@@ -1,4 +1,4 @@
-"""Command-line interface: ``msr-harness validate|export|view|run|report|check|bench|nightly|history|sweep|fuzz|plan``.
+"""Command-line interface: ``msr-harness scenarios|validate|export|view|run|report|check|bench|nightly|history|sweep|fuzz|plan``.
 
 Bad input ends in one line ``error: FILE: field: what is wrong`` and exit code 2, with no traceback
 and no output file written.  Set MSR_DEBUG=1 to see tracebacks of internal errors.
@@ -177,9 +177,55 @@ def cmd_run(args) -> int:
     return 0 if (whole["status"] == "ok").all() else 1
 
 
+def version_text() -> str:
+    """``msr-harness VERSION``, with the git revision when the running code is a checkout."""
+    from importlib import metadata
+
+    from harness.results.provenance import git_revision
+
+    try:
+        version = metadata.version("msr-harness")
+    except metadata.PackageNotFoundError:  # a checkout used without installing it
+        from harness import __version__ as version
+    rev = git_revision()
+    return f"msr-harness {version}" + (f" (git {rev})" if rev != "unknown" else "")
+
+
+class VersionAction(argparse.Action):
+    """``--version``: computed only when asked for (it may call git)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(version_text())
+        parser.exit()
+
+
+def cmd_scenarios(args) -> int:
+    import tomllib
+
+    from harness.resources import shipped_scenarios
+
+    found = shipped_scenarios()
+    if not found:
+        raise RuntimeError("no shipped scenario found in the installed package")
+    width = max(map(len, found))
+    for name, path in found.items():
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        kind = "robot" if "robot" in data else "lattice"
+        stages = len(data.get("stages", []))
+        print(f"{name:<{width}s}  {kind:<7s} {stages} stage(s)  {data['scenario'].get('description', '')}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="msr-harness", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action=VersionAction, help="print the package version (and git revision) and exit")
     sub = p.add_subparsers(dest="command", required=True)
+    sc = sub.add_parser("scenarios", help="list the shipped scenarios, which every command finds by name from any "
+                                          "directory (e.g. run paper_mission, validate robots/ur5_on_satellite)")
+    sc.set_defaults(func=cmd_scenarios)
     v = sub.add_parser("validate", help="check a scenario file and its lattice feasibility, and print its stages")
     v.add_argument("scenario")
     v.add_argument("--json", action="store_true",

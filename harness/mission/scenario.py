@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from harness.errors import ScenarioError
+from harness.resources import NOT_FOUND, scenario_path
 from harness.mission.claims import Claims
 from harness.mission.robot_scenario import parse_robot_scenario
 from harness.mission.limits import (
@@ -85,8 +86,9 @@ class Scenario:
 
 
 def parse_scenario(path) -> Scenario:
-    """A scenario file parsed and validated (feasibility is checked when it is compiled)."""
-    path = Path(path)
+    """A scenario file parsed and validated (feasibility is checked when it is compiled); a path
+    that does not exist may name a shipped scenario (:func:`harness.resources.scenario_path`)."""
+    path = scenario_path(path)
     try:
         if path.exists() and not path.is_file():
             raise ScenarioError(path, "file", "cannot read: not a regular file")
@@ -96,7 +98,8 @@ def parse_scenario(path) -> Scenario:
                                               "scenario file may have")
         raw_bytes = path.read_bytes()
     except OSError as exc:
-        raise ScenarioError(path, "file", f"cannot read: {exc.strerror}") from None
+        raise ScenarioError(path, "file", NOT_FOUND if isinstance(exc, FileNotFoundError)
+                            else f"cannot read: {exc.strerror}") from None
     return parse_scenario_bytes(raw_bytes, path)
 
 

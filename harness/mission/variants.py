@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from harness.errors import ScenarioError
+from harness.resources import NOT_FOUND, scenario_path
 from harness.mission.scenario import Scenario, parse_scenario_bytes
 from harness.mission.toml_reader import load_toml
 
@@ -159,12 +160,14 @@ def apply_params(data: dict, params: dict, scenario_path) -> tuple[dict, float |
 
 
 def read_toml(path) -> dict:
-    """The parsed TOML of a scenario file (the scenario reader's size, nesting and encoding checks)."""
-    path = Path(path)
+    """The parsed TOML of a scenario file (the scenario reader's size, nesting and encoding checks);
+    a path that does not exist may name a shipped scenario."""
+    path = scenario_path(path)
     try:
         raw = path.read_bytes()
     except OSError as exc:
-        raise ScenarioError(path, "file", f"cannot read: {exc.strerror}") from None
+        raise ScenarioError(path, "file", NOT_FOUND if isinstance(exc, FileNotFoundError)
+                            else f"cannot read: {exc.strerror}") from None
     return load_toml(raw, path)
 
 
