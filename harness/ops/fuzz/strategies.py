@@ -461,13 +461,13 @@ def _draw_assembly(draw, opts: GeneratorOptions, n_target: int, kind: str) -> _D
         if angle:
             draft.angles_deg[k] = angle
     n = len(draft.modules)
-    draft.stowed = set(draw(st.lists(st.integers(1, n), max_size=min(3, n), unique=True), label="stowed"))
+    draft.stowed = set(draw(st.lists(st.integers(1, n), max_size=min(3, n), unique=True)))
     lighter = draw(st.lists(st.tuples(st.integers(1, n), st.sampled_from(LIGHT_MODULE_MASSES)), max_size=min(3, n),
-                            unique_by=lambda t: t[0]), label="lighter modules")
+                            unique_by=lambda t: t[0]))
     draft.masses = dict(lighter)
     speed = st.tuples(st.integers(-2, 2), st.integers(-2, 2), st.integers(-2, 2))
-    draft.base_velocity = tuple(SPEED_UNIT * v for v in draw(speed, label="base velocity"))
-    draft.base_angular_velocity = tuple(SPEED_UNIT * v for v in draw(speed, label="base angular velocity"))
+    draft.base_velocity = tuple(SPEED_UNIT * v for v in draw(speed))
+    draft.base_angular_velocity = tuple(SPEED_UNIT * v for v in draw(speed))
     return draft
 
 
@@ -480,7 +480,7 @@ def _steps(draft: _Draft) -> dict:
 
 
 def _draw_events(draw, assembly: Assembly, poses: dict, draft: _Draft) -> tuple[Assembly, list[dict]]:
-    kind = draw(st.sampled_from(EVENT_KINDS), label="events")
+    kind = draw(st.sampled_from(EVENT_KINDS))
     events: list[dict] = []
     if kind == "stow":
         free = [m for m in sorted(assembly.modules) if m not in assembly.stowed]
@@ -513,7 +513,7 @@ def _draw_events(draw, assembly: Assembly, poses: dict, draft: _Draft) -> tuple[
                 events.append({"action": "dock", "a": str(a), "b": str(b)})
                 if undock is not None:
                     events.append({"action": "undock", "a": str(undock.a), "b": str(undock.b)})
-                if draw(st.booleans(), label="release after docking"):
+                if draw(st.booleans()):
                     assembly, ev = _draw_release(draw, assembly)
                     events += ev
     return assembly, events
@@ -541,11 +541,10 @@ def _draw_stages(draw, draft: _Draft, opts: GeneratorOptions, n_stages: int) -> 
         assembly, events = _draw_events(draw, assembly, poses, draft)
         free = [m for m in sorted(assembly.modules) if m not in assembly.stowed]
         motion: dict[int, int] = {}
-        still = draw(st.integers(0, 9), label="still stage") == 9  # one stage in ten holds every joint
+        still = draw(st.integers(0, 9)) == 9  # one stage in ten holds every joint
         if free and not still:
             wanted = draw(st.lists(st.tuples(st.integers(0, len(free) - 1), st.sampled_from(MOTION_ANGLES_DEG)),
-                                   min_size=1, max_size=min(opts.max_moving, len(free)), unique_by=lambda t: t[0]),
-                          label="motion")
+                                   min_size=1, max_size=min(opts.max_moving, len(free)), unique_by=lambda t: t[0]))
             # when none of the drawn joints can turn, the outermost free joints are tried at +120 deg
             fallback = [(free.index(m), 120) for m in free[::-1][:FALLBACK_JOINTS] if m not in {free[i] for i, _ in wanted}]
             start = poses_of(assembly, steps, draft.ports)
@@ -556,8 +555,8 @@ def _draw_stages(draw, draft: _Draft, opts: GeneratorOptions, n_stages: int) -> 
                 trial_steps = {m: s + trial.get(m, 0) // 120 for m, s in steps.items()}
                 if end_state_fits(assembly, trial_steps, draft.ports) and sweep_clears_platform(assembly, start, trial):
                     motion = trial
-        duration = draw(st.sampled_from(DURATIONS_S), label="duration")
-        fraction = draw(st.sampled_from(RAMP_FRACTIONS), label="ramp fraction")
+        duration = draw(st.sampled_from(DURATIONS_S))
+        fraction = draw(st.sampled_from(RAMP_FRACTIONS))
         peak = max((abs(d) for d in motion.values()), default=0)
         duration, accel = opts.stage_timing(peak, duration, fraction)
         for m, d in motion.items():
@@ -625,9 +624,9 @@ def render_toml(draft: _Draft, kind: str, opts: GeneratorOptions) -> tuple[str, 
 def _missions(draw, opts: GeneratorOptions) -> FuzzCase:
     # the sizes first, the details after: shrinking a size then leaves the other draws in place
     # half the draws small (cheap to run, and where a shrink ends anyway), half over the whole range
-    n_modules = draw(st.one_of(st.integers(1, min(8, opts.max_modules)), st.integers(1, opts.max_modules)), label="modules")
-    n_stages = draw(st.integers(1, opts.max_stages), label="stages")
-    kind = draw(st.sampled_from(("chain", "tree")), label="kind")
+    n_modules = draw(st.one_of(st.integers(1, min(8, opts.max_modules)), st.integers(1, opts.max_modules)))
+    n_stages = draw(st.integers(1, opts.max_stages))
+    kind = draw(st.sampled_from(("chain", "tree")))
     draft = _draw_assembly(draw, opts, n_modules, kind)
     _draw_stages(draw, draft, opts, n_stages)
     case_id, text = render_toml(draft, kind, opts)
