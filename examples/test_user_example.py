@@ -24,14 +24,14 @@ the values and the tolerance, e.g. (real messages: the paper mission, and the pa
     1 tolerance violation(s) of scenarios/tolerances.toml: dart stage 3: attitude_error_deg = 0.0509324 deg > tolerance 0.05 deg
 """
 import os
-from pathlib import Path
 
 import pytest
 
 from harness.results.compare import REFERENCE
 from harness.testing import assert_engines_agree, assert_within_tolerances, paper_claims
 
-SCENARIO = Path(os.environ.get("MSR_SCENARIO", Path(__file__).resolve().parent.parent / "scenarios" / "paper_mission.toml"))
+# a file, or a shipped scenario by name (`msr-harness scenarios` lists them)
+SCENARIO = os.environ.get("MSR_SCENARIO", "paper_mission")
 
 
 @pytest.fixture(scope="module")

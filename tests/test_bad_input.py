@@ -75,7 +75,7 @@ def test_overlapping_modules_are_rejected(tmp_path):
 
 def test_missing_file_and_unknown_engine(tmp_path):
     r = run_cli("validate", str(tmp_path / "nope.toml"))
-    assert r.returncode == 2 and r.stderr.startswith("error: ") and "cannot read" in r.stderr
+    assert r.returncode == 2 and r.stderr.startswith("error: ") and "no such file, nor a shipped scenario" in r.stderr
     r = run_cli("run", str(PAPER), "--engines", "warp", "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and "unknown engine 'warp'" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "o").exists()

@@ -1,5 +1,5 @@
 """The installed package carries the files it needs: the wheel holds the shipped scenarios, the
-tolerance file and the nightly config as package data."""
+tolerance file, the nightly config and the dependency lock as package data."""
 import subprocess
 import sys
 import zipfile
@@ -24,6 +24,7 @@ def wheel(tmp_path_factory):
 def test_wheel_ships_the_default_files(wheel):
     names = set(wheel.namelist())
     for f in ("scenarios/__init__.py", "scenarios/paper_mission.toml", "scenarios/tolerances.toml",
-              "scenarios/nightly.toml", "harness/resources.py", "reports/templates/report.html.j2"):
+              "scenarios/nightly.toml", "scenarios/robots/ur5_on_satellite.toml", "harness/resources.py",
+              "harness/data/requirements.lock", "reports/templates/report.html.j2"):
         assert f in names, f
     assert not any(n.startswith("tests/") for n in names)
