@@ -2,7 +2,10 @@
 
 Counts per classification, the shrunk findings with their one-line classification and file, each
 engine's errors against the reference versus case size (bodies), rejected draws and the runs of the
-campaign.  Self-contained: plotly.js is embedded once (``plotly.offline.get_plotlyjs``), no CDN.
+campaign.  A latest run that failed (``fuzz.json``'s ``status`` and ``failure``: the campaign's own
+code failed, or it generated no case) heads the page with its failure line, and the page then never
+reads as an all-clear.  Self-contained: plotly.js is embedded once (``plotly.offline.get_plotlyjs``),
+no CDN.
 """
 from __future__ import annotations
 
@@ -26,7 +29,10 @@ table { border-collapse: collapse; font-size: 0.85em; margin: 0.5em 0; }
 th, td { border: 1px solid #ccc; padding: 3px 6px; text-align: left; vertical-align: top; }
 th { background: #f3f3f3; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
 tr.hit td { background: #fde8e8; } code { font-size: 0.95em; }
+p.failed { background: #fde8e8; border: 1px solid #d62728; padding: 0.6em; }
 """
+#: fuzz.csv's row of a failed campaign (harness.ops.fuzz.campaign.FAILED_PHASE)
+FAILED_PHASE = "campaign"
 
 
 def _esc(x) -> str:
@@ -88,16 +94,23 @@ def render_fuzz(table: pd.DataFrame, findings: list[dict], info: dict, descripti
     runs = info.get("runs", [])
     last = runs[-1] if runs else {}
     counts = last.get("counts", {})
+    failure = last.get("failure") or ("" if last.get("status", "ok") != "failed" else "the campaign failed")
+    if len(table) and "phase" in table:
+        table = table[table["phase"].astype(str) != FAILED_PHASE]  # failure rows: the runs' status below
     n_cases = int(table["case"].nunique()) if len(table) else 0
-    parts = ["<h1>Fuzz campaign</h1>",
-             f"<p>{n_cases} distinct case(s) and {len(table)} engine run(s) in <code>fuzz.csv</code> over "
-             f"{len(runs)} run(s). Latest run {_esc(last.get('id'))}: {counts.get('cases', 0)} generated case(s), "
-             f"{counts.get('engine_runs', 0)} engine run(s) ({counts.get('shrink_cases', 0)} shrink, "
-             f"{counts.get('confirm_cases', 0)} confirmation, {counts.get('replay_cases', 0)} replay case(s)), "
-             f"{counts.get('rejected', 0)} rejected draw(s), {_num(float(last.get('wall_time_s', math.nan)))} s; "
-             f"engines {_esc(', '.join(last.get('engines', [])))}; seed {_esc(last.get('seed'))}; "
-             f"{_esc(last.get('workers'))} lane worker(s) ({_esc(last.get('scheduler'))}); "
-             f"tolerances <code>{_esc(last.get('tolerances'))}</code>.</p>"]
+    parts = ["<h1>Fuzz campaign" + (": failed" if failure else "") + "</h1>"]
+    if failure:
+        parts.append(f'<p class="failed"><strong>The latest run failed</strong>: {_esc(failure)}.  The campaign\'s '
+                     "own code failed (not an engine under test), or it generated no case: its counts and cases "
+                     "below are what ran before, and they are no all-clear.</p>")
+    parts.append(f"<p>{n_cases} distinct case(s) and {len(table)} engine run(s) in <code>fuzz.csv</code> over "
+                 f"{len(runs)} run(s). Latest run {_esc(last.get('id'))}: {counts.get('cases', 0)} generated case(s), "
+                 f"{counts.get('engine_runs', 0)} engine run(s) ({counts.get('shrink_cases', 0)} shrink, "
+                 f"{counts.get('confirm_cases', 0)} confirmation, {counts.get('replay_cases', 0)} replay case(s)), "
+                 f"{counts.get('rejected', 0)} rejected draw(s), {_num(float(last.get('wall_time_s', math.nan)))} s; "
+                 f"engines {_esc(', '.join(last.get('engines', [])))}; seed {_esc(last.get('seed'))}; "
+                 f"{_esc(last.get('workers'))} lane worker(s) ({_esc(last.get('scheduler'))}); "
+                 f"tolerances <code>{_esc(last.get('tolerances'))}</code>.</p>")
     parts.append("<h2>Classifications</h2><table><tr><th>classification</th><th>what</th><th>cases</th>"
                  "<th>engine runs</th><th>shrunk findings</th></tr>")
     for kind, what in descriptions.items():
@@ -118,6 +131,12 @@ def render_fuzz(table: pd.DataFrame, findings: list[dict], info: dict, descripti
                          f"<td><a href=\"{_esc(f.get('file'))}\">{_esc(f.get('file'))}</a></td>"
                          f"<td>{_esc(f.get('status'))}</td><td>{_esc(f.get('found'))}</td></tr>")
         parts.append("</table>")
+    elif failure:
+        parts.append("<p>None found before the latest run failed; a failed run says nothing about the engines.</p>")
+    elif last.get("status") in ("running", "interrupted"):
+        parts.append(f"<p>None so far (the latest run is {_esc(last.get('status'))}).</p>")
+    elif not n_cases:
+        parts.append("<p>None, and no case ran.</p>")
     else:
         parts.append("<p>None: every case ran on every engine within its tolerances of the reference.</p>")
     if len(table):
@@ -145,17 +164,23 @@ def render_fuzz(table: pd.DataFrame, findings: list[dict], info: dict, descripti
     if last.get("notes"):
         parts.append("<h2>Notes (latest run)</h2><ul>" + "".join(f"<li>{_esc(n)}</li>" for n in last["notes"]) + "</ul>")
     parts.append("<h2>Runs</h2><table><tr><th>run</th><th>started</th><th>wall (s)</th><th>cases</th><th>engine runs</th>"
-                 "<th>findings</th><th>seed</th><th>budget (s)</th><th>lanes</th></tr>")
+                 "<th>findings</th><th>seed</th><th>budget (s)</th><th>lanes</th><th>status</th></tr>")
     for r in runs:
         c = r.get("counts", {})
-        parts.append(f"<tr><td>{_esc(r.get('id'))}</td><td>{_esc(r.get('started'))}</td>"
+        status = r.get("status", "")
+        if r.get("failure"):
+            status = f"{status}: {r['failure']}"
+        parts.append(f"<tr class=\"{'hit' if r.get('status') == 'failed' else ''}\"><td>{_esc(r.get('id'))}</td>"
+                     f"<td>{_esc(r.get('started'))}</td>"
                      f"<td class=\"num\">{_num(float(r.get('wall_time_s', math.nan)))}</td><td class=\"num\">{c.get('cases', 0)}</td>"
                      f"<td class=\"num\">{c.get('engine_runs', 0)}</td><td class=\"num\">{c.get('findings', 0)}</td>"
-                     f"<td>{_esc(r.get('seed'))}</td><td>{_esc(r.get('budget_s'))}</td><td>{_esc(r.get('workers'))}</td></tr>")
+                     f"<td>{_esc(r.get('seed'))}</td><td>{_esc(r.get('budget_s'))}</td><td>{_esc(r.get('workers'))}</td>"
+                     f"<td>{_esc(status)}</td></tr>")
     parts.append("</table>")
     gen = info.get("generator", {})
     parts.append("<h2>Generator</h2><p>" + ", ".join(f"{_esc(k)} = {_esc(v)}" for k, v in gen.items()) + "</p>")
     body = "\n".join(parts)
-    return (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>fuzz campaign</title>"
+    title = "fuzz campaign (failed)" if failure else "fuzz campaign"
+    return (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{title}</title>"
             f"<style>{CSS}</style><script type=\"text/javascript\">{get_plotlyjs()}</script></head><body>\n{body}\n"
             "</body></html>\n")

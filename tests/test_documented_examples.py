@@ -28,7 +28,7 @@ def test_readme_api_snippet_runs(tmp_path):
     names = set(re.findall(r'run_scenario\("([^"]+)"', api))
     assert names == {"my_mission.toml"}
     (tmp_path / "my_mission.toml").write_text(shortened_mission_text(duration=1.0, accel=0.25))
-    check = ("\nassert set(result.summary['engine']) >= {'reference', 'rw', 'pinocchio'}"
+    check = ("\nassert set(result.summary['engine']) == {'reference', 'rw', 'dart'}"
              "\nassert (result.summary[result.summary['stage'] == 'all']['status'] == 'ok').all()"
              "\nassert len(result.timeseries) > 0 and (result.out_dir / 'index.html').is_file()"
              "\nposes = result.poses('rw')\nassert len(poses) > 0\nprint('snippet ok')\n")

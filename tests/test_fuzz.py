@@ -372,7 +372,7 @@ def test_a_lane_shrinks_each_finding_to_its_minimal_case(monkeypatch):
     specs = [EngineSpec("reference"), EngineSpec("rw"), EngineSpec("dart")]
     channel = Messages()
     task = search.LaneTask(0, 1, specs, load_tolerances(), GeneratorOptions(max_modules=8, max_stages=3),
-                           cases=60, shrink_seconds=60)
+                           cases=60)
     stats = search.run_lane(task, channel)
     found = {}  # the smallest case of each signature (a structurally smaller one is shrunk again)
     for m in channel.of("finding"):
@@ -409,7 +409,7 @@ def test_a_lane_replays_stored_findings_first(monkeypatch):
     specs = [EngineSpec("reference"), EngineSpec("rw"), EngineSpec("dart")]
     first = Messages()
     search.run_lane(search.LaneTask(0, 7, specs, load_tolerances(), GeneratorOptions(max_modules=8, max_stages=3),
-                                    cases=40, shrink_seconds=60), first)
+                                    cases=40), first)
     db = RelayDatabase()
     for m in first.of("db"):
         if m["op"] == "save":
@@ -438,10 +438,10 @@ def test_a_known_finding_is_shrunk_again_only_from_a_smaller_case(monkeypatch):
     specs = [EngineSpec("reference"), EngineSpec("rw")]
     opts = GeneratorOptions(max_modules=8, max_stages=1)
     minimal = Messages(known={"tolerance:rw": (3, 1, 0, 0, 0)})  # smaller than any case that shows it
-    search.run_lane(search.LaneTask(0, 2, specs, load_tolerances(), opts, cases=30, shrink_seconds=30), minimal)
+    search.run_lane(search.LaneTask(0, 2, specs, load_tolerances(), opts, cases=30), minimal)
     assert minimal.of("finding") == [] and any(c["findings"] for c in minimal.of("case"))
     large = Messages(known={"tolerance:rw": (8, 1, 0, 0, 10 ** 6)})  # a shrink cut short at 8 modules
-    search.run_lane(search.LaneTask(0, 2, specs, load_tolerances(), opts, cases=30, shrink_seconds=30), large)
+    search.run_lane(search.LaneTask(0, 2, specs, load_tolerances(), opts, cases=30), large)
     found = large.of("finding")
     assert found and {m["signature"] for m in found} == {"tolerance:rw"} and min(m["modules"] for m in found) == 3
 
@@ -494,7 +494,7 @@ def campaign_dir(tmp_path_factory):
     (root / "strict.toml").write_text(STRICT_TOLERANCES)
     out = root / "campaign"
     rc = _fuzz("--workers", "0", "--cases", "2", "--engines", "pinocchio", "--max-modules", "2", "--max-stages", "1",
-               "--shrink-seconds", "10", "--seed", "3", "--tolerances", str(root / "strict.toml"), "--out", str(out))
+               "--shrink-cases", "2", "--seed", "3", "--tolerances", str(root / "strict.toml"), "--out", str(out))
     return out, rc
 
 
@@ -531,7 +531,7 @@ def test_campaign_resumes_by_replaying_its_findings(campaign_dir):
     before = json.loads((out / "findings.json").read_text())
     assert set(before) == {"tolerance:pinocchio"}
     _fuzz("--workers", "0", "--cases", "1", "--engines", "pinocchio", "--max-modules", "2", "--max-stages", "1",
-          "--shrink-seconds", "10", "--seed", "4", "--tolerances", str(out.parent / "strict.toml"), "--out", str(out))
+          "--shrink-cases", "2", "--seed", "4", "--tolerances", str(out.parent / "strict.toml"), "--out", str(out))
     after = json.loads((out / "findings.json").read_text())
     assert set(before) <= set(after)
     assert any(r["status"].startswith("still fails (replayed)") for r in after.values())
@@ -550,7 +550,7 @@ def test_campaign_refuses_other_generator_settings_on_resume(campaign_dir, capsy
 def test_campaign_on_a_local_dask_cluster(tmp_path):
     out = tmp_path / "dask"
     rc = _fuzz("--workers", "1", "--cases", "1", "--engines", "pinocchio", "--max-modules", "2", "--max-stages", "1",
-               "--shrink-seconds", "10", "--seed", "5", "--out", str(out))
+               "--shrink-cases", "2", "--seed", "5", "--out", str(out))
     assert rc in (0, 1)
     with open(out / "fuzz.csv", newline="") as f:
         rows = list(csv.DictReader(f))

@@ -19,10 +19,17 @@ Outputs in ``DIR``:
 
 Running again with the same ``DIR`` resumes: lane 0 first replays the stored examples (the findings
 of earlier runs), then every lane searches on, with new seeds and those findings known.
+
+A campaign whose own code fails (the mission generator, the classifier, a search lane, this driver,
+the report; :mod:`harness.ops.fuzz.failure`), or that generated no case, ends as *failed*: its
+first failure is ``Campaign.failure``, a row of ``fuzz.csv`` (phase ``campaign``, status ``campaign
+failed``, the line as message), the run's ``status`` and ``failure`` in ``fuzz.json`` and a banner
+on the page.  Engine failures stay findings.
 """
 from __future__ import annotations
 
 import csv
+import html
 import json
 import math
 import time
@@ -34,13 +41,15 @@ from pathlib import Path
 from harness.errors import UsageError
 from harness.ops.fuzz.classify import DESCRIPTIONS, KINDS
 from harness.ops.fuzz.database import CampaignDatabase
-from harness.ops.fuzz.search import LaneTask, merge_known, run_lane
+from harness.ops.fuzz.failure import CampaignAbort, CampaignFailure
+from harness.ops.fuzz.search import DEFAULT_SHRINK_CASES, LaneTask, merge_known, run_lane
 from harness.ops.fuzz.strategies import GeneratorOptions
 
 CSV_COLUMNS = ["campaign", "case", "lane", "round", "phase", "kind", "modules", "bodies", "stages", "events",
                "moving_joints", "stowed", "engine", "status", "attitude_error_deg", "torque_error_Nm",
                "torque_error_rel", "momentum_drift_rel", "event_momentum_jump_rel", "wall_time_s", "findings", "message"]
 REFRESH_S = 60.0  # index.html and fuzz.json are rewritten this often while a campaign runs
+FAILED_PHASE, FAILED_STATUS = "campaign", "campaign failed"  # fuzz.csv's row of a failed campaign
 
 
 @dataclass
@@ -54,7 +63,8 @@ class CampaignConfig:
     scheduler: str | None = None  # a Dask scheduler address (default: a local cluster)
     workers: int = 2  # lanes (local cluster worker processes); 0: one lane in this process
     timeout_s: float | None = 300.0  # per engine run
-    shrink_seconds: float = 300.0
+    shrink_cases: int = DEFAULT_SHRINK_CASES  # cases run while one round shrinks
+    shrink_seconds: float | None = None  # wall time of one round's shrink (none: the count alone)
     options: GeneratorOptions = field(default_factory=GeneratorOptions)
 
 
@@ -72,13 +82,16 @@ def _fmt(v) -> str:
 
 
 class LocalChannel:
-    """Messages straight to the driver (a lane in the driver's process)."""
+    """Messages straight to the driver (a lane in the driver's process); once the campaign has
+    failed (the driver's own code too), the lane is stopped by a :class:`CampaignAbort`."""
 
     def __init__(self, campaign: "Campaign"):
         self.campaign = campaign
 
     def emit(self, message: dict) -> None:
         self.campaign.handle(message)
+        if self.campaign.failure is not None and message.get("type") != "failure":
+            raise CampaignAbort(self.campaign.failure)
 
     def known(self) -> dict:
         return dict(self.campaign.known)
@@ -137,6 +150,7 @@ class Campaign:
         self.rejections: dict[str, int] = {}
         self.notes: list[str] = []
         self.lanes: list[dict] = []
+        self.failure: CampaignFailure | None = None
         self.prepare()
 
     # --- directory
@@ -168,14 +182,61 @@ class Campaign:
                          "budget_s": self.config.budget_s, "cases": self.config.cases,
                          "scheduler": self.config.scheduler or ("in-process" if self.config.workers == 0 else "local"),
                          "workers": self.config.workers, "timeout_s": self.config.timeout_s,
-                         "shrink_seconds": self.config.shrink_seconds, "stored_examples": self.database.count()}
+                         "shrink_cases": self.config.shrink_cases, "shrink_seconds": self.config.shrink_seconds,
+                         "stored_examples": self.database.count(), "status": "running"}
         self.info["runs"].append(self.run_info)
         self.last_refresh = time.monotonic()
 
+    # --- failure
+    def record_failure(self, failure: CampaignFailure) -> None:
+        """The campaign failed: the first failure is the campaign's (a row of fuzz.csv, the run's
+        status); later ones are notes."""
+        if self.failure is not None:
+            if str(failure) != str(self.failure) and str(failure) not in self.notes:
+                self.notes.append(str(failure))
+            return
+        self.failure = failure
+        self.run_info.update(status="failed", failure=str(failure))
+        try:
+            with open(self.csv_file, "a", newline="") as f:
+                row = dict.fromkeys(CSV_COLUMNS, "")
+                row.update(campaign=self.id, phase=FAILED_PHASE, status=FAILED_STATUS, message=str(failure))
+                csv.writer(f).writerow([row[c] for c in CSV_COLUMNS])
+        except OSError as exc:  # the failure line still reaches fuzz.json, the page and stderr
+            self.notes.append(f"fuzz.csv: the failure row could not be written: {exc}")
+
+    def finish(self) -> None:
+        """The run's end: a campaign that generated no case is a failure; the summary files."""
+        if self.failure is None and self.run_info.get("status") != "interrupted":
+            c = self.config
+            if self.counts["cases"] == 0:
+                why = ""
+                if self.counts["rejected"]:
+                    top = max(self.rejections.items(), key=lambda kv: kv[1])[0]
+                    why = f" ({self.counts['rejected']} draw(s) rejected, most often: {top})"
+                elif c.budget_s is not None:
+                    why = f" (its {c.budget_s:g} s budget ended before the first case)"
+                self.record_failure(CampaignFailure(f"fuzz: the campaign generated no case{why}"))
+            else:
+                if c.cases is not None and self.counts["cases"] < c.cases:
+                    text = f"{self.counts['cases']} of the {c.cases} case(s) asked for were generated"
+                    self.notes.append(text)
+                    self.log(f"note: {text}")
+                self.run_info["status"] = "ok"
+        self.write_summary()
+
     # --- messages
     def handle(self, message: dict) -> None:
+        try:
+            self._handle(message)
+        except Exception as exc:  # noqa: BLE001 - the driver's own failure ends the campaign
+            self.record_failure(CampaignFailure.of("the campaign driver", exc))
+
+    def _handle(self, message: dict) -> None:
         kind = message.get("type")
-        if kind == "db":
+        if kind == "failure":
+            self.record_failure(CampaignFailure(message["text"]))
+        elif kind == "db":
             self.database.apply_change(message)
         elif kind == "case":
             self.on_case(message)
@@ -232,6 +293,7 @@ class Campaign:
                 "campaign": self.id, "found": _now(),
                 "status": ("still fails (replayed)" if m["replayed"] else "new")
                           + ("; flaky (passed when Hypothesis replayed it)" if m.get("flaky") else "")
+                          + ("; shrink stopped at its limit" if m.get("shrink_cut") else "")
                           + ("" if m["reproduced"] else "; not reproduced in the all-engine run"),
                 "other_findings": m["other_findings"]}
             self.write_registry()
@@ -250,21 +312,31 @@ class Campaign:
         tmp.replace(self.registry_file)
 
     # --- summary files
-    def write_summary(self) -> None:
-        import pandas as pd
-
-        from reports.fuzz_html import render_fuzz
-
-        self.last_refresh = time.monotonic()
+    def write_info(self) -> None:
         self.run_info.update(ended=_now(), wall_time_s=time.monotonic() - self.started, counts=dict(self.counts),
                              rejections=dict(self.rejections), notes=list(self.notes), lanes=list(self.lanes))
         tmp = self.info_file.with_name(self.info_file.name + ".tmp")
         tmp.write_text(json.dumps(self.info, indent=2, default=str))
         tmp.replace(self.info_file)
-        table = pd.read_csv(self.csv_file)
-        html = render_fuzz(table, list(self.registry.values()), self.info, DESCRIPTIONS)
+
+    def write_summary(self) -> None:
+        """fuzz.json and index.html; a failing report fails the campaign, and the page is then a
+        plain one that says so."""
+        self.last_refresh = time.monotonic()
+        self.write_info()
+        try:
+            import pandas as pd
+
+            from reports.fuzz_html import render_fuzz
+
+            table = pd.read_csv(self.csv_file, dtype={"case": str, "campaign": str})
+            page = render_fuzz(table, list(self.registry.values()), self.info, DESCRIPTIONS)
+        except Exception as exc:  # noqa: BLE001 - the report is the campaign's own code
+            self.record_failure(CampaignFailure.of("the report", exc))
+            self.write_info()
+            page = failure_page(self)
         tmp = self.out / "index.html.tmp"
-        tmp.write_text(html)
+        tmp.write_text(page)
         tmp.replace(self.out / "index.html")
 
     def lane_tasks(self) -> list[LaneTask]:
@@ -280,10 +352,22 @@ class Campaign:
         for i in range(k):
             share = None if c.cases is None else c.cases // k + (1 if i < c.cases % k else 0)
             tasks.append(LaneTask(i, c.seed, list(c.specs), c.tolerances, c.options, c.timeout_s, left, share,
-                                  c.shrink_seconds, replay=(i == 0 and stored > 0), snapshot=snapshot if i == 0 else {},
+                                  c.shrink_cases, c.shrink_seconds, replay=(i == 0 and stored > 0),
+                                  snapshot=snapshot if i == 0 else {},
                                   known=tuple(sorted(self.known.items())), replay_engines=tuple(replay_engines),
                                   run_index=len(self.info["runs"]) - 1))
         return tasks
+
+
+def failure_page(campaign: Campaign) -> str:
+    """The page of a campaign whose report failed: the failure line and the counts, plain HTML."""
+    c = campaign.counts
+    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>fuzz campaign (failed)</title>"
+            "</head><body>\n<h1>Fuzz campaign: failed</h1>\n"
+            f"<p><strong>The campaign failed</strong>: {html.escape(str(campaign.failure))}</p>\n"
+            f"<p>Run {html.escape(campaign.id)}: {c['cases']} generated case(s), {c['engine_runs']} engine run(s), "
+            f"{c['findings']} finding(s) before the failure; the cases are in <code>fuzz.csv</code>, the findings in "
+            "<code>findings.json</code>.  It is no all-clear.</p>\n</body></html>\n")
 
 
 def finding_toml(m: dict) -> str:
@@ -305,6 +389,9 @@ def finding_toml(m: dict) -> str:
             lines.append(f"#   {r['engine']}: {r['message'][:300]}")
     if m.get("flaky"):
         lines.append("# note: flaky: the case passed when Hypothesis replayed it")
+    if m.get("shrink_cut"):
+        lines.append(f"# note: the shrink stopped at its limit ({m.get('shrink_cases')} shrink case(s)): a smaller "
+                     "case may show it too")
     if not m["reproduced"]:
         lines.append("# note: the all-engine run of this case did not show this finding (timing-dependent?)")
     for other in m["other_findings"]:
@@ -328,30 +415,45 @@ def _local_cluster(n_workers: int):
 
 
 def run_campaign(config: CampaignConfig, log=print) -> Campaign:
-    """Run a campaign to its budget; write the outputs (also when interrupted)."""
+    """Run a campaign to its budget; write the outputs (also when interrupted).  A failure of the
+    campaign's own code does not raise: it is ``campaign.failure``."""
     if config.workers == 0:
         campaign = Campaign(config, log)
-        task = campaign.lane_tasks()[0]
-        log(f"fuzz: 1 lane in this process, engines {', '.join(s.label for s in config.specs)}")
         try:
-            campaign.lanes.append(run_lane(task, LocalChannel(campaign)))
+            task = campaign.lane_tasks()[0]
+            log(f"fuzz: 1 lane in this process, engines {', '.join(s.label for s in config.specs)}")
+            result = run_lane(task, LocalChannel(campaign))
+            campaign.lanes.append(result)
+            if result.get("failure"):
+                campaign.record_failure(CampaignFailure(result["failure"]))
+        except KeyboardInterrupt:
+            campaign.run_info["status"] = "interrupted"
+            raise
+        except Exception as exc:  # noqa: BLE001 - the driver's own failure
+            campaign.record_failure(CampaignFailure.of("the campaign driver", exc))
         finally:
-            campaign.write_summary()
+            campaign.finish()
         return campaign
     campaign = DaskCampaign(config, log)
-    from dask.distributed import Client, Queue, Variable
-
-    cluster = None
-    if config.scheduler:
-        client = Client(config.scheduler, timeout="30s")
-        where = f"scheduler {config.scheduler}"
-    else:
-        cluster = _local_cluster(config.workers)
-        client = Client(cluster)
-        where = f"local Dask cluster ({config.workers} worker processes)"
-    token = uuid.uuid4().hex[:8]
+    cluster = client = None
     futures = []
     try:
+        from dask.distributed import Client, Queue, Variable
+
+        if config.scheduler:
+            where = f"scheduler {config.scheduler}"
+            try:
+                client = Client(config.scheduler, timeout="30s")
+            except Exception as exc:  # noqa: BLE001
+                raise CampaignFailure.of(f"connecting to the Dask scheduler {config.scheduler}", exc) from exc
+        else:
+            where = f"local Dask cluster ({config.workers} worker processes)"
+            try:
+                cluster = _local_cluster(config.workers)
+                client = Client(cluster)
+            except Exception as exc:  # noqa: BLE001
+                raise CampaignFailure.of("starting the local Dask cluster", exc) from exc
+        token = uuid.uuid4().hex[:8]
         queue = Queue(f"msr-fuzz-{token}", client=client)
         campaign.known_var = Variable(f"msr-fuzz-known-{token}", client=client)
         campaign.publish_known()
@@ -360,7 +462,7 @@ def run_campaign(config: CampaignConfig, log=print) -> Campaign:
         log(f"fuzz: {len(tasks)} lane(s) on {where}, engines {', '.join(s.label for s in config.specs)}"
             + (f", replaying {campaign.run_info['stored_examples']} stored example(s)" if tasks[0].replay else ""))
         futures = [client.submit(lane_task, t, channel, pure=False, key=f"msr-fuzz-lane{t.lane}-{token}") for t in tasks]
-        while True:
+        while campaign.failure is None:
             items = queue.get(batch=True)
             for message in items:
                 campaign.handle(message)
@@ -368,20 +470,31 @@ def run_campaign(config: CampaignConfig, log=print) -> Campaign:
                 if all(f.done() for f in futures) and queue.qsize() == 0:
                     break
                 time.sleep(0.3)
-        for f, t in zip(futures, tasks):
-            try:
-                campaign.lanes.append(f.result())
-            except Exception as exc:  # noqa: BLE001 - a lane lost (its worker died): the others stand
-                text = f"lane {t.lane} ended with {type(exc).__name__}: {exc}".splitlines()[0][:300]
-                campaign.notes.append(text)
-                log(f"note: {text}")
+        if campaign.failure is None:  # a failed campaign does not wait for its other lanes
+            for f, t in zip(futures, tasks):
+                try:
+                    result = f.result()
+                except Exception as exc:  # noqa: BLE001 - a lane lost (its worker died)
+                    campaign.record_failure(CampaignFailure.of(f"search lane {t.lane}", exc))
+                    continue
+                campaign.lanes.append(result)
+                if result.get("failure"):
+                    campaign.record_failure(CampaignFailure(result["failure"]))
+    except KeyboardInterrupt:
+        campaign.run_info["status"] = "interrupted"
+        raise
+    except CampaignFailure as failure:
+        campaign.record_failure(failure)
+    except Exception as exc:  # noqa: BLE001 - the driver's own failure
+        campaign.record_failure(CampaignFailure.of("the campaign driver", exc))
     finally:
         for f in futures:
             f.cancel()
-        client.close()
+        if client is not None:
+            client.close()
         if cluster is not None:
             cluster.close()
-        campaign.write_summary()
+        campaign.finish()
     return campaign
 
 
@@ -393,12 +506,14 @@ def summary_lines(campaign: Campaign) -> list[str]:
              f"{c['rejected']} rejected draw(s), {wall:.0f} s"]
     seen = [r for r in campaign.registry.values() if r.get("campaign") == campaign.id]
     by_kind = {k: sum(1 for r in seen if r["kind"] == k) for k in KINDS}
-    lines.append(f"findings this run: {len(seen)}" + (" (" + ", ".join(f"{k} {n}" for k, n in by_kind.items() if n) + ")"
-                                                        if seen else ""))
+    head = "findings before the campaign failed" if campaign.failure is not None else "findings this run"
+    lines.append(f"{head}: {len(seen)}" + (" (" + ", ".join(f"{k} {n}" for k, n in by_kind.items() if n) + ")"
+                                           if seen else ""))
     for r in sorted(seen, key=lambda r: (KINDS.index(r["kind"]), r["who"])):
         lines.append(f"  {r['kind']} {r['who']}: {r['line']}  [{r['file']}]")
     lines.append(f"wrote {campaign.out}/fuzz.csv, findings.json, fuzz.json, index.html"
-                 + (f", {len(seen)} file(s) in findings/" if seen else ""))
+                 + (f", {len(seen)} file(s) in findings/" if seen else "")
+                 + (" (the campaign is marked failed)" if campaign.failure is not None else ""))
     return lines
 
 

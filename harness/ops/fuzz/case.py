@@ -4,7 +4,9 @@ reference, classified.
 :func:`run_case` never raises for what it finds: a scenario the harness refuses is a *rejected*
 draw (the generator's pre-checks missed an infeasibility), a Python exception escaping the harness
 is a ``harness`` finding that keeps the exception, and every engine's status and numbers are in the
-outcome (:mod:`harness.ops.fuzz.classify`).
+outcome (:mod:`harness.ops.fuzz.classify`).  The one exception it raises is a
+:class:`~harness.ops.fuzz.failure.CampaignFailure` when the fuzz classifier itself fails: that is the
+campaign's own code, not the harness under test, and the campaign ends.
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ from pathlib import Path
 
 from harness.errors import InputError
 from harness.ops.fuzz.classify import EngineNumbers, classify, engine_numbers, harness_finding
+from harness.ops.fuzz.failure import CampaignFailure
 from harness.ops.fuzz.strategies import FuzzCase
 
 
@@ -46,6 +49,7 @@ def run_case(case: FuzzCase, specs, tolerances, timeout_s: float | None = None, 
     from harness.mission.plan import compile_mission
     from harness.ops.isolation import run_plan_isolated
     from harness.results.assemble import assemble_result
+    from harness.results.compare import check
 
     t0 = time.perf_counter()
     outcome = CaseOutcome(case, [s.label for s in specs])
@@ -68,11 +72,18 @@ def run_case(case: FuzzCase, specs, tolerances, timeout_s: float | None = None, 
             stage = "assembling the result"
             result = assemble_result(plan, runs, plan.dt)
             stage = "comparing with the reference"
-            outcome.findings = classify(result, runs, tolerances)
-            outcome.numbers = engine_numbers(result, runs)
-        for f in outcome.findings:
-            if f.engine in outcome.numbers:
-                outcome.numbers[f.engine].findings.append(f.kind)
+            violations = check(result, tolerances)
+            stage = "classifying"  # the fuzz classifier: the campaign's own code
+            try:
+                outcome.findings = classify(result, runs, tolerances, violations=violations)
+                outcome.numbers = engine_numbers(result, runs)
+                for f in outcome.findings:
+                    if f.engine in outcome.numbers:
+                        outcome.numbers[f.engine].findings.append(f.kind)
+            except Exception as exc:  # noqa: BLE001 - not a finding: the campaign cannot go on
+                raise CampaignFailure.of("the classifier", exc) from exc
+    except CampaignFailure:
+        raise
     except Exception as exc:  # noqa: BLE001 - an exception escaping the harness is what is looked for
         outcome.findings = [harness_finding(stage, exc)]
         outcome.exception = exc

@@ -210,8 +210,9 @@ def _ratio(value, tol) -> float:
     return value / tol if tol > 0 else (0.0 if value == 0 else math.inf)
 
 
-def classify(result, runs, tolerances) -> list[Finding]:
-    """The findings of one case's result (engines' runs ``runs``, the reference first), by priority."""
+def classify(result, runs, tolerances, violations=None) -> list[Finding]:
+    """The findings of one case's result (engines' runs ``runs``, the reference first), by priority.
+    ``violations``: ``check(result, tolerances)`` when the caller has it already."""
     findings: list[Finding] = []
     engines = [r.engine for r in runs]
     ref_ok = any(r.engine == REFERENCE and r.status == "ok" for r in runs)
@@ -236,7 +237,7 @@ def classify(result, runs, tolerances) -> list[Finding]:
                                     f"jump {j[which]:.3g} of the momentum scale > tolerance {tol:g}", ratio=r))
     if ref_ok:
         grouped: dict[tuple, list] = {}
-        for v in check(result, tolerances):
+        for v in (check(result, tolerances) if violations is None else violations):
             if v.metric in ("status", "tolerances"):
                 continue
             kind = "torque" if v.metric in TORQUE_METRICS else "tolerance"

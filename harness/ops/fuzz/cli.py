@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 import sys
 
-from harness.errors import UsageError
+from harness.errors import UsageError, one_line
 from harness.outputs import check_output_dir
 
 DEFAULT_BUDGET_S = 300.0
@@ -24,13 +24,14 @@ def _positive(args, name: str, integer: bool = False, zero: bool = False) -> Non
 def cmd_fuzz(args) -> int:
     from adapters.registry import parse_engine_list
     from harness.ops.fuzz.campaign import CampaignConfig, run_campaign, summary_lines
+    from harness.ops.fuzz.search import DEFAULT_SHRINK_CASES
     from harness.ops.fuzz.strategies import GeneratorOptions
     from harness.resources import FUZZ_TOLERANCES, shipped
     from harness.results.compare import load_tolerances
 
     for name in ("budget", "timeout", "shrink-seconds", "max-joint-rate", "max-joint-accel"):
         _positive(args, name)
-    for name in ("cases", "max-modules", "max-stages", "max-moving"):
+    for name in ("cases", "shrink-cases", "max-modules", "max-stages", "max-moving"):
         _positive(args, name, integer=True)
     _positive(args, "workers", integer=True, zero=True)
     if args.budget is not None and args.cases is not None:
@@ -45,6 +46,7 @@ def cmd_fuzz(args) -> int:
     budget = args.budget if args.budget is not None or args.cases is not None else DEFAULT_BUDGET_S
     config = CampaignConfig(out_dir=args.out, specs=specs, tolerances=tolerances, budget_s=budget, cases=args.cases,
                             seed=args.seed, scheduler=args.scheduler, workers=args.workers, timeout_s=args.timeout,
+                            shrink_cases=DEFAULT_SHRINK_CASES if args.shrink_cases is None else args.shrink_cases,
                             shrink_seconds=args.shrink_seconds, options=options)
     for note in notes:
         print(f"note: {note}")
@@ -56,6 +58,9 @@ def cmd_fuzz(args) -> int:
     for line in summary_lines(campaign):
         print(line)
     sys.stdout.flush()
+    if campaign.failure is not None:  # the campaign's own code failed, or it generated no case
+        print(f"error: {one_line(campaign.failure)}", file=sys.stderr)
+        return 1
     found = [r for r in campaign.registry.values() if r.get("campaign") == campaign.id]
     return 1 if found else 0
 
@@ -65,7 +70,8 @@ def register(subparsers) -> None:
         "fuzz", help="differential fuzzing: generated missions on every engine, findings shrunk to minimal scenarios",
         description="Generate valid lattice missions with Hypothesis, run each on every engine in isolation, compare "
                     "with the reference and shrink every finding to a minimal scenario file (DIR/findings/). "
-                    "Exit code 1 when the run has findings.")
+                    "Exit code 1 when the run has findings, and when the campaign failed (its own code, not an "
+                    "engine, failed, or it generated no case: one 'error:' line on stderr).")
     f.add_argument("--engines", default="all", help="comma list of engine specs, 'core' or 'all' (default: all; "
                                                     "the reference is always added)")
     f.add_argument("--budget", type=float, default=None, metavar="SECONDS",
@@ -84,8 +90,12 @@ def register(subparsers) -> None:
                                                                       "envelope)")
     f.add_argument("--timeout", type=float, default=300.0, metavar="SECONDS", help="wall-time limit per engine run "
                                                                                    "(default 300 s)")
-    f.add_argument("--shrink-seconds", type=float, default=300.0, metavar="SECONDS",
-                   help="longest shrink of one round (default 300 s; never beyond the budget left, at least 30 s)")
+    f.add_argument("--shrink-cases", type=int, default=None, metavar="N",
+                   help="most cases run while one round shrinks its findings (default 100; cases met again do not "
+                        "count); a count keeps a --cases campaign reproducible")
+    f.add_argument("--shrink-seconds", type=float, default=None, metavar="SECONDS",
+                   help="also a wall-time limit on one round's shrink (default none; with --budget a shrink also "
+                        "ends with the budget, but gets at least 120 s)")
     f.add_argument("--max-modules", type=int, default=40, help="largest generated assembly (default 40)")
     f.add_argument("--max-stages", type=int, default=3, help="most stages of a generated mission (default 3)")
     f.add_argument("--max-moving", type=int, default=6, help="most joints moving in one stage (default 6)")

@@ -17,7 +17,14 @@ recorded, unless in a smaller case, which is shrunk further (so a shrink cut sho
 goes on when the finding turns up again, in a later round or run).  Every minimal case is run once more on every engine, so its
 file carries all the engines' numbers.  The budget (wall time or case count) is checked before each
 generated case; reaching it stops the round at once (:class:`StopSearch`), never in the middle of a
-shrink (a shrink is bounded by ``shrink_seconds`` and by the time left).  The first round of a lane
+shrink.  A shrink is bounded by a count: at most ``shrink_cases`` cases run while one round shrinks
+(cases met again come from the cache and do not count).  Reaching it ends the round
+(:class:`ShrinkLimit`) with the smallest case of each finding seen so far; the example database
+already holds those, so the next round or run goes on from them.  A count keeps a campaign with
+``--cases`` reproducible; a wall-time limit (``shrink_seconds``, and with a time budget the time
+left, at least :data:`MIN_SHRINK_SECONDS`) can be added and then ends a shrink the same way.
+Hypothesis's own fixed limit (it ends any shrink after five minutes) still applies above these.
+The first round of a lane
 with ``replay`` set replays the examples stored in the campaign's database (findings of earlier
 runs: still failing, or gone and removed) on the reference and the stored findings' engines
 (Hypothesis does not shrink a stored failure again).  Round seeds include the number of earlier
@@ -25,7 +32,10 @@ runs of the directory, so a resumed campaign draws new cases.
 
 Results leave the lane as messages (dicts with a ``type``) through a channel: ``case`` (one per
 case run, with every engine's numbers), ``rejected`` (a draw the harness refused), ``finding`` (a
-shrunk finding), ``db`` (example-database changes), ``note`` (anything else worth a line).
+shrunk finding), ``db`` (example-database changes), ``note`` (anything else worth a line),
+``failure`` (the campaign's own code failed, :mod:`harness.ops.fuzz.failure`: the mission
+generator, the classifier, the lane itself, or an error Hypothesis raised that is no finding; the
+lane stops at once).
 """
 from __future__ import annotations
 
@@ -37,15 +47,19 @@ from collections import Counter, OrderedDict
 from dataclasses import asdict, dataclass, field
 
 from hypothesis import HealthCheck, Phase, Verbosity, given, reject, seed, settings
+from hypothesis import strategies as st
+from hypothesis.errors import Flaky, HypothesisException, InvalidArgument, InvalidDefinition, Unsatisfiable
 
 from harness.ops.fuzz.case import CaseOutcome, run_case
 from harness.ops.fuzz.classify import Finding
 from harness.ops.fuzz.database import RelayDatabase
+from harness.ops.fuzz.failure import CampaignAbort, CampaignFailure
 from harness.ops.fuzz.strategies import FuzzCase, GeneratorOptions, missions
 
 REFERENCE = "reference"
 CACHE_SIZE = 4096  # case outcomes kept per lane (a shrink revisits cases)
-MIN_SHRINK_SECONDS = 120.0  # a shrink met near the end of the budget still gets this long
+MIN_SHRINK_SECONDS = 120.0  # a shrink met near the end of a time budget still gets this long
+DEFAULT_SHRINK_CASES = 100  # cases run while one round shrinks
 MAX_IDLE_ROUNDS = 3  # rounds that ran no case (every draw rejected, or an error)
 #: valid cases of one Hypothesis round.  Below 10 Hypothesis runs no zero-extended "small case"
 #: twins and no target optimisation, which cost a full engine run each: every call is a fresh draw
@@ -54,6 +68,10 @@ ROUND_CASES = 9
 
 class StopSearch(BaseException):
     """The lane's budget is spent: ends a Hypothesis round at once (not a test failure)."""
+
+
+class ShrinkLimit(BaseException):
+    """The round's shrink limit is reached: ends the round with the smallest cases seen so far."""
 
 
 class FuzzFinding(Exception):
@@ -111,9 +129,14 @@ def finding_class(finding: Finding) -> type:
     return cls
 
 
-def raise_finding(finding: Finding, outcome: CaseOutcome):
+def finding_exception(finding: Finding, outcome: CaseOutcome) -> FuzzFinding:
     exc = finding_class(finding)(finding.line)
     exc.finding, exc.outcome = finding, outcome
+    return exc
+
+
+def raise_finding(finding: Finding, outcome: CaseOutcome):
+    exc = finding_exception(finding, outcome)
     if finding.kind == "harness":
         exc.__context__ = outcome.exception  # distinct harness exceptions stay distinct findings
         raise exc
@@ -149,7 +172,8 @@ class LaneTask:
     timeout_s: float | None = None  # per engine run
     budget_s: float | None = None  # wall time of the lane's search (from its start)
     cases: int | None = None  # generated cases of this lane
-    shrink_seconds: float = 300.0
+    shrink_cases: int = DEFAULT_SHRINK_CASES  # cases run while one round shrinks
+    shrink_seconds: float | None = None  # wall time of one round's shrink (none: the count alone)
     replay: bool = False
     snapshot: dict = field(default_factory=dict)  # the campaign database's examples (replaying lane)
     known: tuple = ()  # (signature, size key) of the findings already shrunk
@@ -164,6 +188,24 @@ def fuzz_property(case: FuzzCase) -> None:
     """Every engine runs the generated mission within its tolerances of the reference: no crash,
     hang or divergence, no momentum jump across an event, no exception escaping the harness."""
     _current.lane.check(case)
+
+
+GENERATOR = "the mission generator"
+
+
+@st.composite
+def guarded_missions(draw, options: GeneratorOptions) -> FuzzCase:
+    """:func:`missions`, with a failure of the generator itself ending the campaign: an exception
+    raised while drawing a case (a misused strategy too) is a :class:`CampaignAbort`, which
+    Hypothesis does not shrink; its own control flow (rejections, the end of a draw) passes."""
+    try:
+        return draw(missions(options))
+    except (InvalidArgument, InvalidDefinition) as exc:
+        raise CampaignAbort(CampaignFailure.of(GENERATOR, exc)) from exc
+    except HypothesisException:
+        raise
+    except Exception as exc:  # noqa: BLE001 - the generator's own failure
+        raise CampaignAbort(CampaignFailure.of(GENERATOR, exc)) from exc
 
 
 def round_seed(campaign_seed: int, lane: int, round_: int, run_index: int = 0) -> int:
@@ -191,6 +233,9 @@ class Lane:
         self.known: dict[str, tuple] = {}
         self.shrinking = False
         self.focus: set[str] = set()
+        self.shrink_runs = 0  # cases run while this round shrinks
+        self.shrink_deadline = math.inf  # time.monotonic() at which this round's shrink ends
+        self.smallest: dict[str, tuple] = {}  # signature -> (finding, outcome) raised this round, smallest case
 
     # --- budget
     def time_left(self) -> float:
@@ -207,11 +252,19 @@ class Lane:
             return [e for e in self.labels if e == REFERENCE or e in self.focus]
         return list(self.labels)
 
-    def outcome(self, case: FuzzCase, engines: list[str]) -> CaseOutcome:
+    def cached(self, case: FuzzCase, engines: list[str]) -> CaseOutcome | None:
         cached = self.cache.get(case.case_id)
         if cached is not None and (cached.rejected or set(engines) <= set(cached.engines)):
             self.cache.move_to_end(case.case_id)
             return cached if cached.rejected else cached.restricted(engines)
+        return None
+
+    def outcome(self, case: FuzzCase, engines: list[str]) -> CaseOutcome:
+        cached = self.cached(case, engines)
+        if cached is not None:
+            return cached
+        if self.shrinking and self.phase == "search":
+            self.shrink_runs += 1
         specs = [s for s in self.task.specs if s.label in engines]
         out = run_case(case, specs, self.task.tolerances, self.task.timeout_s)
         self.cache[case.case_id] = out
@@ -247,34 +300,60 @@ class Lane:
     def check(self, case: FuzzCase) -> None:
         if not self.shrinking and self.phase == "search" and self.spent():
             raise StopSearch()
-        out = self.outcome(case, self.engines_now())
+        try:
+            engines = self.engines_now()
+            if self.shrinking and self.phase == "search" and self.cached(case, engines) is None and self.shrink_spent():
+                raise ShrinkLimit()
+            out = self.outcome(case, engines)
+            new = [] if out.rejected else [f for f in out.findings if self.is_new(f, out.case)]
+            if new:
+                self.enter_shrink(new[0])
+                self.note_smallest(new[0], out)
+        except (CampaignAbort, ShrinkLimit):
+            raise
+        except CampaignFailure as failure:  # the classifier, or the driver behind the channel
+            raise CampaignAbort(failure) from failure
+        except Exception as exc:  # noqa: BLE001 - the lane's own code
+            raise CampaignAbort(CampaignFailure.of("the search lane", exc)) from exc
         if out.rejected:
             reject()
-        new = [f for f in out.findings if self.is_new(f, out.case)]
         if new:
-            self.enter_shrink(new[0])
             raise_finding(new[0], out)
 
-    def limit_shrinking(self) -> None:
-        """Hypothesis's shrink time limit: ``shrink_seconds``, within the budget left (at least 30 s)."""
-        from hypothesis.internal.conjecture import engine as conjecture_engine
+    def shrink_spent(self) -> bool:
+        """This round's shrink has run its ``shrink_cases`` (or reached its wall-time limit)."""
+        return self.shrink_runs >= self.task.shrink_cases or time.monotonic() >= self.shrink_deadline
 
+    def note_smallest(self, finding: Finding, out: CaseOutcome) -> None:
+        """Keep the smallest case raising each signature this round (what a cut shrink reports)."""
+        old = self.smallest.get(finding.signature)
+        if old is None or tuple(out.case.size_key) < tuple(old[1].case.size_key):
+            self.smallest[finding.signature] = (finding, out)
+
+    def shrink_time_limit(self) -> float:
+        """Seconds one shrink may take: ``shrink_seconds`` and, with a time budget, the budget left
+        (at least :data:`MIN_SHRINK_SECONDS`); infinite when neither is set."""
+        limit = self.task.shrink_seconds if self.task.shrink_seconds is not None else math.inf
         left = self.time_left()
-        conjecture_engine.MAX_SHRINKING_SECONDS = (
-            max(MIN_SHRINK_SECONDS, min(self.task.shrink_seconds, left)) if math.isfinite(left) else self.task.shrink_seconds)
+        if math.isfinite(left):
+            limit = min(limit, max(MIN_SHRINK_SECONDS, left))
+        return limit
 
     def enter_shrink(self, finding: Finding) -> None:
         if self.phase != "search":
             return
         if not self.shrinking:
-            self.limit_shrinking()
+            self.shrink_deadline = time.monotonic() + self.shrink_time_limit()
         self.shrinking = True
         if finding.involved:
             self.focus.add(finding.involved[0])
 
     # --- rounds
     def run_round(self, phases) -> tuple[list[FuzzFinding], list[BaseException], bool]:
-        test = given(case=missions(self.task.options))(fuzz_property)
+        """Run one Hypothesis round: (findings, other exceptions, whether the budget stopped it).
+        A :class:`CampaignAbort` goes through."""
+        self.shrink_runs, self.shrink_deadline, self.smallest = 0, math.inf, {}
+        test = given(case=guarded_missions(self.task.options))(fuzz_property)
         test = seed(round_seed(self.task.seed, self.task.lane, self.round, self.task.run_index))(test)
         test = settings(database=self.db, max_examples=ROUND_CASES, deadline=None, report_multiple_bugs=True,
                         phases=phases, suppress_health_check=list(HealthCheck), verbosity=Verbosity.quiet,
@@ -284,7 +363,14 @@ class Lane:
             test()
         except StopSearch:
             return [], [], True
-        except (KeyboardInterrupt, SystemExit):
+        except ShrinkLimit:
+            found = []
+            for finding, outcome in self.smallest.values():
+                exc = finding_exception(finding, outcome)
+                exc.shrink_cut = True
+                found.append(exc)
+            return found, [], False
+        except (KeyboardInterrupt, SystemExit, CampaignAbort):
             raise
         except BaseException as exc:  # noqa: BLE001 - what Hypothesis reports
             found, other = _split(exc)
@@ -315,7 +401,8 @@ class Lane:
                 "rows": [asdict(full.numbers[e]) for e in full.engines if e in full.numbers],
                 "other_findings": [g.line for g in full.findings if g.signature != f.signature],
                 "reproduced": any(g.signature == f.signature for g in full.findings),
-                "flaky": bool(getattr(exc, "flaky", False))}
+                "flaky": bool(getattr(exc, "flaky", False)), "shrink_cut": bool(getattr(exc, "shrink_cut", False)),
+                "shrink_cases": self.shrink_runs}
 
     def run(self) -> dict:
         stopped = False
@@ -339,6 +426,8 @@ class Lane:
                 self.stats["findings"] += 1
                 self.channel.emit(message)
             for exc in other:
+                if not isinstance(exc, (Flaky, Unsatisfiable)):  # no finding, no rejected round: a failure
+                    raise CampaignAbort(CampaignFailure.of("the search", exc)) from exc
                 self.stats["lane_errors"] += 1
                 self.channel.emit({"type": "note", "lane": self.task.lane,
                                    "text": f"lane {self.task.lane} round {self.round}: {type(exc).__name__}: "
@@ -384,13 +473,28 @@ def _split(exc: BaseException, flaky: bool = False) -> tuple[list[FuzzFinding], 
 
 
 def run_lane(task: LaneTask, channel) -> dict:
-    """Run one lane to its budget; returns its counts (cases, engine runs, findings, ...)."""
+    """Run one lane to its budget; returns its counts (cases, engine runs, findings, ...).  When the
+    campaign's own code fails, the lane stops, sends a ``failure`` message and returns the failure's
+    line as ``failure`` with the counts so far."""
     import warnings
 
     from hypothesis.errors import HypothesisDeprecationWarning
 
-    with warnings.catch_warnings():
-        # a Dask worker's own threads draw from the `random` module while a case is drawn; Hypothesis
-        # would warn about it on every draw (the strategy itself uses only Hypothesis's draws)
-        warnings.filterwarnings("ignore", message="Do not use the `random` module", category=HypothesisDeprecationWarning)
-        return Lane(task, channel).run()
+    lane = None
+    try:
+        with warnings.catch_warnings():
+            # a Dask worker's own threads draw from the `random` module while a case is drawn; Hypothesis
+            # would warn about it on every draw (the strategy itself uses only Hypothesis's draws)
+            warnings.filterwarnings("ignore", message="Do not use the `random` module", category=HypothesisDeprecationWarning)
+            lane = Lane(task, channel)
+            return lane.run()
+    except (CampaignAbort, Exception) as exc:  # noqa: BLE001 - the lane's own failure ends the campaign
+        failure = CampaignFailure.of("the search lane", exc)
+        stats = {"lane": task.lane, "rounds": lane.round + 1 if lane else 0, **(lane.stats if lane else {}),
+                 "wall_time_s": time.monotonic() - lane.start if lane else 0.0}
+        stats["failure"] = str(failure)
+        try:
+            channel.emit({"type": "failure", "lane": task.lane, "text": str(failure)})
+        except Exception:  # noqa: BLE001 - the lane's result carries it too
+            pass
+        return stats
