@@ -148,6 +148,7 @@ def cmd_run(args) -> int:
     from harness.api import run_scenario
     from harness.mission.limits import check_dt
     from harness.mission.plan import compile_mission
+    from harness.ops.rundir import report_failure
 
     out = Path(args.out)
     if args.jobs < 1:
@@ -174,6 +175,10 @@ def cmd_run(args) -> int:
         status = r["status"] if r["status"] == "ok" else f"{r['status']}: {r['message']}"
         print(f"  {r['engine']:<10s} {status:<8s} max attitude {r['max_base_attitude_deg']:.6f} deg, "
               f"attitude error {r['attitude_error_deg']:.3g} deg, wall {r['wall_time_s']:.2f} s")
+    failure = report_failure(result)
+    if failure:  # the data files are written; the page is incomplete or missing
+        print(f"error: {failure}", file=sys.stderr)
+        return 1
     return 0 if (whole["status"] == "ok").all() else 1
 
 

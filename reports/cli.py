@@ -88,9 +88,13 @@ def cmd_report(args) -> int:
         return EXIT_BAD_INPUT
     if tol is None:
         warn_unreadable_tolerances(result)
-    html = render_report(result, tolerances=tol)
+    problems: list[str] = []
+    html = render_report(result, tolerances=tol, errors=problems)
     write_files_atomically(Path(args.dir), {"index.html": html.encode()})
     print(f"wrote {Path(args.dir) / 'index.html'} ({len(html) / 1e6:.1f} MB, engines: {', '.join(result.engines)})")
+    if problems:  # the page shows them in place of the sections
+        print(f"error: report: {'; '.join(problems)}", file=sys.stderr)
+        return EXIT_VIOLATIONS
     return EXIT_OK
 
 

@@ -271,13 +271,15 @@ def animation_page_context(result) -> dict:
     return ctx
 
 
-def render_report(result, tolerances=None) -> str:
+def render_report(result, tolerances=None, errors: list | None = None) -> str:
     """The report page of ``result`` as an HTML string.
 
     ``tolerances``: a :class:`harness.results.compare.Tolerances`, a path, or None for the project's
     ``scenarios/tolerances.toml``; a tolerance file that cannot be read is shown in the page.
+    ``errors``: a list that receives one line per section or figure that could not be built (the
+    page shows them in place of the section; the commands fail on them).
     """
-    errors: list[str] = []
+    caller_errors, errors = errors, []
 
     def section(name, fn, default):
         try:
@@ -320,4 +322,6 @@ def render_report(result, tolerances=None) -> str:
         summary=section("summary", lambda: summary_context(result), dict(columns=[], rows=[])),
     )
     ctx["section_errors"] = errors
+    if caller_errors is not None:
+        caller_errors.extend(errors)
     return _environment().get_template("report.html.j2").render(**ctx)

@@ -34,15 +34,17 @@ def quick(tmp_path_factory):
     import contextlib
     import io
 
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
+    buf, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(err):
         rc = main(["bench", "--quick", "--engines", ENGINES, "--out", str(out), "--markdown"])
-    return rc, out, buf.getvalue()
+    return rc, out, buf.getvalue(), err.getvalue()
 
 
 def test_quick_writes_csv_summary_json_html(quick):
-    rc, out, stdout = quick
-    assert rc == 0
+    rc, out, stdout, stderr = quick
+    # the broken engine measured nothing: the files are written, and the command says so and fails
+    assert rc == 1
+    assert stderr.splitlines()[-1].startswith("error: bench: no measurement of broken succeeded (first: ")
     for name in ("bench.csv", "bench_summary.csv", "bench.json", "bench.html"):
         assert (out / name).is_file(), name
     df = pd.read_csv(out / "bench.csv", keep_default_na=False, na_values=[""])
@@ -99,7 +101,7 @@ def test_quick_writes_csv_summary_json_html(quick):
 
 
 def test_quick_summary_orders_and_exponents(quick):
-    _, out, stdout = quick
+    _, out, stdout, _ = quick
     s = pd.read_csv(out / "bench_summary.csv")
 
     def value(label, quantity, **kw):
@@ -126,7 +128,7 @@ def test_quick_summary_orders_and_exponents(quick):
 
 
 def test_quick_html_is_self_contained(quick):
-    _, out, _ = quick
+    _, out, _, _ = quick
     page = (out / "bench.html").read_text()
     assert "<script src" not in page, "plotly.js must be embedded, not loaded from a CDN"
     assert "Plotly.newPlot" in page and len(page) > 1_000_000  # plotly.js itself is ~4 MB
@@ -256,7 +258,7 @@ def test_markdown_tables_carry_provenance_and_the_csv_numbers(quick):
     CPU model and load averages; table cells equal the bench.csv values they came from."""
     from harness.ops.bench.markdown import cpu_model
 
-    _, out, _ = quick
+    _, out, _, _ = quick
     md = (out / "bench.md").read_text()
     df = pd.read_csv(out / "bench.csv", keep_default_na=False, na_values=[""])
     info = json.loads((out / "bench.json").read_text())

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import base64
 import copy
+import json
 import re
 import shutil
 import subprocess
@@ -209,6 +210,37 @@ def test_report_command_regenerates_atomically(shared_run, tmp_path, capsys):
     assert tables(html) == tables((shared_run.out_dir / "index.html").read_text())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no temporary directory left behind
     assert sorted(p.name for p in d.iterdir()) == ["index.html", "poses.parquet", "run.json", "summary.csv", "timeseries.csv"]
+
+
+def test_a_report_section_that_fails_fails_the_report_command(shared_run, tmp_path, capsys):
+    """The page is written with the broken figure shown in its place, and the command says which
+    part failed and exits 1: a report the project's code could not build is never a success."""
+    d = tmp_path / "run"
+    shutil.copytree(shared_run.out_dir, d)
+    info = json.loads((d / "run.json").read_text())
+    info["scenario"]["joints"] = "m1"  # not a list: the torque figure cannot be drawn
+    (d / "run.json").write_text(json.dumps(info))
+    assert cli_main(["report", str(d)]) == 1
+    cap = capsys.readouterr()
+    assert cap.out.startswith(f"wrote {d / 'index.html'}")
+    err = cap.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: report: figure torques: ValueError: run.json: scenario.joints")
+    assert "figure torques: ValueError" in (d / "index.html").read_text()
+
+
+def test_run_files_record_report_errors_for_the_commands(shared_run, tmp_path):
+    from harness.ops.rundir import report_failure, run_files
+
+    run = read_result(shared_run.out_dir)
+    assert report_failure(run) == ""
+    run.info = copy.deepcopy(run.info)
+    run.info["scenario"]["joints"] = "m1"
+    files = run_files(run)
+    assert "index.html" in files and {"summary.csv", "timeseries.csv", "run.json"} <= set(files)
+    recorded = json.loads(files["run.json"])["report_errors"]
+    assert [r.split(":")[1] for r in recorded] == [" figure torques", " figure differences"]
+    assert all("scenario.joints: expected a list of joint names" in r for r in recorded)
+    assert report_failure(run) == f"report: {'; '.join(recorded)}"
 
 
 def test_report_command_not_a_run_directory(tmp_path, capsys):

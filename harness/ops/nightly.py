@@ -338,9 +338,12 @@ def run_nightly(config: NightlyConfig, history_url: str | None = None, log=print
     history.close()
     mine = [s for s in steps if s.run_id == run_id]
     code = 0
-    for r in results.values():
+    for name, r in results.items():
         bad = r.summary[(r.summary["stage"] == "all") & (r.summary["status"] != "ok")]
         if len(bad):
+            code = 1
+        if r.info.get("report_errors"):
+            log(f"error: {name}: report: {'; '.join(r.info['report_errors'])}")
             code = 1
     for g in group_steps(mine):
         log(f"{'REGRESSION' if g.failing else 'accepted' if g.accepted else 'change'}: {g.scenario} / {g.engine} since run {g.prev_run_id} "

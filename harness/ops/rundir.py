@@ -19,17 +19,27 @@ def run_files(result: RunResult, report: bool = True, tolerances=None, notes: li
     if not poses.empty:  # runs made elsewhere (a run directory read back without poses) have none
         files[POSES_FILE] = parquet_bytes(poses)
     if report:
+        problems: list[str] = []
         try:
             from reports.html import render_report
 
-            files["index.html"] = render_report(result, tolerances).encode()
+            files["index.html"] = render_report(result, tolerances, errors=problems).encode()
+            problems = [f"index.html: {p}" for p in problems]
         except Exception as exc:  # the CSVs are the result: a broken report must not lose them
-            note = f"index.html not written: {type(exc).__name__}: {exc}".splitlines()[0]
-            result.info.setdefault("notes", []).append(note)
+            problems = [f"index.html not written: {type(exc).__name__}: {exc}".splitlines()[0]]
+        if problems:  # the commands exit nonzero on them (report_failure)
+            result.info["report_errors"] = problems
+            result.info.setdefault("notes", []).extend(problems)
             if notes is not None:
-                notes.append(note)
+                notes.extend(problems)
     files["run.json"] = json.dumps(result.info, indent=2, default=str).encode()
     return files
+
+
+def report_failure(result) -> str:
+    """One line naming what of the report could not be built, or "" (run.json's ``report_errors``)."""
+    problems = result.info.get("report_errors") or []
+    return f"report: {'; '.join(problems)}" if problems else ""
 
 
 def write_run_directory(result: RunResult, out_dir, report: bool = True, tolerances=None) -> RunResult:

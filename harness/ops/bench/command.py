@@ -12,6 +12,7 @@ import argparse
 import datetime as _dt
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -393,7 +394,24 @@ def cmd_bench(args) -> int:
           "machines")
     print(stdout_table(df, summary))
     print(f"\nwrote {', '.join(written)} in {time.perf_counter() - t0:.1f} s")
+    problem = unmeasured(df)
+    if problem:
+        print(f"error: bench: {problem}", file=sys.stderr)
+        return 1
     return 0
+
+
+def unmeasured(df) -> str:
+    """What the bench did not measure, in one line: no measurement at all, or the engines without
+    a single successful row (their rows stay in the files); "" when every engine was measured."""
+    if df.empty or not (df["status"] == "ok").any():
+        return "no measurement succeeded" + (f" (first: {df['message'].iloc[0]})" if len(df) else " (no rows)")
+    ok = df.groupby("label", sort=False)["status"].apply(lambda s: (s == "ok").any())
+    failed = [label for label, good in ok.items() if not good]
+    if not failed:
+        return ""
+    first = df[df["label"] == failed[0]]["message"].iloc[0]
+    return f"no measurement of {', '.join(failed)} succeeded (first: {first})"
 
 
 def register(subparsers) -> None:
