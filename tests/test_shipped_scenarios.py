@@ -7,6 +7,8 @@ import subprocess
 import sys
 from importlib import metadata
 
+import pytest
+
 from conftest import PAPER
 from harness.resources import scenario_path, shipped_scenarios
 
@@ -81,3 +83,16 @@ def test_version_prints_the_installed_version(tmp_path):
 def test_scenarios_takes_no_argument(tmp_path):
     r = run_elsewhere(tmp_path, "scenarios", "extra")
     assert r.returncode == 2 and "unrecognized arguments: extra" in r.stderr
+
+
+def test_a_nightly_config_names_shipped_scenarios(tmp_path):
+    from harness.ops.nightly import ConfigError, load_config
+
+    cfg = tmp_path / "nightly.toml"
+    cfg.write_text('[nightly]\nscenarios = ["paper_mission", "robots/ur5_on_satellite"]\nengines = ["rw"]\n')
+    config = load_config(cfg)
+    found = shipped_scenarios()
+    assert list(config.scenarios) == [found["paper_mission"], found["robots/ur5_on_satellite"]]
+    cfg.write_text('[nightly]\nscenarios = ["no_such_mission"]\nengines = ["rw"]\n')
+    with pytest.raises(ConfigError, match=r"nightly\.scenarios\[0\]: .*no_such_mission: no such file, nor a shipped"):
+        load_config(cfg)

@@ -37,7 +37,7 @@ from pathlib import Path
 from adapters.registry import parse_engine_list, with_options
 from harness.errors import ScenarioError, UsageError, is_file
 from harness.outputs import check_output_dir, check_output_file
-from harness.resources import NIGHTLY_CONFIG, shipped
+from harness.resources import NIGHTLY_CONFIG, scenario_path, shipped
 
 
 def default_config() -> Path:
@@ -113,10 +113,12 @@ def load_config(path) -> NightlyConfig:
     scen = n.get("scenarios")
     if not isinstance(scen, list) or not scen or not all(isinstance(s, str) for s in scen):
         fail("scenarios", "expected a non-empty list of scenario file paths")
+    # a path relative to the config file, or else a shipped scenario by name ("paper_mission")
     scenarios = [_resolve(base, s, path, f"nightly.scenarios[{i}]") for i, s in enumerate(scen)]
+    scenarios = [p if is_file(p) else scenario_path(s) for p, s in zip(scenarios, scen)]
     for i, s in enumerate(scenarios):
         if not is_file(s):
-            fail(f"scenarios[{i}]", f"{s}: no such file")
+            fail(f"scenarios[{i}]", f"{s}: no such file, nor a shipped scenario of that name")
     engines = n.get("engines", "core")
     if isinstance(engines, list) and not all(isinstance(e, str) for e in engines):
         fail("engines", "expected 'core', 'all' or a list of engine specs")
