@@ -100,8 +100,8 @@ def render_fuzz(table: pd.DataFrame, findings: list[dict], info: dict, descripti
     n_cases = int(table["case"].nunique()) if len(table) else 0
     parts = ["<h1>Fuzz campaign" + (": failed" if failure else "") + "</h1>"]
     if failure:
-        parts.append(f'<p class="failed"><strong>The latest run failed</strong>: {_esc(failure)}.  The campaign\'s '
-                     "own code failed (not an engine under test), or it generated no case: its counts and cases "
+        parts.append(f'<p class="failed"><strong>Campaign failed</strong> (the latest run): {_esc(failure)}.  The '
+                     "campaign's own code failed (not an engine under test), or it generated no case: its counts and cases "
                      "below are what ran before, and they are no all-clear.</p>")
     parts.append(f"<p>{n_cases} distinct case(s) and {len(table)} engine run(s) in <code>fuzz.csv</code> over "
                  f"{len(runs)} run(s). Latest run {_esc(last.get('id'))}: {counts.get('cases', 0)} generated case(s), "

@@ -50,6 +50,7 @@ CSV_COLUMNS = ["campaign", "case", "lane", "round", "phase", "kind", "modules", 
                "torque_error_rel", "momentum_drift_rel", "event_momentum_jump_rel", "wall_time_s", "findings", "message"]
 REFRESH_S = 60.0  # index.html and fuzz.json are rewritten this often while a campaign runs
 FAILED_PHASE, FAILED_STATUS = "campaign", "campaign failed"  # fuzz.csv's row of a failed campaign
+STOP_WAIT_S = 120.0  # how long a failed campaign waits for its other lanes to stop (after their case)
 
 
 @dataclass
@@ -93,22 +94,38 @@ class LocalChannel:
         if self.campaign.failure is not None and message.get("type") != "failure":
             raise CampaignAbort(self.campaign.failure)
 
+    def stopped(self) -> bool:
+        return self.campaign.failure is not None
+
     def known(self) -> dict:
         return dict(self.campaign.known)
 
 
 class DaskChannel:
-    """Messages through a named Dask queue; the known findings from a named Dask variable."""
+    """Messages through a named Dask queue; the known findings from a named Dask variable; a named
+    Dask event set by the driver when the campaign has failed (the lanes stop before their next case)."""
 
-    def __init__(self, queue_name: str, known_name: str):
-        self.queue_name, self.known_name = queue_name, known_name
-        self._queue = self._known = None
+    def __init__(self, queue_name: str, known_name: str, stop_name: str | None = None):
+        self.queue_name, self.known_name, self.stop_name = queue_name, known_name, stop_name
+        self._queue = self._known = self._stop = None
 
     def __getstate__(self):
-        return {"queue_name": self.queue_name, "known_name": self.known_name}
+        return {"queue_name": self.queue_name, "known_name": self.known_name, "stop_name": self.stop_name}
 
     def __setstate__(self, state):
-        self.__init__(state["queue_name"], state["known_name"])
+        self.__init__(state["queue_name"], state["known_name"], state.get("stop_name"))
+
+    def stopped(self) -> bool:
+        if self.stop_name is None:
+            return False
+        from distributed import Event
+
+        if self._stop is None:
+            self._stop = Event(self.stop_name)
+        try:
+            return bool(self._stop.is_set())
+        except Exception:  # noqa: BLE001 - no answer from the scheduler: go on (the driver cancels)
+            return False
 
     def emit(self, message: dict) -> None:
         from distributed import Queue
@@ -188,7 +205,7 @@ class Campaign:
         self.last_refresh = time.monotonic()
 
     # --- failure
-    def record_failure(self, failure: CampaignFailure) -> None:
+    def record_failure(self, failure: CampaignFailure, lane: int | str = "") -> None:
         """The campaign failed: the first failure is the campaign's (a row of fuzz.csv, the run's
         status); later ones are notes."""
         if self.failure is not None:
@@ -200,7 +217,7 @@ class Campaign:
         try:
             with open(self.csv_file, "a", newline="") as f:
                 row = dict.fromkeys(CSV_COLUMNS, "")
-                row.update(campaign=self.id, phase=FAILED_PHASE, status=FAILED_STATUS, message=str(failure))
+                row.update(campaign=self.id, lane=lane, phase=FAILED_PHASE, status=FAILED_STATUS, message=str(failure))
                 csv.writer(f).writerow([row[c] for c in CSV_COLUMNS])
         except OSError as exc:  # the failure line still reaches fuzz.json, the page and stderr
             self.notes.append(f"fuzz.csv: the failure row could not be written: {exc}")
@@ -235,7 +252,7 @@ class Campaign:
     def _handle(self, message: dict) -> None:
         kind = message.get("type")
         if kind == "failure":
-            self.record_failure(CampaignFailure(message["text"]))
+            self.record_failure(CampaignFailure(message["text"]), message.get("lane", ""))
         elif kind == "db":
             self.database.apply_change(message)
         elif kind == "case":
@@ -364,7 +381,7 @@ def failure_page(campaign: Campaign) -> str:
     c = campaign.counts
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>fuzz campaign (failed)</title>"
             "</head><body>\n<h1>Fuzz campaign: failed</h1>\n"
-            f"<p><strong>The campaign failed</strong>: {html.escape(str(campaign.failure))}</p>\n"
+            f"<p><strong>Campaign failed</strong>: {html.escape(str(campaign.failure))}</p>\n"
             f"<p>Run {html.escape(campaign.id)}: {c['cases']} generated case(s), {c['engine_runs']} engine run(s), "
             f"{c['findings']} finding(s) before the failure; the cases are in <code>fuzz.csv</code>, the findings in "
             "<code>findings.json</code>.  It is no all-clear.</p>\n</body></html>\n")
@@ -438,7 +455,7 @@ def run_campaign(config: CampaignConfig, log=print) -> Campaign:
     cluster = client = None
     futures = []
     try:
-        from dask.distributed import Client, Queue, Variable
+        from dask.distributed import Client, Event, Queue, Variable, wait
 
         if config.scheduler:
             where = f"scheduler {config.scheduler}"
@@ -457,7 +474,8 @@ def run_campaign(config: CampaignConfig, log=print) -> Campaign:
         queue = Queue(f"msr-fuzz-{token}", client=client)
         campaign.known_var = Variable(f"msr-fuzz-known-{token}", client=client)
         campaign.publish_known()
-        channel = DaskChannel(queue.name, campaign.known_var.name)
+        stop = Event(f"msr-fuzz-stop-{token}", client=client)
+        channel = DaskChannel(queue.name, campaign.known_var.name, stop.name)
         tasks = campaign.lane_tasks()
         log(f"fuzz: {len(tasks)} lane(s) on {where}, engines {', '.join(s.label for s in config.specs)}"
             + (f", replaying {campaign.run_info['stored_examples']} stored example(s)" if tasks[0].replay else ""))
@@ -470,16 +488,25 @@ def run_campaign(config: CampaignConfig, log=print) -> Campaign:
                 if all(f.done() for f in futures) and queue.qsize() == 0:
                     break
                 time.sleep(0.3)
-        if campaign.failure is None:  # a failed campaign does not wait for its other lanes
-            for f, t in zip(futures, tasks):
-                try:
-                    result = f.result()
-                except Exception as exc:  # noqa: BLE001 - a lane lost (its worker died)
-                    campaign.record_failure(CampaignFailure.of(f"search lane {t.lane}", exc))
-                    continue
-                campaign.lanes.append(result)
-                if result.get("failure"):
-                    campaign.record_failure(CampaignFailure(result["failure"]))
+        if campaign.failure is not None:  # the other lanes stop before their next case
+            stop.set()
+            try:
+                wait(futures, timeout=STOP_WAIT_S)
+            except Exception:  # noqa: BLE001 - not all stopped in time: they are cancelled below
+                pass
+            for message in queue.get(batch=True):  # what they ran before they stopped
+                campaign.handle(message)
+        for f, t in zip(futures, tasks):
+            if campaign.failure is not None and not (f.done() and f.status == "finished"):
+                continue  # a failed campaign does not wait for a lane that did not stop in time
+            try:
+                result = f.result()
+            except Exception as exc:  # noqa: BLE001 - a lane lost (its worker died)
+                campaign.record_failure(CampaignFailure.of(f"search lane {t.lane}", exc))
+                continue
+            campaign.lanes.append(result)
+            if result.get("failure"):
+                campaign.record_failure(CampaignFailure(result["failure"]))
     except KeyboardInterrupt:
         campaign.run_info["status"] = "interrupted"
         raise

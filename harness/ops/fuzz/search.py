@@ -302,14 +302,17 @@ class Lane:
             raise StopSearch()
         try:
             engines = self.engines_now()
-            if self.shrinking and self.phase == "search" and self.cached(case, engines) is None and self.shrink_spent():
-                raise ShrinkLimit()
+            if self.cached(case, engines) is None:
+                if self.stop_requested():
+                    raise StopSearch()
+                if self.shrinking and self.phase == "search" and self.shrink_spent():
+                    raise ShrinkLimit()
             out = self.outcome(case, engines)
             new = [] if out.rejected else [f for f in out.findings if self.is_new(f, out.case)]
             if new:
                 self.enter_shrink(new[0])
                 self.note_smallest(new[0], out)
-        except (CampaignAbort, ShrinkLimit):
+        except (CampaignAbort, ShrinkLimit, StopSearch):
             raise
         except CampaignFailure as failure:  # the classifier, or the driver behind the channel
             raise CampaignAbort(failure) from failure
@@ -319,6 +322,11 @@ class Lane:
             reject()
         if new:
             raise_finding(new[0], out)
+
+    def stop_requested(self) -> bool:
+        """The campaign has failed elsewhere (another lane, the driver): stop before the next case."""
+        stopped = getattr(self.channel, "stopped", None)
+        return bool(stopped()) if stopped is not None else False
 
     def shrink_spent(self) -> bool:
         """This round's shrink has run its ``shrink_cases`` (or reached its wall-time limit)."""
@@ -408,7 +416,7 @@ class Lane:
         stopped = False
         while not stopped:
             replay = self.task.replay and self.round == 0
-            if not replay and self.spent():
+            if not replay and (self.spent() or self.stop_requested()):
                 break
             # a replay reports every stored finding again; a search round raises only new ones
             self.known = {} if replay else merge_known(self.channel.known(), self.found)
