@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import html
 import json
 import math
 import tomllib
@@ -17,6 +18,7 @@ from harness.mission.plan import compile_mission
 from harness.ops.fuzz.case import CaseOutcome, run_case
 from harness.ops.fuzz.classify import EngineNumbers, Finding, classify, event_momentum_jumps, momentum_scales
 from harness.ops.fuzz.database import CampaignDatabase, RelayDatabase
+from harness.ops.fuzz.failure import CampaignFailure
 from harness.ops.fuzz.strategies import (
     FuzzCase,
     GeneratorOptions,
@@ -446,6 +448,70 @@ def test_a_known_finding_is_shrunk_again_only_from_a_smaller_case(monkeypatch):
     assert found and {m["signature"] for m in found} == {"tolerance:rw"} and min(m["modules"] for m in found) == 3
 
 
+def test_a_shrink_stops_at_its_case_count_and_repeats_with_the_seed(monkeypatch):
+    """The shrink limit is a count of cases run: two lanes with the same seed run the same cases,
+    shrink the same ones and report the same (possibly cut) findings."""
+    import harness.ops.fuzz.search as search
+
+    monkeypatch.setattr(search, "run_case", _fake_run_case)
+    specs = [EngineSpec("reference"), EngineSpec("rw"), EngineSpec("dart")]
+
+    def lane():
+        channel = Messages()
+        search.run_lane(search.LaneTask(0, 11, specs, load_tolerances(), GeneratorOptions(max_modules=8, max_stages=3),
+                                        cases=20, shrink_cases=3), channel)
+        return channel
+
+    a, b = lane(), lane()
+    runs = [(c["round"], c["phase"], c["case"], tuple(c["engines"])) for c in a.of("case")]
+    assert runs == [(c["round"], c["phase"], c["case"], tuple(c["engines"])) for c in b.of("case")]
+    per_round = {}
+    for r, phase, _, _ in runs:
+        per_round[r] = per_round.get(r, 0) + (phase == "shrink")
+    assert any(per_round.values()) and max(per_round.values()) <= 3
+    found = [(m["signature"], m["case"], m["shrink_cut"]) for m in a.of("finding")]
+    assert found == [(m["signature"], m["case"], m["shrink_cut"]) for m in b.of("finding")]
+    assert any(cut for _, _, cut in found)  # three cases are too few for these shrinks
+    assert {sig for sig, _, _ in found} <= {"crashed:dart", "tolerance:rw"} and found
+
+
+@pytest.mark.parametrize("where", ["case", "lane"])
+def test_a_failure_of_the_campaigns_own_code_stops_the_lane(monkeypatch, where):
+    import harness.ops.fuzz.search as search
+
+    if where == "case":  # what run_case raises when the classifier fails
+        def broken(case, specs, tolerances, timeout_s=None, jobs=1):
+            raise CampaignFailure("fuzz: the classifier failed: TypeError: no")
+
+        monkeypatch.setattr(search, "run_case", broken)
+        line = "fuzz: the classifier failed: TypeError: no"
+    else:
+        monkeypatch.setattr(search, "run_case", _fake_run_case)
+
+        def broken(self, out, phase, raised=""):
+            raise KeyError("rows")
+
+        monkeypatch.setattr(search.Lane, "emit_case", broken)
+        line = "fuzz: the search lane failed: KeyError: 'rows'"
+    channel = Messages()
+    stats = search.run_lane(search.LaneTask(0, 1, [EngineSpec("reference"), EngineSpec("rw")], load_tolerances(),
+                                            GeneratorOptions(max_modules=4, max_stages=1), cases=5), channel)
+    assert stats["failure"] == line and [m["text"] for m in channel.of("failure")] == [line]
+    assert channel.of("finding") == [] and channel.of("note") == []
+
+
+def test_a_failing_classifier_is_a_campaign_failure_not_a_finding(monkeypatch):
+    import harness.ops.fuzz.case as case_module
+
+    def broken(*args, **kwargs):
+        raise TypeError("no finding list")
+
+    monkeypatch.setattr(case_module, "classify", broken)
+    case = find_case(lambda c: c.modules == 1 and c.events == 0)
+    with pytest.raises(CampaignFailure, match=r"^fuzz: the classifier failed: TypeError: no finding list$"):
+        run_case(case, [EngineSpec("reference")], load_tolerances())
+
+
 def test_merge_known_keeps_the_smallest_size():
     from harness.ops.fuzz.search import merge_known
 
@@ -519,6 +585,7 @@ def test_campaign_writes_csv_findings_and_a_self_contained_page(campaign_dir):
         assert cli.main(["validate", str(out / rec["file"])]) == 0  # a finding is a scenario file
     info = json.loads((out / "fuzz.json").read_text())
     assert info["runs"][-1]["counts"]["cases"] == 2 and info["generator"]["max_modules"] == 2
+    assert info["runs"][-1]["status"] == "ok" and not any(r["status"] == "campaign failed" for r in rows)
     page = (out / "index.html").read_text()
     assert "<script src" not in page, "plotly.js must be embedded, not loaded from a CDN"
     assert len(page) > 1_000_000 and "Plotly.newPlot" in page  # the library itself and the figure
@@ -547,22 +614,117 @@ def test_campaign_refuses_other_generator_settings_on_resume(campaign_dir, capsy
     assert rc == 2 and len(err) == 1 and "other generator settings" in err[0]
 
 
-def test_campaign_on_a_local_dask_cluster(tmp_path):
-    out = tmp_path / "dask"
-    rc = _fuzz("--workers", "1", "--cases", "1", "--engines", "pinocchio", "--max-modules", "2", "--max-stages", "1",
-               "--shrink-cases", "2", "--seed", "5", "--out", str(out))
-    assert rc in (0, 1)
+def assert_campaign_failed(out: Path, line: str) -> None:
+    """fuzz.csv, fuzz.json and index.html say that the campaign failed, with ``line``."""
     with open(out / "fuzz.csv", newline="") as f:
         rows = list(csv.DictReader(f))
-    assert {r["engine"] for r in rows} == {"reference", "pinocchio"} and {r["lane"] for r in rows} == {"0"}
-    info = json.loads((out / "fuzz.json").read_text())
-    assert info["runs"][-1]["scheduler"] == "local" and info["runs"][-1]["lanes"][0]["cases"] == 1
+    failed = [r for r in rows if r["status"] == "campaign failed"]
+    assert [(r["phase"], r["message"]) for r in failed] == [("campaign", line)]
+    run = json.loads((out / "fuzz.json").read_text())["runs"][-1]
+    assert run["status"] == "failed" and run["failure"] == line
+    page = (out / "index.html").read_text()
+    assert "Campaign failed" in page and html.escape(line) in page
+    assert "None: every case ran" not in page
+
+
+def _in_process_cluster(n_workers):
+    from dask.distributed import LocalCluster
+
+    return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=False, dashboard_address=None,
+                        silence_logs=40)
+
+
+@pytest.mark.parametrize("workers", ["0", "1"])
+def test_a_failing_generator_fails_the_campaign(tmp_path, capsys, monkeypatch, workers):
+    """The mission generator raising: exit 1, one error line, the outputs say the campaign failed
+    (in this process, and on a Dask cluster whose worker is a thread of this process)."""
+    import harness.ops.fuzz.campaign as campaign
+    import harness.ops.fuzz.strategies as strategies
+
+    def broken(*args, **kwargs):
+        raise TypeError("the stages cannot be drawn")
+
+    monkeypatch.setattr(strategies, "_draw_stages", broken)
+    monkeypatch.setattr(campaign, "_local_cluster", _in_process_cluster)
+    out = tmp_path / "f"
+    capsys.readouterr()
+    rc = _fuzz("--workers", workers, "--cases", "2", "--seed", "7", "--engines", "rw", "--out", str(out))
+    cap = capsys.readouterr()
+    line = "fuzz: the mission generator failed: TypeError: the stages cannot be drawn"
+    assert rc == 1 and cap.err.splitlines() == [f"error: {line}"], cap.err
+    assert "findings this run" not in cap.out and "note: lane" not in cap.out
+    assert_campaign_failed(out, line)
+
+
+@pytest.mark.parametrize("how", ["rejected", "budget"])
+def test_a_campaign_without_a_generated_case_is_an_error(tmp_path, capsys, monkeypatch, how):
+    import harness.ops.fuzz.search as search
+
+    if how == "rejected":  # the harness refuses every draw
+        def refuse(case, specs, tolerances, timeout_s=None, jobs=1):
+            return CaseOutcome(case, [s.label for s in specs], rejected=f"{case.case_id}.toml: stages: never feasible")
+
+        monkeypatch.setattr(search, "run_case", refuse)
+        monkeypatch.setattr(search, "MAX_IDLE_ROUNDS", 1)  # one round of rejected draws ends the search
+        args = ["--cases", "2", "--max-modules", "1", "--max-stages", "1"]
+    else:
+        args = ["--budget", "1e-9"]
+    out = tmp_path / "f"
+    capsys.readouterr()
+    rc = _fuzz("--workers", "0", *args, "--engines", "rw", "--out", str(out))
+    err = capsys.readouterr().err.splitlines()
+    assert rc == 1 and len(err) == 1 and err[0].startswith("error: fuzz: the campaign generated no case ("), err
+    assert ("rejected, most often: stages: never feasible)" if how == "rejected" else "budget ended before the first case)") in err[0]
+    assert_campaign_failed(out, err[0].removeprefix("error: "))
+
+
+def test_a_failing_report_fails_the_campaign(tmp_path, capsys, monkeypatch):
+    import harness.ops.fuzz.search as search
+    import reports.fuzz_html as fuzz_html
+
+    def broken(*args, **kwargs):
+        raise ValueError("no page")
+
+    monkeypatch.setattr(search, "run_case", _fake_run_case)
+    monkeypatch.setattr(fuzz_html, "render_fuzz", broken)
+    out = tmp_path / "f"
+    capsys.readouterr()
+    rc = _fuzz("--workers", "0", "--cases", "1", "--engines", "reference", "--max-modules", "2", "--out", str(out))
+    err = capsys.readouterr().err.splitlines()
+    line = "fuzz: the report failed: ValueError: no page"
+    assert rc == 1 and err == [f"error: {line}"]
+    assert_campaign_failed(out, line)
+    with open(out / "fuzz.csv", newline="") as f:
+        assert {r["engine"] for r in csv.DictReader(f) if r["phase"] == "search"} == {"reference"}  # the case ran
+
+
+def test_campaign_of_four_cases_on_a_local_dask_cluster(tmp_path, capsys):
+    """``fuzz --cases 4 --seed 7 --engines reference,rw,pinocchio``, one lane on a local Dask cluster."""
+    out = tmp_path / "f4"
+    capsys.readouterr()
+    rc = _fuzz("--workers", "1", "--cases", "4", "--seed", "7", "--engines", "reference,rw,pinocchio", "--out", str(out))
+    cap = capsys.readouterr()
+    assert rc == 0 and cap.err == "", cap.err
+    assert "fuzz: 4 generated case(s)" in cap.out and "findings this run: 0" in cap.out
+    with open(out / "fuzz.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["phase"] for r in rows} == {"search"} and len({r["case"] for r in rows}) == 4
+    for case in {r["case"] for r in rows}:
+        assert sorted(r["engine"] for r in rows if r["case"] == case) == ["pinocchio", "reference", "rw"]
+    assert all(r["status"] == "ok" and not r["findings"] for r in rows) and {r["lane"] for r in rows} == {"0"}
+    run = json.loads((out / "fuzz.json").read_text())["runs"][-1]
+    assert run["status"] == "ok" and "failure" not in run
+    assert run["counts"]["cases"] == 4 and run["counts"]["engine_runs"] == 12
+    assert run["scheduler"] == "local" and run["lanes"][0]["cases"] == 4
+    page = (out / "index.html").read_text()
+    assert "None: every case ran" in page and "Campaign failed" not in page
 
 
 @pytest.mark.parametrize("args, message", [
     (["--budget", "-5"], "--budget: must be a positive number"),
     (["--budget", "10", "--cases", "2"], "--budget and --cases"),
     (["--cases", "0"], "--cases: must be at least 1"),
+    (["--shrink-cases", "0"], "--shrink-cases: must be at least 1"),
     (["--workers", "-1"], "--workers: must be at least 0"),
     (["--workers", "0", "--scheduler", "tcp://127.0.0.1:1"], "--workers 0"),
     (["--engines", "pinochio"], "did you mean 'pinocchio'"),
