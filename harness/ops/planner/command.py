@@ -37,7 +37,7 @@ from harness.ops.planner.objectives import OBJECTIVES
 #: the defaults of ``--iterations`` and ``--evaluations`` (harness.ops.planner.mission's, repeated here:
 #: the command line registers ``plan`` without importing the optimiser; a test checks they agree)
 DEFAULT_ITERATIONS = 2000
-DEFAULT_EVALUATIONS = 100_000
+DEFAULT_EVALUATIONS = 80_000
 from harness.outputs import check_output_dir
 
 VARIANTS = ("trapezoid", "sequential", "planned")

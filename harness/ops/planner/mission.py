@@ -49,7 +49,7 @@ from harness.ops.planner.scenario_writer import planned_toml, shortened_toml
 
 #: model runs of the optimisation of all stages together, by default (the paper mission: see
 #: docs/planning.md for the planning time it takes on 2 cores)
-DEFAULT_EVALUATIONS = 100_000
+DEFAULT_EVALUATIONS = 80_000
 #: SLSQP iterations per stage at most, by default
 DEFAULT_ITERATIONS = 2000
 
