@@ -6,6 +6,7 @@
 * :mod:`~harness.ops.fuzz.search`: a search lane (the Hypothesis property, shrinking, budget);
 * :mod:`~harness.ops.fuzz.database`: the example database, kept by the driver, relayed to lanes;
 * :mod:`~harness.ops.fuzz.campaign`: the lanes on Dask and the output directory;
+* :mod:`~harness.ops.fuzz.failure`: a failure of the campaign's own code (the campaign is void);
 * :mod:`~harness.ops.fuzz.cli`: the command line (``register``).
 
 See docs/fuzzing.md.  Importing this package does not import Hypothesis or Dask.

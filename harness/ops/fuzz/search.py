@@ -463,8 +463,6 @@ def merge_known(*knowns) -> dict[str, tuple]:
 def _split(exc: BaseException, flaky: bool = False) -> tuple[list[FuzzFinding], list[BaseException]]:
     """The findings in what Hypothesis raised (one exception or a group of them), and the rest.  A
     finding inside Hypothesis's Flaky group (it did not fail again on replay) is marked ``flaky``."""
-    from hypothesis.errors import Flaky
-
     if isinstance(exc, FuzzFinding):
         exc.flaky = flaky
         return [exc], []
