@@ -125,6 +125,8 @@ def test_quick_summary_orders_and_exponents(quick):
     assert "flagged runs:" in stdout and "broken" in stdout
     info = json.loads((out / "bench.json").read_text())
     assert info["settings"]["quick"] is True and len(info["load_average_start"]) == 3
+    assert info["lock"]["checked"] > 0 and info["lock"]["matches"] == (not info["lock"]["differs"])
+    assert info["packages"]["numpy"] == np.__version__
 
 
 def test_quick_html_is_self_contained(quick):

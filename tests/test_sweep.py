@@ -1,6 +1,7 @@
 """``msr-harness sweep``: parameters onto the scenario, the grid on Dask, where the claims fail."""
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 
@@ -119,6 +120,8 @@ def test_module_mass_sweep_on_a_local_dask_cluster(short1, tmp_path, capsys):
     assert pd.read_csv(out / "limits.csv")["text"].str.contains("holds for modules.mass <=").any()
     page = (out / "index.html").read_text()
     assert "Claims versus modules.mass" in page and "claim boundary" in page
+    info = json.loads((out / "sweep.json").read_text())
+    assert info["lock"]["checked"] > 0 and info["packages"]["numpy"] == np.__version__
 
 
 def test_sweep_cli_on_an_existing_scheduler(short1, tmp_path, capsys):

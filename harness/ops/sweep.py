@@ -55,6 +55,8 @@ from harness.errors import ScenarioError, UsageError
 from harness.outputs import check_output_dir
 from harness.mission.claims import Claims
 from harness.mission.variants import VariantError, apply_params, dumps_toml, read_toml
+from harness.results.lockfile import compare_with_lock
+from harness.results.provenance import git_revision, package_versions
 
 DEFAULT_ENGINE = "pinocchio"
 SweepError = VariantError  # a bad sweep parameter: ``SCENARIO: --param NAME: what is wrong`` (exit code 2)
@@ -310,7 +312,8 @@ def run_sweep(scenario_path, params: list[Param], engines=None, scheduler: str |
             "points": len(points), "wall_time_s": wall,
             "claims": {m: {"claim": c, "limit": lim} for m, (c, lim) in claims.items()},
             "claims_source": plan.claims.source,
-            "limits": limits.drop(columns=[]).to_dict("records")}
+            "limits": limits.drop(columns=[]).to_dict("records"),
+            "git_revision": git_revision(), "packages": package_versions(), "lock": compare_with_lock().as_dict()}
     out_dir = Path(out_dir) if out_dir else None
     if out_dir is not None:
         from harness.results.run_result import csv_bytes, write_files_atomically

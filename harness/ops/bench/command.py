@@ -291,6 +291,7 @@ def _json_default(o):
 def run_bench(engines: str | None = None, quick: bool = False, out_dir=None, log=print, **settings) -> tuple:
     """Run the bench; returns (bench DataFrame, summary DataFrame, info dict)."""
     from harness.ops.bench.markdown import cpu_model
+    from harness.results.lockfile import compare_with_lock
     from harness.results.provenance import git_revision, machine, package_versions
 
     if not settings.get("scenario"):
@@ -317,6 +318,7 @@ def run_bench(engines: str | None = None, quick: bool = False, out_dir=None, log
         "cpu_count": os.cpu_count(),
         "cpu_model": cpu_model(),
         "packages": package_versions(),
+        "lock": compare_with_lock().as_dict(),
     })
     if out_dir is not None:
         write_bench(Path(out_dir), df, summary, info)
