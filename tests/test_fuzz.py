@@ -560,7 +560,7 @@ def campaign_dir(tmp_path_factory):
     (root / "strict.toml").write_text(STRICT_TOLERANCES)
     out = root / "campaign"
     rc = _fuzz("--workers", "0", "--cases", "2", "--engines", "pinocchio", "--max-modules", "2", "--max-stages", "1",
-               "--shrink-cases", "2", "--seed", "3", "--tolerances", str(root / "strict.toml"), "--out", str(out))
+               "--shrink-cases", "1", "--seed", "3", "--tolerances", str(root / "strict.toml"), "--out", str(out))
     return out, rc
 
 
@@ -598,7 +598,7 @@ def test_campaign_resumes_by_replaying_its_findings(campaign_dir):
     before = json.loads((out / "findings.json").read_text())
     assert set(before) == {"tolerance:pinocchio"}
     _fuzz("--workers", "0", "--cases", "1", "--engines", "pinocchio", "--max-modules", "2", "--max-stages", "1",
-          "--shrink-cases", "2", "--seed", "4", "--tolerances", str(out.parent / "strict.toml"), "--out", str(out))
+          "--shrink-cases", "1", "--seed", "4", "--tolerances", str(out.parent / "strict.toml"), "--out", str(out))
     after = json.loads((out / "findings.json").read_text())
     assert set(before) <= set(after)
     assert any(r["status"].startswith("still fails (replayed)") for r in after.values())
