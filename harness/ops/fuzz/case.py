@@ -49,7 +49,7 @@ def run_case(case: FuzzCase, specs, tolerances, timeout_s: float | None = None, 
     from harness.mission.plan import compile_mission
     from harness.ops.isolation import run_plan_isolated
     from harness.results.assemble import assemble_result
-    from harness.results.compare import check
+    from harness.results.compare import REFERENCE, check
 
     t0 = time.perf_counter()
     outcome = CaseOutcome(case, [s.label for s in specs])
@@ -72,7 +72,9 @@ def run_case(case: FuzzCase, specs, tolerances, timeout_s: float | None = None, 
             stage = "assembling the result"
             result = assemble_result(plan, runs, plan.dt)
             stage = "comparing with the reference"
-            violations = check(result, tolerances)
+            # the classifier checks the tolerances only when the reference ran (as classify does)
+            ref_ok = any(r.engine == REFERENCE and r.status == "ok" for r in runs)
+            violations = check(result, tolerances) if ref_ok else []
             stage = "classifying"  # the fuzz classifier: the campaign's own code
             try:
                 outcome.findings = classify(result, runs, tolerances, violations=violations)
