@@ -288,7 +288,8 @@ def test_engine_statuses_and_harness_exceptions_are_findings(tmp_path, monkeypat
 
     specs = [parse_spec(s) for s in ("reference", "crash=fake_engines:CrashEngine:at=0.05",
                                      "nan=fake_engines:NaNEngine:at=0.05", "hang=fake_engines:HangEngine:at=0.05")]
-    out = run_case(case, specs, load_tolerances(), timeout_s=8, jobs=2)
+    # the hanging engine is stopped after 8 s; the others get time to spare on a loaded machine
+    out = run_case(case, specs, load_tolerances(), timeout_s={"default": 300, "hang": 8}, jobs=2)
     assert out.rejected == "" and out.bodies >= 2
     crash, nan, hang = (s.label for s in specs[1:])
     assert {f.engine: f.kind for f in out.findings} == {crash: "crashed", hang: "timeout", nan: "diverged"}

@@ -43,9 +43,10 @@ class CaseOutcome:
                            self.wall_time_s, self.exception)
 
 
-def run_case(case: FuzzCase, specs, tolerances, timeout_s: float | None = None, jobs: int = 1) -> CaseOutcome:
+def run_case(case: FuzzCase, specs, tolerances, timeout_s: float | dict | None = None, jobs: int = 1) -> CaseOutcome:
     """Compile ``case``, run it on ``specs`` (EngineSpec list, the reference first) in isolation and
-    classify the result against ``tolerances``."""
+    classify the result against ``tolerances``.  ``timeout_s``: the wall-time limit of every engine,
+    or per engine as :func:`harness.ops.isolation.run_plan_isolated`'s ``timeouts``."""
     from harness.mission.plan import compile_mission
     from harness.ops.isolation import run_plan_isolated
     from harness.results.assemble import assemble_result
@@ -65,7 +66,7 @@ def run_case(case: FuzzCase, specs, tolerances, timeout_s: float | None = None, 
             return outcome
         outcome.bodies = plan.max_bodies
         stage = "running the engines"
-        timeouts = {"default": timeout_s} if timeout_s else None
+        timeouts = dict(timeout_s) if isinstance(timeout_s, dict) else {"default": timeout_s} if timeout_s else None
         runs = run_plan_isolated(plan, specs, timeouts=timeouts, jobs=jobs)
         with warnings.catch_warnings():  # NaN statistics of joint-less stages: the numbers say it
             warnings.simplefilter("ignore", RuntimeWarning)
