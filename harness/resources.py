@@ -7,6 +7,7 @@ In a source checkout or an editable install they are the repository's own ``scen
 from __future__ import annotations
 
 import importlib.resources
+import os
 from pathlib import Path
 
 
@@ -50,11 +51,13 @@ def scenario_path(source) -> Path:
     by name, with or without ``.toml`` (``paper_mission``, ``robots/ur5_on_satellite``).  A name that
     is neither comes back unchanged, for the reader to report."""
     path = Path(source)
-    if path.exists() or path.is_absolute():
+    if os.path.lexists(path) or path.is_absolute():  # lexists: False, not an error, for a name too long
         return path
     name = path.as_posix()
     name = name[: -len(SCENARIO_SUFFIX)] if name.endswith(SCENARIO_SUFFIX) else name
     if name.startswith("scenarios/"):  # the repository's own spelling, e.g. scenarios/paper_mission.toml
         name = name[len("scenarios/"):]
+    if ".." in name.split("/"):
+        return path
     candidate = shipped(*f"{name}{SCENARIO_SUFFIX}".split("/"))
-    return candidate if ".." not in name.split("/") and candidate.is_file() and _is_scenario(candidate) else path
+    return candidate if os.path.isfile(candidate) and _is_scenario(candidate) else path
