@@ -365,3 +365,21 @@ def test_tradeoff_rows_give_the_time_scaled_shortest_duration(stage1_file):
     expected = time_scaled_duration(res.stages[0].optimum.measures, 6.0)
     assert 0 < rows[0]["path_min_duration_s"] and np.isfinite(rows[0]["path_min_duration_s"])
     assert rows[0]["path_min_duration_s"] == pytest.approx(expected, rel=1e-9)  # the optimiser is deterministic
+
+
+def test_the_projection_brings_a_point_just_through_the_deck_back_onto_the_constraints(stage1_file):
+    """A swing of module 1's joint that puts modules a few millimetres through the deck: the projection
+    (SLSQP on the per-sample constraints) ends at a point meeting every constraint, near the start."""
+    from harness.ops.planner.optimise import _Evaluator, feasible, project
+
+    plan = compile_mission(stage1_file)
+    pr = StageProblem(plan, plan.stages[0], JointLimits.from_claims(plan.claims), knots=1)
+    x = np.zeros(pr.param.size).reshape(len(pr.param.joints), 1, 2)
+    x[pr.param.joints.index("m1"), 0, 0] = 0.005
+    x = x.ravel()
+    m = pr.measures(pr.param.path(x))
+    assert -1.0 < pr.constraint_vector(m).min() < -0.1 and not feasible(pr, m)
+    ev = _Evaluator(pr, 2)
+    xp = project(ev, x, pr.param.bounds(pr.limits.rate))
+    mp = pr.measures(pr.param.path(xp))
+    assert feasible(pr, mp) and np.max(np.abs(xp - x)) < 0.05 and ev.count > 1

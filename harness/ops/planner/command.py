@@ -93,7 +93,7 @@ def cmd_plan(args) -> int:
 
     log(f"plan: {source.name}, {len(source.stages)} stage(s), objective {settings.objective}, limit "
         f"{settings.limit_deg:g} deg, at most {settings.iterations} SLSQP iterations per stage and "
-        f"{settings.evaluations} model runs in all")
+        f"{settings.evaluations} model runs of the searches in all")
     try:
         result = plan_mission(args.scenario, settings, log=log)
     except PlanningCutShort as exc:
@@ -165,10 +165,11 @@ def register(subparsers) -> None:
                    help=f"SLSQP iterations per stage at most (default: {DEFAULT_ITERATIONS})")
     p.add_argument("--evaluations", type=int, default=DEFAULT_EVALUATIONS, metavar="N",
                    help="model runs (evaluations of a path on the planner's model, the Jacobian's included) of the "
-                        "optimisation of all stages together; each stage gets a share of what the earlier ones left, "
-                        "in proportion to its straight-line max attitude over the limit, and stops at the end of the "
-                        f"iteration that reaches it (default: {DEFAULT_EVALUATIONS}; the work is set by these counts, "
-                        "so the same options give the same planned.toml at any machine load)")
+                        "SLSQP searches of all stages together; each stage gets a share of what the earlier ones "
+                        "left, in proportion to its straight-line max attitude over the limit, and its search stops "
+                        "at the end of the iteration that reaches it (the final projection onto the constraints adds "
+                        f"its own runs) (default: {DEFAULT_EVALUATIONS}; the work is set by these counts, so the same "
+                        "options give the same planned.toml at any machine load)")
     p.add_argument("--max-wall-s", type=float, default=None, metavar="S",
                    help="guard: planning that takes longer than S s of wall time (each --durations planning "
                         "separately) ends with an error, exit code 1 and no file written (default: none)")

@@ -6,9 +6,10 @@ baseline (:func:`harness.ops.planner.baselines.best_sequential`), writes both as
 (:func:`harness.ops.planner.scenario_writer.planned_toml`) and compiles them, so the lattice check
 runs on the written paths.
 
-The optimisation of all stages together gets ``PlanSettings.evaluations`` model runs; each stage in
-turn gets a share of what the earlier stages left, in proportion to its straight-line max attitude
-over the limit (:func:`stage_weight`), and at most ``PlanSettings.iterations`` SLSQP iterations.
+The SLSQP searches of all stages together get ``PlanSettings.evaluations`` model runs; each stage in
+turn gets a share of what the earlier stages' searches left, in proportion to its straight-line max
+attitude over the limit (:func:`stage_weight`), and at most ``PlanSettings.iterations`` SLSQP
+iterations (each stage's final projection onto its constraints adds its own runs).
 Counts, not the clock, so that the same scenario and settings give the same planned scenario text
 at any machine load and with any number of workers.  CPU and wall time of the planning are measured
 for the report only; ``PlanSettings.max_wall_s`` is a guard that ends the planning with
@@ -47,7 +48,7 @@ from harness.ops.planner.problem import StageProblem
 from harness.ops.planner.scenario_writer import planned_toml, shortened_toml
 
 
-#: model runs of the optimisation of all stages together, by default (the paper mission: see
+#: model runs of the SLSQP searches of all stages together, by default (the paper mission: see
 #: docs/planning.md for the planning time it takes on 2 cores)
 DEFAULT_EVALUATIONS = 80_000
 #: SLSQP iterations per stage at most, by default
@@ -62,7 +63,7 @@ class PlanSettings:
     iterations: int = DEFAULT_ITERATIONS  # SLSQP iterations per stage at most
     moving_only: bool = False
     stages: int | None = None  # plan only the first N stages
-    evaluations: int = DEFAULT_EVALUATIONS  # model runs of the optimisation of all stages together
+    evaluations: int = DEFAULT_EVALUATIONS  # model runs of the SLSQP searches of all stages together
     max_wall_s: float | None = None  # guard: wall time (s) after which the planning ends with an error
     workers: int = 0  # threads of the optimiser's Jacobian (0: the CPUs this process may use); no effect on results
     dt: float | None = None  # engine time step (s) of the planned and sequential scenarios (None: the source's)
@@ -192,12 +193,13 @@ def plan_mission(path, settings: PlanSettings = PlanSettings(), log=None, stage_
         seq = best_sequential(problem, guard, where)
         opt = optimise_stage(problem, settings.objective, settings.limit_deg, settings.iterations, workers=workers,
                              evaluations=share, guard=guard, where=where)
-        used += opt.evaluations
+        used += opt.search_evaluations
         outcomes.append(StageOutcome(stage.index, stage.name, stage.moving, opt, seq, problem.clearance_cells))
         if log:
             log(f"  stage {stage.number}: model max attitude {max(opt.start_measures['attitude_deg']):.4f} deg "
                 f"(straight line) -> {opt.max_attitude_deg:.4f} deg planned, {seq.max_attitude_deg:.4f} deg sequential "
-                f"({' '.join(seq.order)}); {opt.iterations} iterations, {opt.evaluations} model runs (share {share}), "
+                f"({' '.join(seq.order)}); {opt.iterations} iterations, {opt.search_evaluations} model runs of its share "
+                f"{share} in the search, {opt.evaluations} with the projection; "
                 f"stopped: {opt.message}; {opt.cpu_s:.1f} s CPU, {opt.wall_s:.1f} s wall"
                 f"{'' if opt.feasible else '; CONSTRAINTS NOT MET'}")
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
@@ -235,8 +237,8 @@ def _planned_scenario(path, plan, outcomes, settings, durations, notes_out, log)
     while True:
         note = (f"joint paths planned by msr-harness plan (objective {settings.objective}, {settings.knots} interior "
                 f"quintic knots per joint{', moving joints only' if settings.moving_only else ', every free joint'}, "
-                f"at most {settings.iterations} SLSQP iterations per stage and {settings.evaluations} model runs in "
-                "all); each stage's end angles are the source's")
+                f"at most {settings.iterations} SLSQP iterations per stage and {settings.evaluations} model runs of the "
+                "searches in all); each stage's end angles are the source's")
         notes = {o.index: f"planned: max base attitude on the planner's model {o.optimum.max_attitude_deg:.4f} deg, "
                           f"final {o.optimum.measures['final_deg']:.4f} deg" for o in outcomes}
         text = planned_toml(path, plan, {o.index: o.optimum.path for o in outcomes}, "_planned", note, notes, n,

@@ -16,13 +16,15 @@ All of them subject to the joint limits and the sweep constraints of
 
 SLSQP's iterates meet active constraints only in the limit (modules grazing the deck sit a fraction of
 a millimetre inside it), so the result is the best iterate that meets every constraint, or the best
-iterate that misses them by at most ``NEAR_VIOLATION`` projected onto them (:func:`project`) when that
-projection meets them and scores better.
+iterate that misses them by at most ``NEAR_VIOLATION`` projected onto them (:func:`project`: SLSQP
+on their per-sample form, aiming ``PROJECTION_MARGIN`` inside them) when that projection meets them
+and scores better.  When neither exists the result is the start (the straight line by default).
 
 The work is set by counts, never by the clock, so that the same problem and options give the same
 result at any machine load and with any number of ``workers``: SLSQP stops after ``iterations``
 iterations, or at the end of the first iteration at which the model runs reach ``evaluations``
-(:attr:`StageOptimum.stop` says which ended it).  The Jacobian's columns are independent model runs,
+(:attr:`StageOptimum.stop` says which ended it); the projection's model runs come on top
+(:attr:`StageOptimum.search_evaluations` counts the search's alone).  The Jacobian's columns are independent model runs,
 each computed whole by one thread and put in its place, so no sum depends on the threads' order.  An
 optional :class:`~harness.ops.planner.guard.WallGuard` raises
 :class:`~harness.ops.planner.guard.PlanningCutShort` when the wall time runs past it (an error, not a
@@ -51,8 +53,15 @@ FINAL_FRACTION = 0.1
 EFFORT_LIMIT_FRACTION = 0.8
 #: an iterate whose constraints (scaled) are violated by at most this much is projected onto them at the end
 NEAR_VIOLATION = 1.0
-#: SLSQP iterations of that projection
+#: SLSQP iterations of one round of that projection, and rounds at most (a round that ends outside
+#: the constraints is followed by another from its point, on the constraints selected there)
 PROJECTION_ITERATIONS = 15
+PROJECTION_ROUNDS = 3
+#: the projection aims this far (scaled constraint units) inside the constraints, so that SLSQP's own
+#: small misses still meet them
+PROJECTION_MARGIN = 1e-4
+#: the projection works on the per-sample constraints within this much (scaled units) of their bounds
+PROJECTION_SELECT = 0.5
 #: forward-difference step of the variables (rad)
 FD_STEP = 1e-5
 #: what ended a stage's SLSQP run (:attr:`StageOptimum.stop`)
@@ -78,7 +87,8 @@ class StageOptimum:
     cpu_s: float
     history: list = field(default_factory=list)  # (evaluation, max attitude deg) of accepted iterates
     stop: str = "converged"  # what ended the SLSQP run: a key of STOPS
-    evaluation_budget: int | None = None  # the model runs it was given (None: no budget)
+    evaluation_budget: int | None = None  # the model runs its search was given (None: no budget)
+    search_evaluations: int = 0  # model runs up to the end of the search (``evaluations`` adds the projection's)
 
     @property
     def max_attitude_deg(self) -> float:
@@ -142,21 +152,48 @@ class _Evaluator:
         return self._jac
 
 
-def project(ev: _Evaluator, x: np.ndarray, bounds, iterations: int = PROJECTION_ITERATIONS) -> np.ndarray:
+class _SampleEvaluator(_Evaluator):
+    """The entries ``select`` of the per-sample constraints
+    (:meth:`~harness.ops.planner.problem.StageProblem.sample_constraints`) at the check instants
+    ``t_check``, and their Jacobian, on ``parent``'s threads and guard."""
+
+    def __init__(self, parent: _Evaluator, t_check: np.ndarray, select: np.ndarray):
+        super().__init__(parent.problem, parent.workers, parent.guard, parent.where)
+        self.t_check, self.select = t_check, select
+
+    def _evaluate(self, x: np.ndarray) -> tuple[np.ndarray, None]:
+        return self.problem.sample_constraints(self.param.path(x), self.t_check)[self.select], None
+
+
+def project(ev: _Evaluator, x: np.ndarray, bounds, iterations: int = PROJECTION_ITERATIONS,
+            rounds: int = PROJECTION_ROUNDS, margin: float = PROJECTION_MARGIN) -> np.ndarray:
     """The point nearest ``x`` (least squares in the variables) where the stage's joint-limit and sweep
-    constraints hold (SLSQP from ``x``; a point a little outside them converges in a few iterations)."""
-    S = ev.vector(x)[1]["attitude_deg"].size
-
-    def cons(v):
-        return ev.vector(v)[0][S + 2:]
-
-    def cons_jac(v):
-        return ev.jacobian(v)[S + 2:]
-
-    res = minimize(lambda v: 0.5 * float(np.sum((v - x) ** 2)), x, jac=lambda v: v - x, method="SLSQP",
-                   bounds=bounds, constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
-                   options={"maxiter": int(iterations), "ftol": 1e-14})
-    return np.asarray(res.x, dtype=float)
+    constraints hold.  SLSQP works on the per-sample constraints (smooth, where the maxima and minima
+    of :meth:`~harness.ops.planner.problem.StageProblem.constraint_vector` have kinks that stall it a
+    little outside them) within ``PROJECTION_SELECT`` of their bounds at its start, at the check
+    instants of its start, ``margin`` inside them; up to ``rounds`` runs of ``iterations``
+    iterations, each from the last one's point, ending at the first point that meets every
+    constraint (the last point when none does).  Its model runs are counted in ``ev.count``."""
+    problem = ev.problem
+    v = np.asarray(x, dtype=float)
+    for _ in range(max(1, int(rounds))):
+        path = problem.param.path(v)
+        t_check = problem.check_times(path)
+        g = problem.sample_constraints(path, t_check)
+        ev.count += 1
+        select = np.flatnonzero(g < PROJECTION_SELECT)
+        if select.size == 0:
+            break
+        sev = _SampleEvaluator(ev, t_check, select)
+        res = minimize(lambda u: 0.5 * float(np.sum((u - x) ** 2)), v, jac=lambda u: u - x, method="SLSQP",
+                       bounds=bounds, constraints=[{"type": "ineq", "fun": lambda u: sev.vector(u)[0] - margin,
+                                                    "jac": sev.jacobian}],
+                       options={"maxiter": int(iterations), "ftol": 1e-14})
+        ev.count += sev.count
+        v = np.asarray(res.x, dtype=float)
+        if feasible(problem, ev.vector(v)[1]):
+            break
+    return v
 
 
 def feasible(problem: StageProblem, m: dict, tol: float = 1e-7) -> bool:
@@ -170,7 +207,7 @@ def optimise_stage(problem: StageProblem, objective: str = "max-attitude", limit
     """Optimise one stage's joint paths (``x0``: start variables, default the straight line;
     ``workers``: threads of the Jacobian, without effect on the result; ``iterations``: SLSQP
     iterations at most; ``evaluations``: model runs after which SLSQP stops at the end of its current
-    iteration, keeping the best point visited (the final projection and measures add a few more);
+    iteration, keeping the best point visited (the final projection adds its own);
     ``guard``: a :class:`~harness.ops.planner.guard.WallGuard`, checked before every model run
     outside the Jacobian's threads and named ``where`` in its error)."""
     if objective not in OBJECTIVES:
@@ -282,6 +319,7 @@ def optimise_stage(problem: StageProblem, objective: str = "max-attitude", limit
     res = minimize(fun, v0, jac=grad, method="SLSQP", bounds=bounds,
                    constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
                    options={"maxiter": int(iterations), "ftol": 1e-10}, callback=callback)
+    search_count = ev.count
     if halted:
         stop, message = "evaluations", f"model-run budget reached: {halted[0]} model runs of {evaluations}"
     elif res.status == 9:
@@ -307,4 +345,4 @@ def optimise_stage(problem: StageProblem, objective: str = "max-attitude", limit
     _, m = ev.vector(x)
     return StageOptimum(problem.param.path(x), x, m, problem.param.path(x0), m0, objective, int(res.nit), ev.count,
                         message, feasible(problem, m), time.perf_counter() - wall0, time.process_time() - cpu0, history,
-                        stop, evaluations)
+                        stop, evaluations, search_count)

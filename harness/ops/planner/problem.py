@@ -169,6 +169,30 @@ class StageProblem:
             "effort": float(np.sum(tr.torque[:, idx] ** 2) * dt),
         }
 
+    def sample_constraints(self, path: KnotPath, t_check: np.ndarray) -> np.ndarray:
+        """Inequalities g >= 0 of :meth:`constraint_vector` at every sample instead of their maxima and
+        minima: each joint's rate and acceleration at the geometry samples, torque and power at the model
+        samples (over the model margin of the limits), every moving module's deck clearance and every
+        module pair's distance at the interior geometry samples and the check instants ``t_check``
+        (fixed, unlike :meth:`measures`, whose check instants follow the path's excursion).  Smooth in
+        the variables where the maxima and minima have kinks: the projection onto the constraints
+        (:func:`harness.ops.planner.optimise.project`) works on these."""
+        tr = self.model.trace(path)
+        tau = np.clip(np.nan_to_num(tr.torque, nan=1e6, posinf=1e6, neginf=-1e6), -1e6, 1e6)
+        lim, idx = self.limits, self.index
+        Q, Qd, Qdd = self.joint_coordinates(path, self.geo_t)
+        Qc = self.joint_coordinates(path, t_check)[0]
+        centres = self.geometry.centres(np.vstack([Q, Qc]))
+        centres = centres[np.argsort(np.concatenate([self.geo_t, t_check]), kind="stable")][1:-1]
+        joint = [MODEL_MARGIN - np.abs(Qd[:, idx]) / lim.rate, MODEL_MARGIN - np.abs(Qdd[:, idx]) / lim.accel,
+                 MODEL_MARGIN - np.abs(tau[:, idx]) / lim.torque,
+                 MODEL_MARGIN - np.abs(tau[:, idx] * tr.rate[:, idx]) / lim.power]
+        sweep = [SWEEP_SCALE * self.geometry.module_clearances(centres) / self.geometry.edge,
+                 SWEEP_SCALE * (self.geometry.pair_distances(centres) - self.clearance_cells)]
+        if not self.sweep_constraints:
+            sweep = []
+        return np.concatenate([a.ravel() for a in joint + sweep])
+
     def _windows(self, values: np.ndarray) -> np.ndarray:
         """(W, K) smallest of (S, K) per-sample values (the interior geometry samples) in each window."""
         inner = values[1:-1]
