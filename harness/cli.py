@@ -210,17 +210,21 @@ class VersionAction(argparse.Action):
 def cmd_scenarios(args) -> int:
     import tomllib
 
+    from harness.mission.tables.robot import ROBOT_DATA, robot_data_dir
     from harness.resources import shipped_scenarios
 
     found = shipped_scenarios()
     if not found:
         raise RuntimeError("no shipped scenario found in the installed package")
     width = max(map(len, found))
+    have_robot_data = robot_data_dir() is not None
     for name, path in found.items():
         data = tomllib.loads(path.read_text(encoding="utf-8"))
         kind = "robot" if "robot" in data else "lattice"
         stages = len(data.get("stages", []))
-        print(f"{name:<{width}s}  {kind:<7s} {stages} stage(s)  {data['scenario'].get('description', '')}")
+        needs = (" (needs the robots extra: pip install 'msr-harness[robots]')"
+                 if str(data.get("robot", {}).get("urdf", "")).startswith(ROBOT_DATA) and not have_robot_data else "")
+        print(f"{name:<{width}s}  {kind:<7s} {stages} stage(s)  {data['scenario'].get('description', '')}{needs}")
     return 0
 
 

@@ -96,3 +96,19 @@ def test_a_nightly_config_names_shipped_scenarios(tmp_path):
     cfg.write_text('[nightly]\nscenarios = ["no_such_mission"]\nengines = ["rw"]\n')
     with pytest.raises(ConfigError, match=r"nightly\.scenarios\[0\]: .*no_such_mission: no such file, nor a shipped"):
         load_config(cfg)
+
+
+def test_scenarios_names_the_extra_a_robot_scenario_needs(monkeypatch, capsys):
+    import harness.mission.tables.robot as robot
+    from harness.cli import main
+
+    needs = "(needs the robots extra: pip install 'msr-harness[robots]')"
+    monkeypatch.setattr(robot, "robot_data_dir", lambda: None)
+    assert main(["scenarios"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert all(line.endswith(needs) for line in lines if line.startswith("robots/ur5_on_satellite "))
+    assert not next(line for line in lines if line.startswith("paper_mission ")).endswith(needs)
+    monkeypatch.undo()
+    if robot.robot_data_dir() is not None:
+        assert main(["scenarios"]) == 0
+        assert needs not in capsys.readouterr().out
