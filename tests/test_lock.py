@@ -89,3 +89,8 @@ def test_nightly_packages_line_against_the_previous_run():
                          {"run_id": "r2", "packages": {"mujoco": "4.1.0", "numpy": "2.4.6"}}])
     assert packages_line(now, runs).endswith("; since run r2: mujoco 4.1.0 -> 4.2.0")
     assert packages_line(now, runs.iloc[:1]).endswith("; since run r1: none changed")
+
+
+def test_packaging_tools_of_the_environment_are_not_compared():
+    c = compare_with_lock("setuptools==0.0.1\nwheel==0.0.1\npip==0.0.1\nnumpy==0.0.1\n")
+    assert set(c.locked) == {"numpy"} and set(c.differs) == {"numpy"}

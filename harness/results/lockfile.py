@@ -16,6 +16,9 @@ from packaging.markers import Marker
 from packaging.utils import canonicalize_name
 
 LOCK_FILE = "data/requirements.lock"  # inside the harness package
+#: packaging tools a virtual environment brings itself (the test extra locks setuptools and wheel to
+#: build wheels in the tests); they take no part in a run, so they are not compared with the lock
+NOT_COMPARED = frozenset({"pip", "setuptools", "wheel"})
 _PIN = re.compile(r"^([A-Za-z0-9][A-Za-z0-9._-]*)==([^\s;]+)\s*(?:;\s*(.+?))?\s*$")
 
 
@@ -70,7 +73,7 @@ class LockComparison:
 
 
 def compare_with_lock(text: str | None = None) -> LockComparison:
-    locked = locked_versions(text)
+    locked = {p: v for p, v in locked_versions(text).items() if p not in NOT_COMPARED}
     installed = {}
     for name in locked:
         v = installed_version(name)
