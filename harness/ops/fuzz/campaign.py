@@ -204,6 +204,12 @@ class Campaign:
         self.info["runs"].append(self.run_info)
         self.last_refresh = time.monotonic()
 
+    def add_lane(self, result: dict) -> None:
+        """A lane's result; a lane that ended on a failure of the campaign's own code fails the campaign."""
+        self.lanes.append(result)
+        if result.get("failure"):
+            self.record_failure(CampaignFailure(result["failure"]))
+
     # --- failure
     def record_failure(self, failure: CampaignFailure, lane: int | str = "") -> None:
         """The campaign failed: the first failure is the campaign's (a row of fuzz.csv, the run's
@@ -440,9 +446,7 @@ def run_campaign(config: CampaignConfig, log=print) -> Campaign:
             task = campaign.lane_tasks()[0]
             log(f"fuzz: 1 lane in this process, engines {', '.join(s.label for s in config.specs)}")
             result = run_lane(task, LocalChannel(campaign))
-            campaign.lanes.append(result)
-            if result.get("failure"):
-                campaign.record_failure(CampaignFailure(result["failure"]))
+            campaign.add_lane(result)
         except KeyboardInterrupt:
             campaign.run_info["status"] = "interrupted"
             raise
@@ -504,9 +508,7 @@ def run_campaign(config: CampaignConfig, log=print) -> Campaign:
             except Exception as exc:  # noqa: BLE001 - a lane lost (its worker died)
                 campaign.record_failure(CampaignFailure.of(f"search lane {t.lane}", exc))
                 continue
-            campaign.lanes.append(result)
-            if result.get("failure"):
-                campaign.record_failure(CampaignFailure(result["failure"]))
+            campaign.add_lane(result)
     except KeyboardInterrupt:
         campaign.run_info["status"] = "interrupted"
         raise
