@@ -6,24 +6,18 @@ import os
 import platform
 import subprocess
 import sys
-from importlib import metadata
 from pathlib import Path
 
 from harness.results.geometry import plan_geometry
-from harness.results.lockfile import compare_with_lock, locked_versions
+from harness.results.lockfile import compare_with_lock, installed_version, locked_versions
 
 PACKAGES = ("msr-harness", "numpy", "scipy", "pandas", "pin", "dartpy", "pybullet", "exudyn", "mujoco", "drake", "plotly", "jinja2")
 
 
 def package_versions() -> dict:
     """Installed versions of the harness, its engines and every other package of the lock."""
-    out = {}
-    for p in (*PACKAGES, *sorted(set(locked_versions()) - set(PACKAGES))):
-        try:
-            out[p] = metadata.version(p)
-        except metadata.PackageNotFoundError:
-            pass
-    return out
+    names = (*PACKAGES, *sorted(set(locked_versions()) - set(PACKAGES)))
+    return {p: v for p in names if (v := installed_version(p)) is not None}
 
 
 def git_revision(path: Path | None = None) -> str:
